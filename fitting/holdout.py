@@ -1,0 +1,133 @@
+"""Error before and after compensation on runs the fit did not use (held-out diagonal runs).
+
+A diagonal run moves two or three axes together (ISO 230-6), so it checks the superposition of
+components that were fitted from single-axis straightness runs. What a run's ``error_um`` holds
+(contracts §1): with ``direction`` X, Y or Z, the deviation along that axis plus an unknown set-up
+line ``a + b*s``; with ``direction = path``, the deviation projected on the path plus an unknown
+constant. "Before" is that measurement with its nuisance removed (its straightness against the
+least-squares line, or its deviation from its mean); "after" is the same for measured minus
+predicted error, i.e. what would remain with the model's correction applied.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+AXES = ("X", "Y", "Z")
+
+
+def _group_index(*keys: np.ndarray) -> tuple[np.ndarray, int]:
+    """Dense group index (n,) for the rows' key tuples, and the number of groups."""
+    stacked = np.stack([np.asarray(k).astype(str) for k in keys], axis=1)
+    _, inverse = np.unique(stacked, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    return inverse, int(inverse.max()) + 1 if inverse.size else 0
+
+
+def remove_nuisance(values_um: np.ndarray, s_mm: np.ndarray, group: np.ndarray, n_groups: int, with_slope: np.ndarray) -> np.ndarray:
+    """Subtract, per group, its least-squares line in ``s`` (or only its mean).
+
+    Parameters
+    ----------
+    values_um : (n,) values.
+    s_mm : (n,) position along the run.
+    group : (n,) int group index in ``[0, n_groups)``.
+    with_slope : (n_groups,) bool, True to remove a line ``a + b*s``, False for a constant.
+
+    Returns
+    -------
+    (n,) residual, µm.
+    """
+    w = np.bincount(group, minlength=n_groups).astype(float)
+    s_mean = np.bincount(group, s_mm, n_groups) / w
+    v_mean = np.bincount(group, values_um, n_groups) / w
+    ds = s_mm - s_mean[group]
+    dv = values_um - v_mean[group]
+    sxx = np.bincount(group, ds * ds, n_groups)
+    sxy = np.bincount(group, ds * dv, n_groups)
+    slope = np.where(with_slope & (sxx > 0), sxy / np.where(sxx > 0, sxx, 1.0), 0.0)
+    return dv - slope[group] * ds
+
+
+def _stats(residual_um: np.ndarray, group: np.ndarray, n_groups: int) -> dict[str, float]:
+    hi = np.full(n_groups, -np.inf)
+    lo = np.full(n_groups, np.inf)
+    np.maximum.at(hi, group, residual_um)
+    np.minimum.at(lo, group, residual_um)
+    pv = hi - lo
+    return {
+        "rms_um": float(np.sqrt(np.mean(residual_um**2))),
+        "max_um": float(np.max(np.abs(residual_um))),
+        "pv_um": float(np.max(pv)),
+    }
+
+
+def diagonal_holdout(
+    columns: Mapping[str, np.ndarray],
+    predict: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]],
+) -> dict[str, float] | None:
+    """Error of the diagonal runs in ``columns`` before and after the model's correction.
+
+    Parameters
+    ----------
+    columns : v1 columns as arrays (n,) (``machine_id, run_id, test, axis, direction, x_mm,
+        y_mm, z_mm, error_um, travel`` and optionally ``temperature_c, condition``).
+    predict : ``predict(x_mm, y_mm, z_mm, temperature_c=..., condition=..., travel=...)`` ->
+        ``(dx_um, dy_um, dz_um)``, e.g. ``SpatialModel.predict``.
+
+    Returns
+    -------
+    dict or None
+        ``holdout_n_runs``, ``holdout_n_points`` and, for ``before`` and ``after``,
+        ``holdout_{before,after}_{rms,max,pv}_um`` (RMS and max |.| over all points, largest
+        per-run peak-to-valley). None when there is no diagonal run.
+    """
+    test = np.asarray(columns["test"]).astype(str)
+    keep = test == "diagonal"
+    if not keep.any():
+        return None
+    col = {k: np.asarray(v)[keep] for k, v in columns.items()}
+    xyz = np.stack([np.asarray(col[c], float) for c in ("x_mm", "y_mm", "z_mm")], axis=1)
+    group, n_groups = _group_index(col["machine_id"], col["run_id"])
+    direction = col["direction"].astype(str)
+    # Position along the run: distance from the run's first point (contracts §1).
+    order = np.arange(len(group))
+    first_idx = np.full(n_groups, len(group))
+    np.minimum.at(first_idx, group, order)
+    s_mm = np.linalg.norm(xyz - xyz[first_idx[group]], axis=1)
+    # Unit vector of each run's path: from its first point to its farthest point.
+    far_idx = np.zeros(n_groups, int)
+    smax = np.full(n_groups, -1.0)
+    np.maximum.at(smax, group, s_mm)
+    far_idx[group[s_mm == smax[group]]] = order[s_mm == smax[group]]
+    vec = xyz[far_idx] - xyz[first_idx]
+    unit = vec / np.maximum(np.linalg.norm(vec, axis=1, keepdims=True), 1e-12)
+
+    state = {}
+    if "temperature_c" in col:
+        t = np.asarray(col["temperature_c"], float)
+        state["temperature_c"] = np.where(np.isfinite(t), t, 20.0)
+    if "condition" in col:
+        state["condition"] = col["condition"].astype(object)
+    if "travel" in col:
+        state["travel"] = col["travel"].astype(object)
+    dxyz = np.stack(predict(xyz[:, 0], xyz[:, 1], xyz[:, 2], **state), axis=1)
+    predicted = np.empty(len(group))
+    for i, axis in enumerate(AXES):
+        m = direction == axis
+        predicted[m] = dxyz[m, i]
+    m = direction == "path"
+    predicted[m] = np.einsum("ij,ij->i", dxyz[m], unit[group[m]])
+
+    is_path_run = np.zeros(n_groups, bool)
+    is_path_run[group[direction == "path"]] = True
+    measured = np.asarray(col["error_um"], float)
+    before = remove_nuisance(measured, s_mm, group, n_groups, ~is_path_run)
+    after = remove_nuisance(measured - predicted, s_mm, group, n_groups, ~is_path_run)
+    out = {"holdout_n_runs": float(n_groups), "holdout_n_points": float(len(group))}
+    for name, res in (("before", before), ("after", after)):
+        for k, v in _stats(res, group, n_groups).items():
+            out[f"holdout_{name}_{k}"] = v
+    return out

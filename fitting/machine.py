@@ -1,0 +1,185 @@
+"""Fit every straightness component of one machine from v1 columns (contracts §1).
+
+Pure numerics: the caller (warehouse / pipelines / cli) reads the points and passes the v1
+columns as numpy arrays; nothing here opens files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from .component import COMPONENTS, ComponentData, ComponentFit, fit_component
+from .spatial import SpatialModel
+
+__all__ = ["MachineFit", "fit_machine", "REQUIRED_COLUMNS"]
+
+REQUIRED_COLUMNS = ("machine_id", "run_id", "test", "axis", "direction", "x_mm", "y_mm", "z_mm",
+                    "error_um", "travel")
+_POS = {"X": "x_mm", "Y": "y_mm", "Z": "z_mm"}
+
+
+@dataclass(eq=False)
+class MachineFit:
+    """Result of :func:`fit_machine`.
+
+    Attributes
+    ----------
+    machine_id : str
+    method : str
+    model : SpatialModel
+        The superposition model of the fitted components.
+    components : dict[str, ComponentFit]
+        Same objects as ``model.components``.
+    noise_um : float
+        Pooled measurement noise over components: ``sqrt(sum w_c s_c^2 / sum w_c)`` with
+        ``w_c = n_points - 2 n_runs`` of component c.
+    stats : dict[str, float]
+        ``n_points, n_runs, n_components, noise_um`` and, per component c,
+        ``c.noise_um, c.rms_residual_um, c.max_residual_um, c.straightness_um, c.n_params,
+        c.n_points, c.n_runs``.
+    run_ids : list[str]
+        Straightness runs used, sorted; the ``run_labels`` of a component index this list.
+    warnings : list[str]
+        Accepted oddities (e.g. a run with one pass only).
+    """
+
+    machine_id: str
+    method: str
+    model: SpatialModel
+    components: dict
+    noise_um: float
+    stats: dict
+    run_ids: list
+    warnings: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable; :meth:`from_dict` restores it exactly."""
+        return {
+            "machine_id": self.machine_id,
+            "method": self.method,
+            "model": self.model.to_dict(),
+            "noise_um": float(self.noise_um),
+            "stats": {k: float(v) for k, v in self.stats.items()},
+            "run_ids": list(self.run_ids),
+            "warnings": list(self.warnings),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "MachineFit":
+        model = SpatialModel.from_dict(d["model"])
+        return cls(d["machine_id"], d["method"], model, model.components, float(d["noise_um"]),
+                   dict(d["stats"]), list(d["run_ids"]), list(d.get("warnings", [])))
+
+
+def _col(columns, name, n=None):
+    if name not in columns:
+        raise ValueError(f"fit_machine: column {name!r} is missing (need {list(REQUIRED_COLUMNS)})")
+    a = np.asarray(columns[name])
+    if a.ndim != 1 or (n is not None and a.size != n):
+        raise ValueError(f"fit_machine: column {name!r} has shape {a.shape}, expected ({n},)")
+    return a
+
+
+def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condition: str | None = None,
+                **params) -> MachineFit:
+    """Fit the straightness components of one machine.
+
+    Parameters
+    ----------
+    columns : Mapping[str, ndarray]
+        v1 columns (contracts §1) as 1-D arrays of equal length; at least
+        :data:`REQUIRED_COLUMNS` (``condition`` too if ``condition`` is given). Rows with
+        ``test != 'straightness'`` are ignored.
+    method : str
+        Fitting method (:data:`fitting.component.METHODS`).
+    condition : str, optional
+        Use only rows with this ``condition`` (``'no_load'`` / ``'cutting'``); default all.
+    **params
+        Passed to the method.
+
+    Component ``axis + direction`` (e.g. X moving, Z direction -> ``'XZ'``), position = the
+    moving axis' coordinate column, runs = distinct ``run_id`` within the component. A run with
+    only one pass (forward or reverse) is accepted, since its line is still estimable, and is
+    listed in ``warnings``.
+
+    Raises
+    ------
+    ValueError
+        Missing column; more than one machine; no straightness rows; non-finite position or
+        error (names the component, the row and the run); a straightness row whose direction
+        equals its axis; too few points for the method (names the component and the counts).
+    """
+    mid = _col(columns, "machine_id").astype(str)
+    n = mid.size
+    test = _col(columns, "test", n).astype(str)
+    sel = np.flatnonzero(test == "straightness")
+    if condition is not None:
+        cond = _col(columns, "condition", n).astype(str)
+        sel = sel[cond[sel] == condition]
+    machines = np.unique(mid[sel]) if sel.size else np.unique(mid)
+    if machines.size > 1:
+        raise ValueError(f"fit_machine: {machines.size} machines in the data ({list(machines[:5])}); "
+                         f"fit one machine at a time")
+    if sel.size == 0:
+        raise ValueError("fit_machine: no straightness rows"
+                         + (f" with condition {condition!r}" if condition else ""))
+    axis = _col(columns, "axis", n).astype(str)[sel]
+    direc = _col(columns, "direction", n).astype(str)[sel]
+    run_id = _col(columns, "run_id", n).astype(str)[sel]
+    travel = _col(columns, "travel", n).astype(str)[sel]
+    err = _col(columns, "error_um", n).astype(float)[sel]
+    pos_all = {a: _col(columns, c, n).astype(float)[sel] for a, c in _POS.items()}
+    comp = np.char.add(axis.astype("U1"), direc.astype("U1"))
+    badname = ~np.isin(comp, COMPONENTS) | (np.char.str_len(axis) != 1) | (np.char.str_len(direc) != 1)
+    if np.any(badname):
+        i = int(np.flatnonzero(badname)[0])
+        raise ValueError(f"fit_machine: row {int(sel[i])}: straightness with axis {axis[i]!r} and "
+                         f"direction {direc[i]!r} is not a straightness component {list(COMPONENTS)}")
+    run_ids = sorted(set(run_id.tolist()))
+    run_index = {r: i for i, r in enumerate(run_ids)}
+    run_num = np.array([run_index[r] for r in run_id], dtype=np.int64)
+
+    fits: dict[str, ComponentFit] = {}
+    warnings: list[str] = []
+    for c in COMPONENTS:
+        idx = np.flatnonzero(comp == c)
+        if idx.size == 0:
+            continue
+        p = pos_all[c[0]][idx]
+        e = err[idx]
+        for label, arr in (("error_um", e), (_POS[c[0]], p)):
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                j = idx[bad[0]]
+                raise ValueError(f"fit_machine: component {c}: {label} is {float(arr[bad[0]])!r} at row "
+                                 f"{int(sel[j])} (run {str(run_id[j])!r}); {bad.size} non-finite points")
+        data = ComponentData(p, e, run_num[idx], travel[idx] == "forward", name=c)
+        f = fit_component(data, method, **params)
+        # name runs by run_id in warnings
+        w = [s for s in f.stats.get("warnings", [])]
+        for k, lab in enumerate(f.run_labels):
+            w = [s.replace(f"run {int(lab)} ", f"run {str(run_ids[lab])!r} ") for s in w]
+        f.stats["warnings"] = w
+        warnings.extend(w)
+        fits[c] = f
+
+    model = SpatialModel(fits)
+    wsum, s2 = 0.0, 0.0
+    stats: dict[str, float] = {}
+    for c, f in fits.items():
+        w = max(f.stats["n_points"] - 2 * f.stats["n_runs"], 1)
+        if np.isfinite(f.noise_um):
+            wsum += w
+            s2 += w * f.noise_um**2
+        for k in ("noise_um",):
+            stats[f"{c}.{k}"] = float(f.noise_um)
+        for k in ("rms_residual_um", "max_residual_um", "straightness_um", "n_params", "n_points", "n_runs"):
+            stats[f"{c}.{k}"] = float(f.stats[k])
+    noise = float(np.sqrt(s2 / wsum)) if wsum else float("nan")
+    used_runs = sorted({run_ids[int(l)] for f in fits.values() for l in f.run_labels})
+    stats.update({"n_points": float(sum(f.stats["n_points"] for f in fits.values())),
+                  "n_runs": float(len(used_runs)), "n_components": float(len(fits)), "noise_um": noise})
+    return MachineFit(str(machines[0]), method, model, model.components, noise, stats, run_ids, warnings)
