@@ -12,6 +12,7 @@ predicted error, i.e. what would remain with the model's correction applied.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,33 +65,68 @@ def _stats(residual_um: np.ndarray, group: np.ndarray, n_groups: int) -> dict[st
     }
 
 
-def diagonal_holdout(
+@dataclass(frozen=True)
+class RunResiduals:
+    """Measured error and model residual of a set of runs, each with its nuisance removed.
+
+    All arrays are (n,) over the selected rows, in their original order.
+
+    Attributes
+    ----------
+    rows : indices of the selected rows in the caller's columns.
+    group : dense run index; ``run_keys[group]`` is the ``(machine_id, run_id)`` of a row.
+    s_mm : distance from the run's first point.
+    measured_um : ``error_um`` with the run's nuisance (line, or constant for ``path``) removed.
+    residual_um : measured minus predicted, with the run's nuisance removed.
+    """
+
+    rows: np.ndarray
+    group: np.ndarray
+    n_groups: int
+    run_keys: np.ndarray
+    s_mm: np.ndarray
+    measured_um: np.ndarray
+    residual_um: np.ndarray
+
+
+def _state(col: Mapping[str, np.ndarray]) -> dict:
+    """Machine state for ``predict`` with the contracts §3 defaults."""
+    state = {}
+    if "temperature_c" in col:
+        t = np.asarray(col["temperature_c"], float)
+        state["temperature_c"] = np.where(np.isfinite(t), t, 20.0)
+    if "condition" in col:
+        state["condition"] = np.asarray(col["condition"]).astype(object)
+    if "travel" in col:
+        state["travel"] = np.asarray(col["travel"]).astype(object)
+    return state
+
+
+def measurement_residuals(
     columns: Mapping[str, np.ndarray],
     predict: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]],
-) -> dict[str, float] | None:
-    """Error of the diagonal runs in ``columns`` before and after the model's correction.
+    rows: np.ndarray | None = None,
+) -> RunResiduals:
+    """What the model leaves of each run, as the run measured it (contracts §1).
 
     Parameters
     ----------
-    columns : v1 columns as arrays (n,) (``machine_id, run_id, test, axis, direction, x_mm,
-        y_mm, z_mm, error_um, travel`` and optionally ``temperature_c, condition``).
+    columns : v1 columns as arrays (n,) (``machine_id, run_id, direction, x_mm, y_mm, z_mm,
+        error_um`` and optionally ``temperature_c, condition, travel``).
     predict : ``predict(x_mm, y_mm, z_mm, temperature_c=..., condition=..., travel=...)`` ->
         ``(dx_um, dy_um, dz_um)``, e.g. ``SpatialModel.predict``.
+    rows : (m,) bool mask or indices of the rows to use (default all).
 
-    Returns
-    -------
-    dict or None
-        ``holdout_n_runs``, ``holdout_n_points`` and, for ``before`` and ``after``,
-        ``holdout_{before,after}_{rms,max,pv}_um`` (RMS and max |.| over all points, largest
-        per-run peak-to-valley). None when there is no diagonal run.
+    The prediction is taken along each row's ``direction``; for ``path`` it is projected on the
+    run's unit vector from its first point to its farthest point.
     """
-    test = np.asarray(columns["test"]).astype(str)
-    keep = test == "diagonal"
-    if not keep.any():
-        return None
-    col = {k: np.asarray(v)[keep] for k, v in columns.items()}
+    n = len(np.asarray(columns["error_um"]))
+    idx = np.arange(n) if rows is None else np.arange(n)[rows] if np.asarray(rows).dtype == bool else np.asarray(rows)
+    col = {k: np.asarray(v)[idx] for k, v in columns.items()}
     xyz = np.stack([np.asarray(col[c], float) for c in ("x_mm", "y_mm", "z_mm")], axis=1)
     group, n_groups = _group_index(col["machine_id"], col["run_id"])
+    keys = np.empty(n_groups, dtype=object)
+    keys[group] = list(zip(col["machine_id"].astype(str), col["run_id"].astype(str)))
     direction = col["direction"].astype(str)
     # Position along the run: distance from the run's first point (contracts §1).
     order = np.arange(len(group))
@@ -105,15 +141,7 @@ def diagonal_holdout(
     vec = xyz[far_idx] - xyz[first_idx]
     unit = vec / np.maximum(np.linalg.norm(vec, axis=1, keepdims=True), 1e-12)
 
-    state = {}
-    if "temperature_c" in col:
-        t = np.asarray(col["temperature_c"], float)
-        state["temperature_c"] = np.where(np.isfinite(t), t, 20.0)
-    if "condition" in col:
-        state["condition"] = col["condition"].astype(object)
-    if "travel" in col:
-        state["travel"] = col["travel"].astype(object)
-    dxyz = np.stack(predict(xyz[:, 0], xyz[:, 1], xyz[:, 2], **state), axis=1)
+    dxyz = np.stack(predict(xyz[:, 0], xyz[:, 1], xyz[:, 2], **_state(col)), axis=1)
     predicted = np.empty(len(group))
     for i, axis in enumerate(AXES):
         m = direction == axis
@@ -124,10 +152,39 @@ def diagonal_holdout(
     is_path_run = np.zeros(n_groups, bool)
     is_path_run[group[direction == "path"]] = True
     measured = np.asarray(col["error_um"], float)
-    before = remove_nuisance(measured, s_mm, group, n_groups, ~is_path_run)
-    after = remove_nuisance(measured - predicted, s_mm, group, n_groups, ~is_path_run)
-    out = {"holdout_n_runs": float(n_groups), "holdout_n_points": float(len(group))}
-    for name, res in (("before", before), ("after", after)):
-        for k, v in _stats(res, group, n_groups).items():
+    return RunResiduals(
+        rows=idx,
+        group=group,
+        n_groups=n_groups,
+        run_keys=keys,
+        s_mm=s_mm,
+        measured_um=remove_nuisance(measured, s_mm, group, n_groups, ~is_path_run),
+        residual_um=remove_nuisance(measured - predicted, s_mm, group, n_groups, ~is_path_run),
+    )
+
+
+def diagonal_holdout(
+    columns: Mapping[str, np.ndarray],
+    predict: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]],
+) -> dict[str, float] | None:
+    """Error of the diagonal runs in ``columns`` before and after the model's correction.
+
+    Parameters are those of :func:`measurement_residuals`; only rows with ``test == 'diagonal'``
+    are used (the fit uses the straightness runs only).
+
+    Returns
+    -------
+    dict or None
+        ``holdout_n_runs``, ``holdout_n_points`` and, for ``before`` and ``after``,
+        ``holdout_{before,after}_{rms,max,pv}_um`` (RMS and max |.| over all points, largest
+        per-run peak-to-valley). None when there is no diagonal run.
+    """
+    keep = np.asarray(columns["test"]).astype(str) == "diagonal"
+    if not keep.any():
+        return None
+    r = measurement_residuals(columns, predict, keep)
+    out = {"holdout_n_runs": float(r.n_groups), "holdout_n_points": float(len(r.group))}
+    for name, res in (("before", r.measured_um), ("after", r.residual_um)):
+        for k, v in _stats(res, r.group, r.n_groups).items():
             out[f"holdout_{name}_{k}"] = v
     return out

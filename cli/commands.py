@@ -1,0 +1,146 @@
+"""The ``truerail`` commands: argument handling and printing only; the work is in the packages."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from cli import output
+from cli.main import EXIT_PARTIAL, CommandError
+
+
+def _warehouse(home: str):
+    from warehouse import Warehouse
+
+    return Warehouse(home)
+
+
+def cmd_ingest(home: str, args: argparse.Namespace) -> int:
+    missing = [p for p in args.paths if not Path(p).exists()]
+    if missing:
+        raise CommandError(f"no such file or folder: {missing[0]}")
+    report = _warehouse(home).ingest(args.paths)
+    refused = [f for f in report.files if f.status == "refused"]
+    for f in report.files:
+        if f.status == "landed":
+            print(f"landed     {f.path}  ({f.n_runs_new} new runs, {f.n_points_new} points)")
+        elif f.status == "unchanged":
+            print(f"unchanged  {f.path}  (every run already in the warehouse)")
+        else:
+            print(f"refused    {f.path}")
+        for warning in getattr(f, "warnings", ()) or ():
+            print(f"  warning: {warning}", file=sys.stderr)
+    if not report.files:
+        raise CommandError(f"no v1 file (.csv, .parquet) in {', '.join(args.paths)}")
+    if refused:
+        first = refused[0]
+        more = f" (and {len(refused) - 1} more refused file(s); see the rejections view)" if len(refused) > 1 else ""
+        output.fail(f"refused {first.path}: {first.reason}{more}")
+        return EXIT_PARTIAL
+    return 0
+
+
+def cmd_sql(home: str, args: argparse.Namespace) -> int:
+    columns, rows = _warehouse(home).sql(args.query)
+    if args.csv:
+        output.csv_rows(columns, rows)
+    elif args.json:
+        output.json_rows(columns, rows)
+    else:
+        output.table(columns, rows)
+    return 0
+
+
+def cmd_fit(home: str, args: argparse.Namespace) -> int:
+    from service.modeling import fit_and_register
+
+    wh = _warehouse(home)
+    machine_ids = [args.machine] if args.machine else wh.machines()
+    if not machine_ids:
+        raise CommandError("the warehouse holds no machine yet: run 'truerail ingest PATH' first")
+    rows = []
+    for machine_id in machine_ids:
+        r = fit_and_register(wh, machine_id, method=args.method)
+        rows.append(
+            [
+                machine_id,
+                r.version,
+                r.method,
+                r.n_runs,
+                round(r.noise_um, 3),
+                _fmt(r.figures.get("holdout_before_rms_um")),
+                _fmt(r.figures.get("holdout_after_rms_um")),
+            ]
+        )
+    output.table(
+        ["machine_id", "version", "method", "n_runs", "noise_um", "diag_before_rms_um", "diag_after_rms_um"],
+        rows,
+    )
+    return 0
+
+
+def _fmt(value):
+    return None if value is None else round(float(value), 2)
+
+
+def cmd_diagnose(home: str, args: argparse.Namespace) -> int:
+    from service.diagnose import diagnose_machine
+
+    outcome = diagnose_machine(_warehouse(home), args.machine, apply=args.apply, report_dir=args.report)
+    if args.json:
+        print(json.dumps(outcome.report, indent=2, sort_keys=False))
+        return 0
+    from reports.diagnosis import report_text
+
+    print(report_text(outcome.report), end="")
+    if outcome.applied_version is not None:
+        print(f"\nregistered as model version {outcome.applied_version} (parent {outcome.report['model_version']})")
+    elif args.apply:
+        print("\nnothing to apply: no effect found")
+    for path in outcome.files:
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_predict(home: str, args: argparse.Namespace) -> int:
+    from service.predict import predict_file
+
+    predict_file(_warehouse(home), args.machine, args.points, version=args.version, out=args.out)
+    return 0
+
+
+def cmd_export(home: str, args: argparse.Namespace) -> int:
+    from service.export import export_tables
+
+    folder = export_tables(
+        _warehouse(home), args.machine, args.format, args.out, version=args.version,
+        pitch_mm=args.pitch_mm, max_correction_um=args.max_correction_um,
+    )
+    manifest = json.loads((folder / "export.json").read_text())
+    print(f"exported {len(manifest['tables'])} tables of {args.machine} v{manifest['version']} to {folder}")
+    print(f"  largest correction {manifest['max_correction_um']:.1f} um (limit {manifest['safe_limit_um']:g} um); "
+          f"model not representable as tables: max {manifest['unrepresented_max_um']:.2f} um")
+    return 0
+
+
+def cmd_demo(home: str, args: argparse.Namespace) -> int:
+    from service.demo import run_demo
+
+    run_demo(home, n_machines=args.machines, seed=args.seed, out=sys.stdout)
+    return 0
+
+
+def cmd_ui(home: str, args: argparse.Namespace) -> int:
+    from pipelines.instance import dagster_home
+
+    env = dict(os.environ, TRUERAIL_HOME=home, DAGSTER_HOME=str(dagster_home(home)))
+    command = [sys.executable, "-m", "dagster", "dev", "-m", "pipelines.definitions", "-p", str(args.port)]
+    print(f"Dagster UI on http://127.0.0.1:{args.port} (warehouse {home}); Ctrl-C to stop", flush=True)
+    try:
+        return subprocess.call(command, env=env)
+    except KeyboardInterrupt:
+        return 0

@@ -1,0 +1,49 @@
+"""Diagnosis per machine: the fitted model's residual -> effects found, error before and after."""
+
+import dagster as dg
+
+from pipelines.modeling.assets import error_model
+from pipelines.partitions import machines
+from pipelines.resources import WarehouseResource
+
+
+class DiagnosisConfig(dg.Config):
+    """``apply``: register the model with the effects found as a new version."""
+
+    apply: bool = False
+
+
+@dg.asset(
+    partitions_def=machines,
+    deps=[error_model],
+    group_name="diagnosis",
+    kinds={"python", "json"},
+    description=(
+        "The closed loop: the current model's residual on every run, the effects it lacks "
+        "(squareness, thermal, reversal, periodic, load, abbe), cross-validated error before and after."
+    ),
+)
+def machine_diagnosis(
+    context: dg.AssetExecutionContext, config: DiagnosisConfig, warehouse: WarehouseResource
+) -> dg.MaterializeResult:
+    from service.diagnose import diagnose_machine
+
+    outcome = diagnose_machine(warehouse.get(), context.partition_key, apply=config.apply)
+    report = outcome.report
+    meta = {
+        "model_version": dg.MetadataValue.int(int(report["model_version"])),
+        "n_effects": dg.MetadataValue.int(len(report["effects"])),
+        "effects": dg.MetadataValue.text(
+            ", ".join(f"{e['effect']} {e.get('plane') or e.get('component')}" for e in report["effects"]) or "none"
+        ),
+        "error_before_rms_um": dg.MetadataValue.float(float(report["error_before_um"]["rms"])),
+        "error_after_rms_um": dg.MetadataValue.float(float(report["error_after_um"]["rms"])),
+        "error_before_max_um": dg.MetadataValue.float(float(report["error_before_um"]["max"])),
+        "error_after_max_um": dg.MetadataValue.float(float(report["error_after_um"]["max"])),
+        "noise_um": dg.MetadataValue.float(float(report.get("noise_um", float("nan")))),
+        "n_unexplained": dg.MetadataValue.int(len(report.get("unexplained") or [])),
+        "report": dg.MetadataValue.json(report),
+    }
+    if outcome.applied_version is not None:
+        meta["applied_version"] = dg.MetadataValue.int(outcome.applied_version)
+    return dg.MaterializeResult(metadata=meta)

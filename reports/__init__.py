@@ -1,0 +1,1 @@
+"""Human-readable reports (text and PNG) of what the numerics found."""

@@ -1,0 +1,186 @@
+"""A diagnosis a calibration engineer can hand to a colleague: text and PNG plots.
+
+- ``diagnosis.txt``: what was measured, the noise, each effect found with its parameters and
+  uncertainty, the evidence, the error before and after (cross-validated), and what is left.
+- ``residual_before.png`` / ``residual_after.png``: every run's residual of the straightness-only
+  model and of the extended model, as the run measured it (set-up line, or constant for a path
+  diagonal, removed), one panel per kind of run.
+- ``effect_<n>_<name>.png``: the evidence for each effect: the residual of the extended model
+  without that effect, on the runs that see it, next to the residual with it.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from fitting.holdout import measurement_residuals
+
+#: Most panels in one residual figure (kinds of run beyond it are merged into the last panel).
+MAX_PANELS = 12
+
+
+def _kind_labels(columns: Mapping[str, np.ndarray], rows: np.ndarray) -> np.ndarray:
+    test = np.asarray(columns["test"]).astype(str)[rows]
+    axis = np.asarray(columns["axis"]).astype(str)[rows]
+    direction = np.asarray(columns["direction"]).astype(str)[rows]
+    return np.where(test == "straightness", np.char.add(np.char.add("straightness ", axis), direction),
+                    np.char.add(np.char.add(np.char.add("diagonal ", axis), " "), direction))
+
+
+def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, noise_um: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = sorted(set(kinds.tolist()))[:MAX_PANELS]
+    ncols = 3
+    nrows = int(np.ceil(len(labels) / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 2.8 * nrows), squeeze=False, sharey=True)
+    for ax, label in zip(axes.ravel(), labels):
+        m = kinds == label
+        for g in np.unique(res.group[m]):
+            mg = m & (res.group == g)
+            order = np.argsort(res.s_mm[mg])
+            ax.plot(res.s_mm[mg][order], res.residual_um[mg][order], lw=0.7, marker=".", ms=2)
+        ax.axhspan(-2 * noise_um, 2 * noise_um, color="0.85", zorder=0)
+        rms = float(np.sqrt(np.mean(res.residual_um[m] ** 2)))
+        ax.set_title(f"{label}  (RMS {rms:.2f} um)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(labels):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("distance along run, mm", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("residual, um", fontsize=8)
+    fig.suptitle(f"{title}  (grey band: +-2 sigma noise, sigma = {noise_um:.2f} um)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_effect(path: Path, title: str, without, with_) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True)
+    for a, res, name in ((ax[0], without, "without this effect"), (ax[1], with_, "with it")):
+        for g in np.unique(res.group):
+            mg = res.group == g
+            order = np.argsort(res.s_mm[mg])
+            a.plot(res.s_mm[mg][order], res.residual_um[mg][order], lw=0.6, marker=".", ms=2)
+        rms = float(np.sqrt(np.mean(res.residual_um**2)))
+        a.set_title(f"{name}: RMS {rms:.2f} um", fontsize=9)
+        a.set_xlabel("distance along run, mm", fontsize=8)
+    ax[0].set_ylabel("residual, um", fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _place(effect: dict) -> str:
+    if "plane" in effect:
+        return f"plane {effect['plane']}"
+    place = f"component {effect.get('component', '?')}"
+    if "offset_axis" in effect:
+        place += f", offset axis {effect['offset_axis']}"
+    return place
+
+
+def _fmt_params(effect: dict) -> str:
+    unc = effect.get("uncertainty", {}) or {}
+    parts = []
+    for k, v in (effect.get("parameters") or {}).items():
+        if isinstance(v, (int, float)):
+            u = unc.get(k)
+            parts.append(f"{k} = {v:.3g}" + (f" +- {u:.2g}" if isinstance(u, (int, float)) else ""))
+    return ", ".join(parts)
+
+
+def _fmt_err(e: Mapping) -> str:
+    return f"RMS {e.get('rms', float('nan')):.2f} um, max {e.get('max', float('nan')):.2f} um"
+
+
+def report_text(report: dict) -> str:
+    """The diagnosis report (contracts §3 JSON) as text."""
+    lines = [
+        f"Truerail diagnosis: machine {report['machine_id']}, model version {report['model_version']}",
+        "",
+    ]
+    method = report.get("method", {})
+    if method:
+        lines.append(
+            f"Data: {method.get('n_points', '?')} points in {method.get('n_runs', '?')} runs; straightness-only "
+            f"model by '{method.get('base_method', '?')}'; errors by {method.get('cv_folds_over_runs', '?')}-fold "
+            "cross-validation over runs (never on the fitted points)."
+        )
+    if "noise_um" in report:
+        lines.append(f"Measurement noise (estimated from the data): {report['noise_um']:.2f} um")
+    lines += [
+        f"Error of the straightness-only model: {_fmt_err(report['error_before_um'])}",
+        f"Error with the effects found:        {_fmt_err(report['error_after_um'])}",
+        "",
+    ]
+    effects = report.get("effects", [])
+    if not effects:
+        lines.append("No effect beyond the straightness-only model is significant against the noise.")
+    for i, e in enumerate(effects, 1):
+        lines.append(f"{i}. {e['effect']} ({_place(e)}): {_fmt_params(e)}")
+        lines.append(f"   error before {_fmt_err(e['error_before_um'])} -> after {_fmt_err(e['error_after_um'])}")
+        evidence = {k: v for k, v in (e.get("evidence") or {}).items() if isinstance(v, (int, float, str))}
+        if evidence:
+            lines.append("   evidence: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
+                                                   for k, v in list(evidence.items())[:8]))
+    unexplained = report.get("unexplained") or []
+    lines.append("")
+    if unexplained:
+        lines.append("Structure left that no known effect explains (residual not like noise):")
+        for u in unexplained:
+            lines.append("  - " + ", ".join(f"{k} = {v}" for k, v in u.items()))
+    else:
+        lines.append("What is left looks like measurement noise (runs tests, Bonferroni-corrected at 1 %).")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.ndarray], base_model, extended_model,
+                 evidence: list | None = None) -> list[Path]:
+    """Write the text report and plots into ``out_dir``; return the files written.
+
+    Parameters
+    ----------
+    report : the diagnosis JSON (contracts §3).
+    columns : the machine's v1 columns (as given to the diagnosis).
+    base_model, extended_model : ``SpatialModel`` before and after the effects.
+    evidence : for each reported effect, ``(model_without_it, rows)``: the extended model without
+        that effect and a (n,) bool mask of the rows of the runs that see it; None to skip.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    text = out / "diagnosis.txt"
+    text.write_text(report_text(report))
+    written.append(text)
+    (out / "diagnosis.json").write_text(json.dumps(report, indent=2, default=float) + "\n")
+    written.append(out / "diagnosis.json")
+    noise = float(report.get("noise_um", 1.0))
+    before = measurement_residuals(columns, base_model.predict)
+    after = measurement_residuals(columns, extended_model.predict)
+    kinds = _kind_labels(columns, before.rows)
+    for name, res, title in (("residual_before.png", before, "straightness-only model"),
+                             ("residual_after.png", after, "with the effects found")):
+        _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title}", res, kinds, noise)
+        written.append(out / name)
+    for i, (effect, (without_model, rows)) in enumerate(zip(report.get("effects", []), evidence or []), 1):
+        w = measurement_residuals(columns, without_model.predict, rows)
+        a = measurement_residuals(columns, extended_model.predict, rows)
+        path = out / f"effect_{i}_{effect['effect']}.png"
+        _plot_effect(path, f"{effect['effect']} ({_place(effect)}): {_fmt_params(effect)}", w, a)
+        written.append(path)
+    return written

@@ -1,0 +1,116 @@
+"""``truerail demo``: a simulated fleet in, everything out, a summary printed.
+
+1. The simulator writes a small fleet's campaigns (v1 files, CSV and Parquet) into the landing
+   folder, plus one file as a careless export would write it (naive timestamps), and keeps its
+   truth in a separate folder that nothing but the simulator's own tests reads.
+2. The Dagster definitions process the landing folder exactly as the daemon would: the landing
+   sensor adds one partition per machine and requests runs; each run ingests the machine's files,
+   runs the blocking Great Expectations check, then fits and registers the error model.
+3. A summary of what landed, what was refused and the error before and after compensation.
+
+Re-running the demo on the same home changes nothing (ingest and registry are idempotent).
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+from typing import TextIO
+
+#: The demo's fleet lives in this sub-folder of the landing folder.
+DEMO_FOLDER = "demo-fleet"
+#: Campaigns per machine (months apart, so the fleet shows drift).
+DEMO_CAMPAIGNS = 2
+
+
+def _write_careless_export(source_csv: Path, target: Path, n_rows: int = 40) -> None:
+    """A copy of the first rows of a real file with the UTC offsets stripped from measured_at,
+    as a spreadsheet export does: the ingest must refuse it and say where and why."""
+    with source_csv.open(newline="") as src:
+        rows = list(csv.DictReader(src))[:n_rows]
+    for row in rows:
+        stamp = row["measured_at"]
+        for suffix in ("+00:00", "Z"):
+            if stamp.endswith(suffix):
+                stamp = stamp[: -len(suffix)]
+        row["measured_at"] = stamp
+        row["run_id"] = "EXPORT-" + row["run_id"]
+    tmp = target.with_suffix(".tmp")
+    with tmp.open("w", newline="") as dst:
+        writer = csv.DictWriter(dst, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(target)
+
+
+def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = sys.stdout) -> dict:
+    """Run the demo on ``home``; returns the summary figures (also printed to ``out``)."""
+    from pipelines.run import process_landing
+    from simulator import simulate_fleet
+    from warehouse import Warehouse
+
+    wh = Warehouse(home)
+    landing = Path(wh.layout.landing_dir) / DEMO_FOLDER
+    truth_dir = Path(home) / "simulator-truth"
+    print(f"Truerail demo: {n_machines} simulated machines, {DEMO_CAMPAIGNS} campaigns, home {home}", file=out)
+    if landing.exists() and any(landing.iterdir()):
+        print(f"  landing folder {landing} already holds the demo fleet: re-using it", file=out)
+    else:
+        manifest = simulate_fleet(
+            landing, truth_dir, n_machines=n_machines, seed=seed, campaigns=DEMO_CAMPAIGNS, file_format="mixed"
+        )
+        csvs = sorted(p for p in map(Path, manifest.files) if p.suffix == ".csv")
+        if csvs:
+            _write_careless_export(csvs[0], landing / "careless-export.csv")
+        print(
+            f"  simulated {manifest.n_points} points in {manifest.n_runs} runs -> {len(manifest.files)} files",
+            file=out,
+        )
+
+    runs = process_landing(home)
+    print(
+        f"  Dagster: {len(runs.partitions_added)} machine partitions added, "
+        f"{len(runs.succeeded)} runs succeeded, {len(runs.failed)} failed",
+        file=out,
+    )
+
+    _, machine_rows = wh.sql(
+        "SELECT r.machine_id, count(*) AS n_runs, sum(r.n_points) AS n_points FROM runs r"
+        " GROUP BY r.machine_id ORDER BY r.machine_id"
+    )
+    _, model_rows = wh.sql(
+        "SELECT machine_id, max(version) FROM model_versions GROUP BY machine_id ORDER BY machine_id"
+    )
+    latest = dict(model_rows)
+    print("", file=out)
+    header = f"  {'machine':<12}{'runs':>6}{'points':>9}{'model':>7}{'noise um':>10}{'diag before um':>16}{'after um':>10}"
+    print(header, file=out)
+    summary = {"machines": {}, "rejections": []}
+    for machine_id, n_runs, n_points in machine_rows:
+        line = f"  {machine_id:<12}{n_runs:>6}{int(n_points):>9}"
+        figures = {"n_runs": int(n_runs), "n_points": int(n_points)}
+        if machine_id in latest:
+            record = wh.load_model(machine_id, latest[machine_id])
+            stats = record.get("stats", {})
+            before, after = stats.get("holdout_before_rms_um"), stats.get("holdout_after_rms_um")
+            line += f"{'v' + str(latest[machine_id]):>7}{record['noise_um']:>10.2f}"
+            line += f"{_num(before):>16}{_num(after):>10}"
+            figures.update(version=latest[machine_id], noise_um=record["noise_um"], before_rms_um=before, after_rms_um=after)
+        print(line, file=out)
+        summary["machines"][machine_id] = figures
+    _, rejections = wh.sql("SELECT path, reason FROM rejections ORDER BY rejected_at")
+    print("", file=out)
+    print(f"  {len(rejections)} file(s) refused and kept in quarantine:", file=out)
+    for path, reason in rejections:
+        print(f"    {reason}", file=out)
+        summary["rejections"].append({"path": path, "reason": reason})
+    print("", file=out)
+    print("  diag before/after: RMS of the held-out diagonal runs' straightness, uncompensated and", file=out)
+    print("  after the model's correction (not used by the fit).", file=out)
+    print(f"  Next: truerail --home {home} sql \"SELECT * FROM runs LIMIT 5\"; truerail --home {home} ui", file=out)
+    return summary
+
+
+def _num(value) -> str:
+    return "-" if value is None else f"{float(value):.2f}"

@@ -1,0 +1,84 @@
+"""``truerail diagnose``: the closed loop on one machine's stored runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.modeling import table_columns
+
+
+@dataclass
+class DiagnoseOutcome:
+    report: dict
+    applied_version: int | None
+    files: list
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: str | None = None) -> DiagnoseOutcome:
+    """Diagnose ``machine_id`` against its current (latest) model.
+
+    The residual of the current model's method on every run is tested for the effects of
+    contracts §2; ``apply`` registers the model with the effects found as a new version (its
+    parent is the diagnosed version); ``report_dir`` writes the text + PNG report there.
+    """
+    from diagnosis import diagnose
+    from fitting import SpatialModel
+
+    record = wh.load_model(machine_id)
+    base_method = record["method"].split("+")[0]
+    columns = table_columns(wh.points(machine_id))
+    result = diagnose(columns, base_method=base_method)
+    report = _jsonable(result.to_report(machine_id, int(record["version"])))
+    applied = None
+    if apply and result.effects:
+        extended = result.extended_model()
+        effects = [{k: v for k, v in e.items() if k in ("effect", "plane", "component", "offset_axis", "parameters")}
+                   for e in report["effects"]]
+        applied = wh.register_model(
+            machine_id,
+            f"{base_method}+effects",
+            extended.to_dict(),
+            run_ids=list(record.get("run_ids", [])),
+            noise_um=float(result.noise_um),
+            stats={
+                "cv_before_rms_um": report["error_before_um"]["rms"],
+                "cv_after_rms_um": report["error_after_um"]["rms"],
+                "n_effects": float(len(effects)),
+            },
+            parent_version=int(record["version"]),
+            effects=effects,
+        )
+        report["applied_version"] = applied
+    files = []
+    if report_dir:
+        from reports.diagnosis import write_report
+
+        extended = result.extended_model()
+        terms = list(extended.terms)
+        order = result.meas.order
+        evidence = []
+        for i, found in enumerate(result.effects):
+            without = SpatialModel(extended.components, terms=terms[:i] + terms[i + 1:])
+            rows = np.zeros(len(order), bool)
+            rows[order[found.rows]] = True
+            evidence.append((without, rows))
+        files = write_report(report_dir, report, columns, result.base_model(), extended, evidence)
+    return DiagnoseOutcome(report, applied, files)

@@ -1,0 +1,58 @@
+"""Fit a machine's error model from its stored runs and register it as a new version."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyarrow as pa
+
+
+@dataclass(frozen=True)
+class FitOutcome:
+    machine_id: str
+    version: int
+    method: str
+    noise_um: float
+    n_runs: int
+    figures: dict[str, float] = field(default_factory=dict)
+
+
+def table_columns(table: pa.Table) -> dict[str, np.ndarray]:
+    """v1 columns of ``table`` as numpy arrays (strings as object arrays; nulls as NaN / None)."""
+    out = {}
+    for name in table.column_names:
+        column = table.column(name)
+        if pa.types.is_floating(column.type):
+            out[name] = column.to_numpy(zero_copy_only=False).astype(float)
+        elif pa.types.is_timestamp(column.type):
+            out[name] = column.cast(pa.int64()).to_numpy(zero_copy_only=False)
+        else:
+            out[name] = np.asarray(column.to_pylist(), dtype=object)
+    return out
+
+
+def fit_and_register(wh, machine_id: str, method: str | None = None) -> FitOutcome:
+    """Fit ``machine_id`` from all its straightness runs and register the model.
+
+    The diagonal runs are not used by the fit: they measure the error before and after the
+    model's correction (``holdout_*`` figures, stored with the version's statistics).
+    """
+    from fitting import DEFAULT_METHOD, fit_machine
+    from fitting.holdout import diagonal_holdout
+
+    columns = table_columns(wh.points(machine_id))
+    fit = fit_machine(columns, method=method or DEFAULT_METHOD)
+    figures = {k: float(v) for k, v in fit.stats.items() if isinstance(v, (int, float, np.floating, np.integer))}
+    holdout = diagonal_holdout(columns, fit.model.predict)
+    if holdout:
+        figures.update(holdout)
+    version = wh.register_model(
+        machine_id,
+        fit.method,
+        fit.model.to_dict(),
+        run_ids=list(fit.run_ids),
+        noise_um=float(fit.noise_um),
+        stats=figures,
+    )
+    return FitOutcome(machine_id, version, fit.method, float(fit.noise_um), len(fit.run_ids), figures)

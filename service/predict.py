@@ -1,0 +1,73 @@
+"""``truerail predict``: the model's predicted error at given points."""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+
+from schemas.query_points import read_query_points
+
+
+def load_spatial_model(wh, machine_id: str, version: int | None = None):
+    """The registered model (latest, or ``version``) of ``machine_id`` as a ``SpatialModel``."""
+    from fitting import SpatialModel
+
+    record = wh.load_model(machine_id, version)
+    return SpatialModel.from_dict(record["model"]), record
+
+
+def predict_table(model, points: pa.Table) -> pa.Table:
+    """``points`` (from :func:`read_query_points`) plus ``dx_um, dy_um, dz_um``.
+
+    The correction a controller applies is the negative of the predicted error.
+    """
+    col = lambda name: points.column(name).to_numpy(zero_copy_only=False)  # noqa: E731
+    travel = points.column("travel")
+    dx, dy, dz = model.predict(
+        np.asarray(col("x_mm"), float),
+        np.asarray(col("y_mm"), float),
+        np.asarray(col("z_mm"), float),
+        temperature_c=np.asarray(col("temperature_c"), float),
+        condition=np.asarray(col("condition"), dtype=object),
+        travel=np.asarray(travel.to_pylist(), dtype=object),
+    )
+    out = points
+    for name, values in (("dx_um", dx), ("dy_um", dy), ("dz_um", dz)):
+        if name in out.column_names:
+            out = out.drop_columns([name])
+        out = out.append_column(name, pa.array(np.round(np.asarray(values, float), 4)))
+    return out
+
+
+def predict_file(wh, machine_id: str, points_path: str, *, version: int | None = None, out: str | None = None) -> int:
+    """Read ``points_path``, predict with the model, write CSV to ``out`` (atomically) or stdout.
+
+    Returns the number of rows written.
+    """
+    points = read_query_points(points_path)
+    model, _ = load_spatial_model(wh, machine_id, version)
+    result = predict_table(model, points)
+    buf = io.BytesIO()
+    pacsv.write_csv(result, buf, pacsv.WriteOptions(quoting_style="needed"))
+    data = buf.getvalue()
+    if out is None:
+        sys.stdout.write(data.decode())
+        sys.stdout.flush()
+    else:
+        target = Path(out)
+        fd, tmp = tempfile.mkstemp(dir=target.parent if str(target.parent) else ".", prefix=f".{target.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            os.replace(tmp, target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    return result.num_rows

@@ -1,0 +1,115 @@
+"""The Dagster definitions: they load, the ingest asset materialises with its checks in a test
+instance, the landing sensor routes files to machine partitions, a failing blocking check stops
+the fit, and the nightly schedule asks for one refit per machine."""
+
+from __future__ import annotations
+
+import datetime
+import shutil
+
+import dagster as dg
+import pyarrow as pa
+import pyarrow.compute as pc
+import pytest
+
+from pipelines.definitions import ASSETS, CHECKS, build_definitions, defs
+from pipelines.ingest import sensors
+from pipelines.modeling.schedules import nightly_refit
+from pipelines.partitions import machines
+from pipelines.resources import WarehouseResource
+from warehouse import Warehouse
+
+NIGHT = datetime.datetime(2026, 12, 14, 2, 0, tzinfo=datetime.timezone.utc)
+
+
+def _landing_home(tmp_path, small_fleet):
+    manifest, landing = small_fleet
+    home = tmp_path / "home"
+    wh = Warehouse(home)
+    shutil.copytree(landing, wh.layout.landing_dir, dirs_exist_ok=True)
+    return manifest, home, wh
+
+
+def test_definitions_load():
+    dg.Definitions.validate_loadable(defs)
+    keys = {a.key.to_user_string() for a in ASSETS}
+    assert keys == {"measurements", "unattributed_files", "error_model", "machine_diagnosis"}
+    repo = defs.get_repository_def()
+    assert repo.has_sensor_def("landing_sensor")
+    assert repo.has_schedule_def("nightly_refit")
+
+
+def test_sensor_routes_new_files_once(tmp_path, small_fleet):
+    manifest, home, wh = _landing_home(tmp_path, small_fleet)
+    requests, new_keys, cursor = sensors.landing_requests(
+        wh.layout.landing_dir, None, set(), sensors.INGEST_SELECTION
+    )
+    assert new_keys == sorted(manifest.machine_ids)
+    assert sorted(r.partition_key for r in requests) == sorted(manifest.machine_ids)
+    for r in requests:
+        files = r.run_config["ops"]["measurements"]["config"]["files"]
+        assert files and all(r.partition_key in p for p in files)
+    # Nothing new: nothing requested.
+    again, keys2, cursor2 = sensors.landing_requests(wh.layout.landing_dir, cursor, set(new_keys), sensors.INGEST_SELECTION)
+    assert again == [] and keys2 == [] and cursor2 == cursor
+
+
+def _materialize(home, instance, machine_id, selection):
+    return dg.materialize(
+        [*ASSETS, *CHECKS],
+        selection=selection,
+        partition_key=machine_id,
+        instance=instance,
+        resources={"warehouse": WarehouseResource(home=str(home))},
+        raise_on_error=False,
+    )
+
+
+def test_ingest_asset_materialises_with_checks(tmp_path, small_fleet):
+    manifest, home, wh = _landing_home(tmp_path, small_fleet)
+    machine_id = sorted(manifest.machine_ids)[0]
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(machines.name, [machine_id])
+    result = _materialize(home, instance, machine_id, [dg.AssetKey("measurements")])
+    assert result.success
+    (mat,) = result.asset_materializations_for_node("measurements")
+    assert mat.metadata["n_points"].value == manifest.points_per_machine[machine_id]
+    assert mat.metadata["n_runs"].value == manifest.runs_per_machine[machine_id]
+    checks = {e.check_name: e for e in result.get_asset_check_evaluations()}
+    assert checks["conforms_to_v1"].passed
+    assert checks["conforms_to_v1"].metadata["n_rows"].value == manifest.points_per_machine[machine_id]
+    assert checks["runs_are_bidirectional"].passed
+
+
+def test_failing_blocking_check_stops_the_fit(tmp_path, small_fleet, monkeypatch):
+    manifest, home, wh = _landing_home(tmp_path, small_fleet)
+    machine_id = sorted(manifest.machine_ids)[0]
+    real_points = Warehouse.points
+
+    def corrupted_points(self, m):
+        # What a faulty upstream tool could leave behind: one error written in mm * 1e6 (nm?).
+        table = real_points(self, m)
+        errors = table.column("error_um").to_numpy().copy()
+        errors[3] = 7.5e4
+        return table.set_column(table.schema.get_field_index("error_um"), "error_um", pa.array(errors))
+
+    monkeypatch.setattr(Warehouse, "points", corrupted_points)
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(machines.name, [machine_id])
+    result = _materialize(home, instance, machine_id, [dg.AssetKey("measurements"), dg.AssetKey("error_model")])
+    assert not result.success
+    checks = {e.check_name: e for e in result.get_asset_check_evaluations()}
+    assert not checks["conforms_to_v1"].passed
+    assert any("error_um" in f for f in checks["conforms_to_v1"].metadata["failures"].value)
+    assert result.asset_materializations_for_node("error_model") == []
+    assert wh.sql("SELECT count(*) FROM model_versions")[1][0][0] == 0
+
+
+def test_nightly_schedule_requests_one_refit_per_machine():
+    with dg.instance_for_test() as instance:
+        context = dg.build_schedule_context(instance=instance, scheduled_execution_time=NIGHT)
+        assert isinstance(nightly_refit(context), dg.SkipReason)
+        instance.add_dynamic_partitions(machines.name, ["M02", "M01"])
+        requests = nightly_refit(dg.build_schedule_context(instance=instance, scheduled_execution_time=NIGHT))
+        assert [r.partition_key for r in requests] == ["M01", "M02"]
+        assert [r.run_key for r in requests] == ["M01:2026-12-14", "M02:2026-12-14"]
