@@ -1,0 +1,368 @@
+"""The closed loop: what the straightness-only model misses, found, tested and measured.
+
+1. The straightness-only model is the joint penalised spline model of all six components over
+   every run (:mod:`diagnosis.joint`, :mod:`diagnosis.shapes`).
+2. Forward selection: every registered effect proposes candidates at every place it can be seen
+   (:mod:`diagnosis.effects`); each is tested against the current model by BIC with effective
+   degrees of freedom; the best one is accepted only if its BIC gain exceeds ``2 ln M``, M the
+   number of hypotheses tested in that step (candidates, shape resolutions and independent
+   periodogram frequencies): a Bonferroni-type look-elsewhere correction in BIC units (a BIC
+   gain of 2 ln M is a likelihood ratio of M), on top of BIC's own log(n) per parameter.
+   The nested F-test p-value is reported as evidence. Repeat until nothing passes.
+3. Errors before and after are measured by K-fold cross-validation over runs (stratified by run
+   kind, :func:`diagnosis.joint.make_folds`): every run is predicted by the model fitted without
+   its fold, its set-up line (or laser zero) refitted, as a held-out run must be (contracts §3).
+   Per effect: on the runs that see it, the final model without that effect (before) and with it
+   (after); overall: the straightness-only model (before) and the final model (after). These
+   include the measurement noise (``noise_um``), which no model can remove.
+4. Residual structure no effect explains is reported in ``unexplained`` (Wald-Wolfowitz runs test
+   of the final residual's signs along each pass, pooled per run kind, Bonferroni over kinds),
+   not forced into an effect.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+from scipy import stats as sst
+
+from .data import Measurements
+from .effects import EFFECTS, Candidate, Context
+from .joint import FitState, make_folds
+from .shapes import build_shapes, penalty_matrix
+
+__all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA"]
+
+#: Cross-validation folds over runs. 8 keeps >= 7/8 of every kind of run in each training set
+#: (the default campaign has 6-11 runs per component) at 8 small solves per model.
+DEFAULT_FOLDS = 8
+#: Upper bound on accepted effects (a guard; selection normally stops far earlier).
+MAX_EFFECTS = 12
+#: Family-wise level of the residual-structure tests in ``unexplained``.
+UNEXPLAINED_ALPHA = 0.01
+
+
+def _err_stats(r: np.ndarray) -> dict:
+    if r.size == 0:
+        return {"rms": float("nan"), "max": float("nan")}
+    return {"rms": float(np.sqrt(np.mean(r**2))), "max": float(np.max(np.abs(r)))}
+
+
+@dataclass
+class FoundEffect:
+    """An accepted effect: candidate, columns in the final model, test results, errors."""
+
+    candidate: Candidate
+    cols: slice
+    lam_before: dict
+    delta_bic: float
+    threshold: float
+    f_stat: float | None
+    p_value: float | None
+    rows: np.ndarray  # (n,) bool, rows of the runs that see the effect
+    parameters: dict = field(default_factory=dict)
+    uncertainty: dict = field(default_factory=dict)
+    evidence: dict = field(default_factory=dict)
+    error_before_um: dict = field(default_factory=dict)
+    error_after_um: dict = field(default_factory=dict)
+    term: object = None
+
+
+class Diagnosis:
+    """Result of :func:`diagnose`.
+
+    Attributes
+    ----------
+    effects : list[FoundEffect]
+        Accepted effects in the order found.
+    noise_um : float
+        Noise standard deviation of the final model, sqrt(RSS / (n - nuisance - edf)).
+    error_before_um, error_after_um : dict
+        ``{"rms", "max"}`` of cross-validated residuals, straightness-only and final model.
+    unexplained : list[dict]
+        Run kinds whose final residual still has structure (see module docstring).
+    """
+
+    def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
+                 base_state, final_state):
+        self._columns = columns
+        self.meas = meas
+        self.base_method = base_method
+        self.effects = effects
+        self.noise_um = noise_um
+        self.error_before_um = before
+        self.error_after_um = after
+        self.unexplained = unexplained
+        self.selection_log = selection_log
+        self.base_state = base_state
+        self.final_state = final_state
+        self._ext = None
+        self._base = None
+
+    # ------------------------------------------------------------------ models
+    def terms(self) -> list:
+        """Model terms of the accepted effects (fitting.SpatialModel ``terms=``)."""
+        return [f.term for f in self.effects]
+
+    def corrected_columns(self, without: Sequence[str] = ()) -> dict:
+        """The caller's columns with the accepted effects' contributions removed from error_um
+        (all but those whose ``candidate.key`` is in ``without``)."""
+        m = self.meas
+        contrib = np.zeros(m.n)
+        for f in self.effects:
+            if f.candidate.key not in without:
+                contrib += f.candidate.columns @ f.term.theta
+        out = dict(self._columns)
+        e = np.asarray(self._columns["error_um"], dtype=float).copy()
+        e[m.order] -= contrib
+        out["error_um"] = e
+        return out
+
+    def base_model(self):
+        """The straightness-only model of ``base_method`` (fitting.fit_machine) on the data."""
+        from fitting import fit_machine
+
+        if self._base is None:
+            self._base = fit_machine(self._columns, method=self.base_method).model
+        return self._base
+
+    def extended_model(self, without: Sequence[str] = ()):
+        """fitting.SpatialModel: components by ``base_method`` refitted on the data with the
+        accepted effects removed, plus the effects as terms; ``predict(x, y, z, temperature_c=,
+        condition=, travel=)`` includes them. ``without``: effect keys (``candidate.key``, e.g.
+        ``"reversal:XZ"``) left out, their contribution left in the data the components see
+        (the final model without those effects, as the report's per-effect ``error_before_um``)."""
+        from fitting import SpatialModel, fit_machine
+
+        without = tuple(without)
+        if without or self._ext is None:
+            fit = fit_machine(self.corrected_columns(without), method=self.base_method)
+            model = SpatialModel(fit.model.components,
+                                 terms=[f.term for f in self.effects if f.candidate.key not in without])
+            if without:
+                return model
+            self._ext = model
+        return self._ext
+
+    # ------------------------------------------------------------------ report
+    def to_report(self, machine_id: str, model_version) -> dict:
+        """The contracts §3 JSON object (plus ``noise_um``, ``unexplained``, ``method``)."""
+        effects = []
+        for f in self.effects:
+            d = {"effect": f.candidate.effect, **f.candidate.place, "parameters": f.parameters,
+                 "uncertainty": f.uncertainty, "evidence": f.evidence,
+                 "error_before_um": f.error_before_um, "error_after_um": f.error_after_um}
+            effects.append(d)
+        return {"machine_id": machine_id, "model_version": model_version, "effects": effects,
+                "error_before_um": self.error_before_um, "error_after_um": self.error_after_um,
+                "noise_um": self.noise_um, "unexplained": self.unexplained,
+                "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
+                           "n_points": int(self.meas.n), "n_runs": int(self.meas.R)}}
+
+
+def _touched_rows(meas: Measurements, Ep: np.ndarray) -> np.ndarray:
+    nz = np.any(np.abs(Ep) > 1e-9 * (np.abs(Ep).max() + 1e-300), axis=1)
+    runs = np.zeros(meas.R, dtype=bool)
+    runs[np.unique(meas.run[nz])] = True
+    return runs[meas.run]
+
+
+def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
+    """Residual structure per run kind: pooled Wald-Wolfowitz runs test of signs along each pass."""
+    kind = np.char.add(np.char.add(np.char.add(meas.run_test, " "), meas.run_axis), np.char.add(" ", meas.run_direction))
+    kind_r = kind[meas.run]
+    fwd = meas.travel == "forward"
+    pass_id = meas.run * 2 + fwd
+    order = np.lexsort((meas.s_mm, pass_id))
+    ps, rs = pass_id[order], r[order]
+    sign = rs > 0
+    new_pass = np.concatenate([[True], ps[1:] != ps[:-1]])
+    change = np.concatenate([[True], sign[1:] != sign[:-1]]) | new_pass
+    n_p = int(ps.max()) + 1
+    runs_obs = np.bincount(ps, weights=change.astype(float), minlength=n_p)
+    n1 = np.bincount(ps, weights=sign.astype(float), minlength=n_p)
+    nn = np.bincount(ps, minlength=n_p).astype(float)
+    n2 = nn - n1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = 2 * n1 * n2 / nn + 1
+        var = 2 * n1 * n2 * (2 * n1 * n2 - nn) / (nn**2 * (nn - 1))
+    ok = (nn > 2) & (n1 > 0) & (n2 > 0)
+    # lag-1 autocorrelation along the pass
+    same = ~new_pass[1:]
+    prod = np.zeros(ps.size)
+    prod[1:] = np.where(same, rs[1:] * rs[:-1], 0.0)
+    kinds = np.unique(kind)
+    pass_kind = np.empty(n_p, dtype=kind.dtype)
+    pass_kind[ps] = kind_r[order]
+    out = []
+    for k in kinds:
+        sel = (pass_kind == k) & ok
+        rows = kind_r == k
+        if not np.any(sel):
+            continue
+        z = float((runs_obs[sel].sum() - mean[sel].sum()) / np.sqrt(var[sel].sum()))
+        p = float(sst.norm.cdf(z))  # too few sign runs = structure
+        rk = r[rows]
+        rho = float(prod[np.isin(ps, np.flatnonzero(sel))].sum() / max(np.sum(rk**2), 1e-300))
+        out.append({"runs": k, "n_points": int(rows.sum()), "rms_um": float(np.sqrt(np.mean(rk**2))),
+                    "rms_over_noise": float(np.sqrt(np.mean(rk**2)) / sigma), "lag1_autocorrelation": rho,
+                    "runs_test_z": z, "p_value": p})
+    return out
+
+
+def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", folds: int = DEFAULT_FOLDS,
+             effects: Sequence[str] | None = None, max_effects: int = MAX_EFFECTS) -> Diagnosis:
+    """Find the effects the straightness-only model lacks (contracts §2), with evidence.
+
+    Parameters
+    ----------
+    columns : Mapping[str, ndarray]
+        v1 columns of one machine (contracts §1) as 1-D arrays: at least ``run_id, test, axis,
+        direction, x_mm, y_mm, z_mm, error_um, travel``; ``measured_at`` (direction of motion,
+        forward path), ``temperature_c`` (thermal) and ``condition`` (load) when present.
+    base_method : str
+        fitting method of the straightness shapes in :meth:`Diagnosis.base_model` and
+        :meth:`Diagnosis.extended_model` (fitting's default ``lsq``).
+    folds : int
+        Cross-validation folds over runs (>= 2).
+    effects : sequence of str, optional
+        Registered effect names to test (default all of :data:`diagnosis.effects.EFFECTS`).
+    max_effects : int
+        Stop after this many accepted effects.
+
+    Returns
+    -------
+    Diagnosis
+
+    Raises
+    ------
+    ValueError
+        Invalid rows (names row, column and value), no straightness rows, unknown effect names.
+    """
+    if folds < 2:
+        raise ValueError(f"diagnose: folds must be >= 2, got {folds}")
+    names = list(EFFECTS) if effects is None else list(effects)
+    unknown = [e for e in names if e not in EFFECTS]
+    if unknown:
+        raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
+    meas = Measurements.from_columns(columns)
+    yp = meas.project(meas.y_um)
+    shapes, Xs = build_shapes(meas, yp)
+    lam = {b.comp: b.lam for b in shapes}
+    fold_of_run = make_folds(meas, min(folds, meas.R))
+    Xsp = meas.project(Xs)
+    state0 = FitState(meas, Xsp, yp, penalty_matrix(shapes, Xsp.shape[1], lam), fold_of_run)
+    state = state0
+    accepted: list[FoundEffect] = []
+    taken: set = set()
+    log = []
+    log_n = np.log(state0.n_eff)
+    cache: dict = {}  # candidate columns and projections, kept across steps
+    for _ in range(max_effects):
+        ctx = Context(meas, state, shapes, taken, dict(lam), cache)
+        cands = [c for name in names for c in EFFECTS[name].candidates(ctx) if c.key not in taken]
+        if not cands:
+            break
+        M = float(sum(c.n_tests for c in cands))
+        thr = 2.0 * np.log(max(M, 1.0))
+        best = None
+        for c in cands:
+            if c.fixed_delta_bic is not None:  # decided by its own search; joint fit only if chosen
+                if best is None or c.fixed_delta_bic > best[0]:
+                    best = (c.fixed_delta_bic, c, None, None)
+                continue
+            idx, E = c.projected(meas)
+            ext = state.extend(E, idx, c.cross_base(meas, Xsp))
+            d_bic = state.bic - (ext.bic + log_n * c.extra_params)
+            if best is None or d_bic > best[0]:
+                best = (d_bic, c, state, ext)
+        if best is not None and best[1].alternatives is not None:
+            for c in best[1].alternatives():
+                idx, E = c.projected(meas)
+                ext = state.extend(E, idx, c.cross_base(meas, Xsp))
+                d_bic = state.bic - ext.bic
+                if d_bic > best[0]:
+                    best = (d_bic, c, state, ext)
+        d_bic, c, st, ext = best
+        Ep = c.projected_full(meas)
+        if st is None:
+            st = state.with_penalty(penalty_matrix(shapes, state.p, {**lam, **(c.lam_update or {})}))
+            ext = st.extend(Ep)
+        log.append({"best": c.key, "variant": c.variant, "delta_bic": float(d_bic), "threshold": float(thr),
+                    "n_candidates": len(cands), "hypotheses": M})
+        if d_bic <= thr:
+            break
+        d_edf = ext.edf - state.edf
+        f_stat = p_val = None
+        dof1 = state.n_eff - ext.edf
+        if d_edf > 0.5 and dof1 > 0:
+            f_stat = float(((state.rss - ext.rss) / d_edf) / (ext.rss / dof1))
+            p_val = float(sst.f.sf(f_stat, d_edf, dof1))
+        p0 = state.p
+        lam_before = dict(lam)
+        if c.lam_update:
+            lam.update(c.lam_update)
+        state = st.add(Ep)
+        accepted.append(FoundEffect(c, slice(p0, p0 + Ep.shape[1]), lam_before, float(d_bic), float(thr),
+                                    f_stat, p_val, _touched_rows(meas, Ep)))
+        taken.add(c.key)
+
+    # backward check: an effect accepted early may be explained by ones found later (e.g. a
+    # squareness slope picked from diagonals before a periodic error of a crossed component was
+    # modelled); drop, one at a time, any effect whose removal now costs less than its threshold
+    while True:
+        worst = None
+        for f in accepted:
+            if f.candidate.lam_update:
+                continue  # periodic: decided by its own search, not re-tested at fixed lam
+            abl = state.drop(np.arange(f.cols.start, f.cols.stop))
+            loss = abl.bic - state.bic
+            if loss <= f.threshold and (worst is None or loss < worst[0]):
+                worst = (loss, f, abl)
+        if worst is None:
+            break
+        _, f, state = worst
+        w = f.cols.stop - f.cols.start
+        accepted.remove(f)
+        taken.discard(f.candidate.key)
+        for g in accepted:
+            if g.cols.start > f.cols.start:
+                g.cols = slice(g.cols.start - w, g.cols.stop - w)
+        log.append({"dropped": f.candidate.key, "bic_loss": float(_)})
+    sigma = float(np.sqrt(state.sigma2))
+    cv_final = state.cv_residual()
+    cv_base = state0.cv_residual()
+    cov = state.Ainv * state.sigma2
+    for f in accepted:
+        th = state.theta[f.cols]
+        params, unc, extra = f.candidate.summarize(th, cov[f.cols, f.cols])
+        f.parameters, f.uncertainty = params, unc
+        f.term = f.candidate.term(th)
+        abl = state.drop(np.arange(f.cols.start, f.cols.stop))
+        if f.candidate.lam_update:
+            restore = {k: f.lam_before[k] for k in f.candidate.lam_update}
+            abl = abl.with_penalty(penalty_matrix(shapes, abl.p, {**lam, **restore}))
+        cv_abl = abl.cv_residual()
+        f.error_before_um = _err_stats(cv_abl[f.rows])
+        f.error_after_um = _err_stats(cv_final[f.rows])
+        f.evidence = {"delta_bic": f.delta_bic, "threshold_bic": f.threshold,
+                      "f_statistic": f.f_stat, "p_value": f.p_value,
+                      "z_score": float(params_z(params, unc)), "variant": f.candidate.variant,
+                      "n_points": int(f.rows.sum()),
+                      "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra}
+    structure = _runs_test(meas, state.residual(), sigma)
+    k = max(len(structure), 1)
+    unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
+    return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base), _err_stats(cv_final),
+                     unexplained, log, state0, state)
+
+
+def params_z(params: dict, unc: dict) -> float:
+    """Size of the first parameter in standard errors."""
+    for k, v in params.items():
+        s = unc.get(k)
+        if s:
+            return abs(v) / s
+    return float("nan")

@@ -1,0 +1,332 @@
+"""The measured rows of one machine, arranged for the closed loop (contracts §1).
+
+Every v1 row measures the true volumetric error Δ(x, y, z) = (dx, dy, dz) projected on a unit
+vector ``u``, plus a nuisance of its run:
+
+- ``straightness`` rows and ``diagonal`` rows with ``direction`` X/Y/Z: ``u`` is that axis; the
+  nuisance is a straight line ``a + b s`` of the run (s = distance along the run's path);
+- ``diagonal`` rows with ``direction = path``: ``u`` is the unit vector of the run's *forward*
+  path (from the first to the last forward point in time), the nuisance a constant.
+
+So anything the model adds enters every row as ``u · Δ_term(x, y, z, state)``, and the
+nuisance is removed by projecting each run onto the complement of its (1, s) or (1) columns
+(:meth:`Measurements.project`). Positions are machine coordinates in mm (any origin or sign),
+errors um. Nothing here reads a simulator's truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+__all__ = ["Measurements", "AXES", "COMPONENTS", "PLANES", "REQUIRED_COLUMNS", "REFERENCE_TEMPERATURE_C"]
+
+AXES = ("X", "Y", "Z")
+#: The six straightness components (contracts §2), moving axis then direction.
+COMPONENTS = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
+#: Squareness planes PQ: ΔP += urad * q * 1e-3 (DESIGN conventions).
+PLANES = ("XY", "YZ", "ZX")
+#: ISO 1: reference temperature of dimensional metrology, °C (also the `predict` default).
+REFERENCE_TEMPERATURE_C = 20.0
+REQUIRED_COLUMNS = ("run_id", "test", "axis", "direction", "x_mm", "y_mm", "z_mm", "error_um", "travel")
+_POS = ("x_mm", "y_mm", "z_mm")
+#: A moving axis's displacement over a pass below this (mm) counts as "not moving": commanded
+#: positions are written at 1 um, so 0.01 mm is far above formatting noise and far below any pass.
+MOTION_TOL_MM = 0.01
+#: A run needs this many distinct points for its nuisance (line: 2 parameters) to leave information.
+MIN_RUN_POINTS = 3
+
+
+def _column(columns: Mapping[str, np.ndarray], name: str, n: int | None):
+    if name not in columns:
+        raise ValueError(f"diagnose: column {name!r} is missing (need {list(REQUIRED_COLUMNS)})")
+    a = np.asarray(columns[name])
+    if a.ndim != 1 or (n is not None and a.shape[0] != n):
+        raise ValueError(f"diagnose: column {name!r} has shape {a.shape}, expected ({n},)")
+    return a
+
+
+@dataclass(eq=False)
+class Measurements:
+    """All rows of one machine, sorted by run (then by the caller's row order).
+
+    Attributes (n rows, R runs)
+    ----------
+    order : (n,) int, index into the caller's columns of each row.
+    y_um : (n,) measured error_um.
+    pos_mm : (n, 3) commanded x, y, z, mm.
+    u : (n, 3) unit vector the row measures along.
+    s_mm : (n,) coordinate along the run's path (nuisance line variable), mm.
+    run : (n,) int in [0, R); run_ids (R,) str; run_line (R,) bool (True: nuisance a + b s).
+    run_test, run_axis, run_direction : (R,) str.
+    starts, counts : (R,) row slices of each run.
+    motion : (n, 3) direction of motion of each axis at the row: +1 toward +, -1 toward -, 0 at rest.
+    travel : (n,) str 'forward' | 'reverse'.
+    temperature_c : (n,) float or None (column absent / all missing).
+    cutting : (n,) bool (condition == 'cutting'); has_condition: whether the column was given.
+    component : (n,) str, the straightness component of the row ('' for diagonal rows).
+    travel_mm : axis -> (lo, hi), range of all commanded positions.
+    """
+
+    order: np.ndarray
+    y_um: np.ndarray
+    pos_mm: np.ndarray
+    u: np.ndarray
+    s_mm: np.ndarray
+    run: np.ndarray
+    run_ids: np.ndarray
+    run_line: np.ndarray
+    run_test: np.ndarray
+    run_axis: np.ndarray
+    run_direction: np.ndarray
+    starts: np.ndarray
+    counts: np.ndarray
+    motion: np.ndarray
+    travel: np.ndarray
+    temperature_c: np.ndarray | None
+    cutting: np.ndarray
+    has_condition: bool
+    component: np.ndarray
+    travel_mm: dict
+
+    @property
+    def n(self) -> int:
+        return self.y_um.size
+
+    @property
+    def R(self) -> int:
+        return self.run_ids.size
+
+    # -------------------------------------------------------------- construction
+    @classmethod
+    def from_columns(cls, columns: Mapping[str, np.ndarray]) -> "Measurements":
+        """Arrange v1 columns (contracts §1) of ONE machine.
+
+        Raises ValueError naming the row (0-based index into ``columns``), column and value for
+        a missing column, a non-finite position/error, an unknown test/axis/direction/travel, a
+        run with fewer than :data:`MIN_RUN_POINTS` points, or several machines.
+        """
+        y0 = _column(columns, "error_um", None).astype(float)
+        n = y0.size
+        if n == 0:
+            raise ValueError("diagnose: no rows")
+        if "machine_id" in columns:
+            mids = np.unique(_column(columns, "machine_id", n).astype(str))
+            if mids.size > 1:
+                raise ValueError(f"diagnose: {mids.size} machines in the data ({list(mids[:5])}); one at a time")
+        run_id = _column(columns, "run_id", n).astype(str)
+        test = _column(columns, "test", n).astype(str)
+        axis = _column(columns, "axis", n).astype(str)
+        direc = _column(columns, "direction", n).astype(str)
+        travel = _column(columns, "travel", n).astype(str)
+        pos = np.column_stack([_column(columns, c, n).astype(float) for c in _POS])
+        for name, arr in (("error_um", y0), ("x_mm", pos[:, 0]), ("y_mm", pos[:, 1]), ("z_mm", pos[:, 2])):
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                i = int(bad[0])
+                raise ValueError(f"diagnose: row {i}, column {name}: not finite (value {arr[i]!r}; "
+                                 f"run {run_id[i]!r}; {bad.size} such rows)")
+        straight = test == "straightness"
+        diag = test == "diagonal"
+        checks = (
+            ("test", ~(straight | diag), test),
+            ("axis", (straight & ~np.isin(axis, AXES)) | (diag & ~np.isin(axis, ("XY", "YZ", "ZX", "XYZ"))), axis),
+            ("direction", (straight & (~np.isin(direc, AXES) | (direc == axis)))
+             | (diag & ~np.isin(direc, AXES + ("path",))), direc),
+            ("travel", ~np.isin(travel, ("forward", "reverse")), travel),
+        )
+        for name, bad, arr in checks:
+            if np.any(bad):
+                i = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"diagnose: row {i}, column {name}: invalid value {arr[i]!r} "
+                                 f"(test {test[i]!r}, axis {axis[i]!r}, direction {direc[i]!r})")
+        if "measured_at" in columns:
+            t = np.asarray(columns["measured_at"])
+            if np.issubdtype(t.dtype, np.datetime64):
+                tkey = t.astype("datetime64[us]").astype(np.int64).astype(float)
+            else:
+                try:
+                    tkey = t.astype(float)
+                except (TypeError, ValueError):
+                    tkey = np.arange(n, dtype=float)
+        else:
+            tkey = np.arange(n, dtype=float)
+        tkey = np.where(np.isfinite(tkey), tkey, np.arange(n, dtype=float))
+
+        run_ids, rid = np.unique(run_id, return_inverse=True)
+        order = np.lexsort((np.arange(n), tkey, rid))  # by run, then time, then row
+        rid = rid[order]
+        R = run_ids.size
+        counts = np.bincount(rid, minlength=R)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        first = order[starts]
+        # one test/axis/direction per run
+        for name, arr in (("test", test), ("axis", axis), ("direction", direc)):
+            mism = arr[order] != arr[first][rid]
+            if np.any(mism):
+                i = int(order[np.flatnonzero(mism)[0]])
+                raise ValueError(f"diagnose: row {i}, column {name}: run {run_id[i]!r} mixes "
+                                 f"{arr[first][rid][order == i][0]!r} and {arr[i]!r}")
+        few = np.flatnonzero(counts < MIN_RUN_POINTS)
+        if few.size:
+            r = int(few[0])
+            raise ValueError(f"diagnose: row {int(first[r])}: run {run_ids[r]!r} has {int(counts[r])} points; "
+                             f"a run needs at least {MIN_RUN_POINTS}")
+        P = pos[order]
+        tr = travel[order]
+        run_test, run_axis, run_dir = test[first], axis[first], direc[first]
+        run_line = ~((run_test == "diagonal") & (run_dir == "path"))
+
+        # motion of each axis per (run, travel) pass: sign of its displacement over time
+        fwd = tr == "forward"
+        pass_id = rid * 2 + fwd.astype(np.int64)
+        n_pass = 2 * R
+        # first and last row (in time) of each pass: rows are time-sorted within a run
+        idx = np.arange(P.shape[0])
+        first_row = np.full(n_pass, P.shape[0], dtype=np.int64)
+        last_row = np.full(n_pass, -1, dtype=np.int64)
+        np.minimum.at(first_row, pass_id, idx)
+        np.maximum.at(last_row, pass_id, idx)
+        present = last_row >= 0
+        disp = np.zeros((n_pass, 3))
+        disp[present] = P[last_row[present]] - P[first_row[present]]
+        msign = np.where(np.abs(disp) > MOTION_TOL_MM, np.sign(disp), 0.0)
+        motion = msign[pass_id]
+
+        # unit vector of the measured direction
+        u = np.zeros((P.shape[0], 3))
+        dir_r = run_dir[rid]
+        for k, a in enumerate(AXES):
+            u[dir_r == a, k] = 1.0
+        path_runs = np.flatnonzero(~run_line)
+        if path_runs.size:
+            # forward path: the forward pass's displacement (or minus the reverse pass's)
+            dfw = disp[2 * path_runs + 1]
+            drv = -disp[2 * path_runs]
+            has_f = present[2 * path_runs + 1]
+            d = np.where(has_f[:, None], dfw, drv)
+            norm = np.linalg.norm(d, axis=1)
+            bad = np.flatnonzero(norm <= MOTION_TOL_MM)
+            if bad.size:
+                r = int(path_runs[bad[0]])
+                raise ValueError(f"diagnose: row {int(first[r])}: path diagonal run {run_ids[r]!r} does not move")
+            urun = np.zeros((R, 3))
+            urun[path_runs] = d / norm[:, None]
+            m = ~run_line[rid]
+            u[m] = urun[rid[m]]
+
+        # path coordinate s: along the run's direction, from its first row (in time) toward
+        # the row farthest from it (any affine function of s is the same nuisance family)
+        ext = P[starts]
+        dist = np.linalg.norm(P - ext[rid], axis=1)
+        far = np.lexsort((-dist, rid))[starts]  # per run: the farthest row
+        dvec = P[far] - ext
+        dn = np.linalg.norm(dvec, axis=1)
+        still = np.flatnonzero(dn <= MOTION_TOL_MM)
+        if still.size:
+            r = int(still[0])
+            raise ValueError(f"diagnose: row {int(first[r])}: run {run_ids[r]!r} does not move")
+        dhat = dvec / dn[:, None]
+        s = np.einsum("ij,ij->i", P - ext[rid], dhat[rid])
+
+        temp = None
+        if "temperature_c" in columns:
+            tc = _column(columns, "temperature_c", n)
+            tc = np.array([np.nan if v is None else v for v in tc], dtype=float) if tc.dtype == object else tc.astype(float)
+            tc = tc[order]
+            if np.any(np.isfinite(tc)):
+                # a run without temperature gets the reference (no information about thermal change)
+                temp = np.where(np.isfinite(tc), tc, REFERENCE_TEMPERATURE_C)
+        has_cond = "condition" in columns
+        if has_cond:
+            cond = _column(columns, "condition", n).astype(str)[order]
+            badc = ~np.isin(cond, ("no_load", "cutting", "", "None", "nan"))
+            if np.any(badc):
+                i = int(order[np.flatnonzero(badc)[0]])
+                raise ValueError(f"diagnose: row {i}, column condition: invalid value {cond[badc][0]!r}")
+            cutting = cond == "cutting"
+        else:
+            cutting = np.zeros(P.shape[0], dtype=bool)
+        comp = np.where(run_test[rid] == "straightness", np.char.add(run_axis[rid], run_dir[rid]), "")
+        travel_mm = {a: (float(P[:, k].min()), float(P[:, k].max())) for k, a in enumerate(AXES)}
+        return cls(order=order, y_um=y0[order], pos_mm=P, u=u, s_mm=s, run=rid, run_ids=run_ids,
+                   run_line=run_line, run_test=run_test, run_axis=run_axis, run_direction=run_dir,
+                   starts=starts, counts=counts, motion=motion, travel=tr, temperature_c=temp,
+                   cutting=cutting, has_condition=has_cond, component=comp, travel_mm=travel_mm)
+
+    # -------------------------------------------------------------- nuisance projection
+    def project(self, Y: np.ndarray) -> np.ndarray:
+        """Remove each run's nuisance from Y (n,) or (n, k): its LS line in s (line runs) or its
+        mean (path runs)."""
+        Y = np.asarray(Y, dtype=float)
+        one = Y.ndim == 1
+        Y2 = Y[:, None] if one else Y
+        cnt = self.counts[:, None]
+        mean = np.add.reduceat(Y2, self.starts, axis=0) / cnt
+        out = Y2 - mean[self.run]
+        sc = self.s_c[:, None]
+        slope = np.add.reduceat(sc * out, self.starts, axis=0) / self.sss[:, None]
+        slope[~self.run_line] = 0.0
+        out = out - slope[self.run] * sc
+        return out[:, 0] if one else out
+
+    def runs_of(self, rows: np.ndarray) -> np.ndarray:
+        """(m,) int row indices of every run that has a row where ``rows`` (n,) is nonzero."""
+        touched = np.zeros(self.R, dtype=bool)
+        touched[self.run[np.asarray(rows, dtype=bool)]] = True
+        return np.flatnonzero(touched[self.run])
+
+    def project_rows(self, Y_sub: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """:meth:`project` of a matrix that is zero outside whole runs.
+
+        ``idx`` (m,) sorted row indices covering whole runs (:meth:`runs_of`); ``Y_sub`` (m,) or
+        (m, k) its values there. Returns the projection on those rows (elsewhere it is zero):
+        the cost is O(m k) instead of O(n k).
+        """
+        Y = np.asarray(Y_sub, dtype=float)
+        one = Y.ndim == 1
+        Y2 = Y[:, None] if one else Y
+        run = self.run[idx]
+        new = np.concatenate([[True], run[1:] != run[:-1]])
+        st = np.flatnonzero(new)
+        runs = run[st]
+        mean = np.add.reduceat(Y2, st, axis=0) / self.counts[runs][:, None]
+        g = np.cumsum(new) - 1
+        out = Y2 - mean[g]
+        sc = self.s_c[idx][:, None]
+        slope = np.add.reduceat(sc * out, st, axis=0) / self.sss[runs][:, None]
+        slope[~self.run_line[runs]] = 0.0
+        out = out - slope[g] * sc
+        return out[:, 0] if one else out
+
+    @property
+    def s_c(self) -> np.ndarray:
+        """(n,) s minus its run mean (cached)."""
+        if not hasattr(self, "_s_c"):
+            sm = np.add.reduceat(self.s_mm, self.starts) / self.counts
+            self._s_c = self.s_mm - sm[self.run]
+            self._sss = np.add.reduceat(self._s_c**2, self.starts)
+        return self._s_c
+
+    @property
+    def sss(self) -> np.ndarray:
+        self.s_c
+        return self._sss
+
+    @property
+    def n_nuisance(self) -> int:
+        """Number of nuisance parameters: 2 per line run, 1 per path run."""
+        return int(np.sum(np.where(self.run_line, 2, 1)))
+
+    def axis_pos(self, axis: str) -> np.ndarray:
+        return self.pos_mm[:, AXES.index(axis)]
+
+    def component_rows(self, comp: str) -> np.ndarray:
+        """(n,) bool, the straightness rows of component ``comp``."""
+        return self.component == comp
+
+    def run_rows(self, run_mask: np.ndarray) -> np.ndarray:
+        """(n,) bool rows of the runs where run_mask (R,) is True."""
+        return run_mask[self.run]

@@ -1,0 +1,198 @@
+"""The one interface every effect implements, and what a candidate carries.
+
+An effect module defines a class with ``name`` and ``candidates(ctx) -> list[Candidate]`` and
+registers it (``effects/__init__.py``: one line). A :class:`Candidate` is one hypothesis at one
+place: its design columns for the joint linear model (``u · dΔ/dθ`` on every row, built from
+the same term class that predicts), how to turn the estimate into the report's parameters and
+uncertainties, and the term for the extended model. Nonlinear searches (the periodic period)
+happen inside ``candidates``; the joint model then tests the linearised candidate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from ..basis import LineFreeSpline
+from ..data import AXES, Measurements
+from ..terms import prepare_state
+
+__all__ = ["Candidate", "Context", "Effect", "columns_of", "shape_summary", "SHAPE_SEGMENTS"]
+
+#: Resolutions tried for effect shapes (thermal g, load h, Abbe ε): uniform cubic segments over
+#: the travel. 2..32 covers a bow (2), an S or a few waves (4-8) up to local features of ~3 % of
+#: the travel (32); BIC picks the resolution, each one counted in the multiplicity.
+SHAPE_SEGMENTS = (2, 4, 8, 16, 32)
+#: Places are screened at this resolution; the winning place then gets every resolution.
+SCREEN_SEGMENTS = 8
+#: Points at which a shape's size (max |s|) is evaluated over its domain.
+SHAPE_GRID_POINTS = 401
+
+
+@dataclass
+class Candidate:
+    """One effect at one place, ready for the joint model."""
+
+    effect: str
+    place: dict  # {"plane": ..} or {"component": ..} (+ "offset_axis")
+    columns: np.ndarray  # (n, k) u · dΔ/dθ on the Measurements' rows (not projected)
+    term: Callable[[np.ndarray], object]  # theta (k,) -> model term
+    summarize: Callable[[np.ndarray, np.ndarray], tuple[dict, dict, dict]]  # (theta, cov) -> params, uncertainty, evidence
+    variant: str = ""
+    n_tests: float = 1.0  # hypotheses this candidate stands for (multiplicity)
+    lam_update: dict | None = None  # component -> new smoothing parameter
+    extra_params: float = 0.0  # nonlinear parameters found by search (periodic: the period)
+    alternatives: Callable[[], list] | None = None  # other resolutions of the same place
+    fixed_delta_bic: float | None = None  # BIC gain decided by the effect's own search (periodic)
+    evidence: dict = field(default_factory=dict)
+    _projected: tuple | None = field(default=None, repr=False, compare=False)
+    _cross: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def projected(self, meas: Measurements) -> tuple[np.ndarray, np.ndarray]:
+        """``(idx (m,), E (m, k))``: the rows of the runs the columns touch and the columns there
+        with each run's nuisance projected out (zero on every other row). Computed once."""
+        if self._projected is None:
+            idx = meas.runs_of(np.any(self.columns != 0.0, axis=1))
+            self._projected = (idx, meas.project_rows(self.columns[idx], idx))
+        return self._projected
+
+    def cross_base(self, meas: Measurements, Xbase: np.ndarray) -> np.ndarray:
+        """(p_base, k) ``Xbase' E`` with the projected base design Xbase (n, p_base). Computed once
+        (the base columns, the straightness shapes, never change during a diagnosis)."""
+        if self._cross is None:
+            idx, E = self.projected(meas)
+            self._cross = Xbase[idx].T @ E
+        return self._cross
+
+    def projected_full(self, meas: Measurements) -> np.ndarray:
+        """(n, k) projected columns on every row."""
+        idx, E = self.projected(meas)
+        out = np.zeros((meas.n, E.shape[1]))
+        out[idx] = E
+        return out
+
+    @property
+    def key(self) -> str:
+        return ":".join([self.effect] + [str(self.place[k]) for k in ("plane", "component", "offset_axis") if k in self.place])
+
+
+class Effect(Protocol):
+    name: str
+
+    def candidates(self, ctx: "Context") -> list[Candidate]: ...
+
+
+@dataclass
+class Context:
+    """What effects may look at: the rows, their state, the current joint model."""
+
+    meas: Measurements
+    state: object  # joint.FitState
+    shapes: list  # shapes.ShapeBlock
+    accepted: set  # keys of places already taken
+    lam: dict  # component -> current smoothing parameter
+    cache: dict = field(default_factory=dict)  # kept across selection steps (see :meth:`memo`)
+
+    def __post_init__(self):
+        m = self.meas
+        if "_row_state" not in self.cache:
+            self.cache["_row_state"] = prepare_state(m.n, {"temperature_c": m.temperature_c, "cutting": m.cutting,
+                                                           "motion": m.motion})
+        self.row_state = self.cache["_row_state"]
+
+    def memo(self, key, build: Callable[[], object]):
+        """``build()`` once per diagnosis for things that do not depend on the current model
+        (candidate columns and their projections, periodogram designs); cached under ``key``."""
+        if key not in self.cache:
+            self.cache[key] = build()
+        return self.cache[key]
+
+    def shape_of(self, comp: str):
+        for b in self.shapes:
+            if b.comp == comp:
+                return b
+        return None
+
+
+def columns_of(term, ctx: Context) -> np.ndarray:
+    """(n, k) design columns u · dΔ/dθ of a term on the rows of ctx."""
+    B = term.basis(ctx.meas.pos_mm, ctx.row_state)  # (n, 3, k)
+    return np.einsum("ni,nik->nk", ctx.meas.u, B)
+
+
+def shape_summary(spline: LineFreeSpline, param: str, unit_scale: float = 1.0):
+    """Summarizer of a line-free shape effect: ``{param: max |s|}`` and its standard error.
+
+    The size of a shape is its largest absolute value over the basis domain (the simulator's and
+    DESIGN's definition); its uncertainty by the delta method at the arg-max.
+    """
+    grid = np.linspace(spline.lo, spline.hi, SHAPE_GRID_POINTS)
+    D = spline.design(grid)
+
+    def summarize(theta, cov):
+        v = D @ theta
+        i = int(np.argmax(np.abs(v)))
+        se = float(np.sqrt(max(D[i] @ cov @ D[i], 0.0)))
+        prof = np.linspace(spline.lo, spline.hi, 11)
+        params = {param: float(abs(v[i]) * unit_scale)}
+        unc = {param: se * unit_scale}
+        extra = {"at_mm": float(grid[i]), "sign_at_max": float(np.sign(v[i])),
+                 "domain_mm": [spline.lo, spline.hi],
+                 "profile": {"p_mm": prof.round(3).tolist(), "value": (spline.design(prof) @ theta).round(4).tolist()}}
+        return params, unc, extra
+
+    return summarize
+
+
+def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm: float, n_targets: int,
+                    make_term, param: str) -> Candidate | None:
+    """One candidate per place for a line-free shape effect (thermal, load, abbe).
+
+    Screened at :data:`SCREEN_SEGMENTS` (or the finest resolution the targets allow below it);
+    ``alternatives`` builds the other resolutions of :data:`SHAPE_SEGMENTS`, and ``n_tests``
+    counts them all in the multiplicity. ``make_term(spline, theta)`` builds the term.
+    """
+    allowed = [s for s in SHAPE_SEGMENTS if s + 1 <= n_targets - 3]
+    if not allowed:
+        return None
+
+    def build(nseg):
+        spline = LineFreeSpline.uniform(lo_mm, hi_mm, nseg)
+        X = columns_of(make_term(spline, np.zeros(spline.k)), ctx)
+        return Candidate(effect, dict(place), X, term=lambda th, spline=spline: make_term(spline, th),
+                         summarize=shape_summary(spline, param), variant=f"{nseg} segments",
+                         n_tests=float(len(allowed)))
+
+    def get(nseg):
+        return ctx.memo(("shape", effect, tuple(sorted(place.items())), nseg), lambda: build(nseg))
+
+    screen = max([s for s in allowed if s <= SCREEN_SEGMENTS] or [allowed[0]])
+    cand = get(screen)
+    cand.alternatives = lambda: [get(s) for s in allowed if s != screen]
+    return cand
+
+
+#: Projected columns smaller than this fraction of the raw columns are rounding, not signal: the
+#: effect is invisible to the runs (e.g. a line along a straightness run, taken by its set-up line).
+INVISIBLE_REL = 1e-9
+
+
+def visible(meas: Measurements, X: np.ndarray) -> bool:
+    """True if columns X (n, k) survive the runs' nuisance projection (see :data:`INVISIBLE_REL`)."""
+    scale = float(np.abs(X).max())
+    if scale == 0.0:
+        return False
+    idx = meas.runs_of(np.any(X != 0.0, axis=1))
+    return bool(np.abs(meas.project_rows(X[idx], idx)).max() > INVISIBLE_REL * scale)
+
+
+def rows_vary(values: np.ndarray, rows: np.ndarray, tol: float) -> bool:
+    """True if ``values`` over ``rows`` span more than tol."""
+    v = values[rows]
+    return v.size > 0 and float(v.max() - v.min()) > tol
+
+
+def axis_index(a: str) -> int:
+    return AXES.index(a)

@@ -1,0 +1,233 @@
+"""Periodic error along a moving axis: ΔQ += A sin(2π p / period + phase) (DESIGN).
+
+Search (per component, on its straightness runs): a generalised Lomb-Scargle periodogram
+(Lomb 1976, Scargle 1982; floating mean and trend: Zechmeister & Kürster 2009) in which the
+"trend" is the component's whole penalised straightness spline and the run set-up lines, so a
+sinusoid only counts for what the smooth shape cannot carry. For every trial frequency the
+shape's smoothing parameter is re-chosen by GCV *with* the sinusoid in the model (the GCV choice is what the extended model uses; the *test* compares each model
+at its own BIC-best lam over one grid, so that a change of smoothing alone earns nothing): a straightness
+spline can follow a sinusoid sampled at the same targets in every run, but only by spending many
+effective degrees of freedom, which the sinusoid does with three (a, b, period); BIC then
+decides between the two explanations. The cost per (frequency, lam) is O(K) in the
+Demmler-Reinsch basis of the shape.
+
+Frequencies: from 2/L (period L/2, L the travel) to 1/(2.5 h) (h the mean target spacing): ISO
+230-2 recommends uneven target spacing precisely so that periods near the spacing do not alias
+onto long ones; 2.5 spacings keeps ~2.5 samples per period in every run. The grid oversamples
+the natural resolution 1/L by :data:`OVERSAMPLE`; the number of independent frequencies
+(f_max - f_min) L is the look-elsewhere multiplicity of the test (Horne & Baliunas 1986).
+
+Uncertainty: amplitude from the joint model's covariance of (a, b); period from the standard
+least-squares frequency error sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue
+1999), sigma_P = P^2 sigma_f.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..data import COMPONENTS
+from ..terms import PeriodicTerm
+from .base import Candidate, Context, axis_index, columns_of
+
+#: Shortest period searched, in mean target spacings (see module docstring).
+MIN_PERIOD_SPACINGS = 2.5
+#: Longest period searched, as a fraction of the travel: at least 6 cycles over the travel.
+#: Waves of fewer cycles are form error of the guideway as far as one campaign can tell (its runs
+#: share their targets, ISO 230-2): the straightness spline carries them (it passes ~90 % of
+#: their amplitude, :data:`MAX_SHAPE_GAIN`), and on simulated clean machines a free sinusoid
+#: of 3-5 cycles re-describes the shape's own bows and waves with fewer degrees of freedom, which
+#: BIC then rewards (~7 % of clean machines at a L/2 bound). 6 cycles keep periods of 3-4 mean
+#: target spacings on the shortest axes (25 targets: 3 spacings = L/8) and of 3-10 spacings on
+#: axes with 60 targets; drive and scale periodic errors (screw pitch, rack, pinion) have many
+#: cycles over the travel.
+MAX_PERIOD_TRAVEL_FRAC = 1.0 / 6.0
+#: Screen: a frequency is a periodic-error candidate only where the component's penalised
+#: straightness spline (at the smoothing that is BIC-best with the sinusoid in the model) passes
+#: at most this fraction of a sinusoid's amplitude. Where it passes more, the residual a sinusoid
+#: could explain beyond the shape is < 5 % of its amplitude (0.1 um for a 2 um error, a fraction of
+#: any interferometer noise): such waves (a few cycles over the travel) are the shape's own low
+#: harmonics, form error of the guideway, and a free sinusoid would only re-describe them.
+MAX_SHAPE_GAIN = 0.95
+#: Components whose periodogram screen is best are then tested in the joint model (all runs,
+#: diagonals included, each model at its own BIC-best smoothing): this many per step.
+JOINT_TESTS = 3
+#: Smoothing parameters of the joint test: log10 offsets from the current lam of the component.
+JOINT_LAM_LOG10_OFFSETS = np.arange(-1.0, 4.01, 0.5)
+#: Frequency grid oversampling relative to the natural resolution 1/L (VanderPlas 2018 uses 5-10).
+OVERSAMPLE = 5
+#: Smoothing parameters tried with each sinusoid: log10 offsets from the current lam.
+LAM_LOG10_OFFSETS = np.linspace(-1.0, 6.0, 36)
+#: Fine search around the best coarse frequency: points across +-1 coarse step.
+REFINE_POINTS = 41
+
+
+def _design(ctx: Context, sb, p_mm, freqs):
+    """State-independent part of the scan: projected sin/cos columns of every frequency on the
+    component's rows and their products with the shape's Demmler-Reinsch basis.
+
+    Returns ``(X (r, F, 2), XtX (F, 2, 2), C (K, F, 2), CC (K, F, 2, 2))``.
+    """
+    m = ctx.meas
+    F = freqs.size
+    idx = np.flatnonzero(sb.rows)  # whole runs (straightness runs of the component)
+    w_arg = 2.0 * np.pi * np.outer(p_mm, freqs)  # (r, F)
+    Xp = m.project_rows(np.hstack([np.sin(w_arg), np.cos(w_arg)]), idx)
+    X = np.stack([Xp[:, :F], Xp[:, F:]], axis=2)  # (r, F, 2)
+    XtX = np.einsum("rfi,rfj->fij", X, X)
+    C = (sb.dr.Atil.T @ Xp).reshape(-1, 2, F).transpose(0, 2, 1)  # (K, F, 2)
+    CC = C[:, :, :, None] * C[:, :, None, :]
+    return X, XtX, C, CC
+
+
+def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
+    """BIC, RSS, edf and chosen lam for every frequency (vectorised)."""
+    dr = sb.dr
+    n_eff = dr.n_eff
+    X, XtX, C, CC = design if design is not None else _design(ctx, sb, p_mm, freqs)
+    r, F, _ = X.shape
+    K = C.shape[0]
+    Xty = np.einsum("rfi,r->fi", X, y_c)
+    ay = dr.Atil.T @ y_c
+    yy = float(y_c @ y_c)
+    lam = lam0 * 10.0 ** LAM_LOG10_OFFSETS
+    L = lam.size
+    w = dr.mu[None, :] / (dr.mu[None, :] + lam[:, None])  # (L, K)
+    w2 = w * (2 - w)
+    CCf = CC.reshape(K, F * 4)
+    XQX = XtX[:, None] - (w @ CCf).reshape(L, F, 2, 2).transpose(1, 0, 2, 3)
+    XQ2X = XtX[:, None] - (w2 @ CCf).reshape(L, F, 2, 2).transpose(1, 0, 2, 3)
+    XQy = Xty[:, None] - ((w * ay[None, :]) @ C.reshape(K, F * 2)).reshape(L, F, 2).transpose(1, 0, 2)
+    XQX = XQX + np.eye(2) * 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None, None]
+    beta = np.linalg.solve(XQX, XQy[..., None])[..., 0]  # (F, L, 2)
+    rA = ay[None, None, :] - np.matmul(beta, C.transpose(1, 2, 0))  # (F, L, K)
+    rr = yy - 2 * np.einsum("fli,fi->fl", beta, Xty) + np.einsum("fli,fij,flj->fl", beta, XtX, beta)
+    rss = np.maximum(rr - np.sum(w2[None] * rA**2, axis=2), 1e-300)
+    edf = w.sum(axis=1)[None, :] + np.einsum("flij,flji->fl", np.linalg.inv(XQX), XQ2X)
+    dof = n_eff - edf
+    gcv = np.where(dof > 0.5, n_eff * rss / np.maximum(dof, 1e-9) ** 2, np.inf)
+    j = np.argmin(gcv, axis=1)  # lam for prediction: GCV
+    f_idx = np.arange(F)
+    bic_all = n_eff * np.log(rss / n_eff) + np.log(n_eff) * (edf + 1.0)  # +1: the period
+    jb = np.argmin(bic_all, axis=1)
+    bic = bic_all[f_idx, jb]  # the screen: each model at its own BIC-best lam
+    # the shape's own gain at f: fraction of the sinusoid's (projected) energy that the
+    # penalised spline at the BIC-best lam with the sinusoid reproduces, ||S X||^2 / ||X||^2
+    pass2 = np.einsum("fk,kfi->f", w[jb] ** 2, C**2) / np.trace(XtX, axis1=1, axis2=2)
+    bic = np.where(np.sqrt(pass2) <= MAX_SHAPE_GAIN, bic, np.inf)
+    return bic, rss[f_idx, j], edf[f_idx, j], lam[j]
+
+
+def _bic0(dr, lam0) -> float:
+    """BIC of the shape alone, minimised over the same lam grid as the scan."""
+    lam = lam0 * 10.0 ** LAM_LOG10_OFFSETS
+    rss, edf = np.maximum(dr.rss(lam), 1e-300), dr.edf(lam)
+    return float(np.min(dr.n_eff * np.log(rss / dr.n_eff) + np.log(dr.n_eff) * edf))
+
+
+def _joint_test(ctx: Context, cand: Candidate) -> None:
+    """Replace the screen's BIC gain of ``cand`` by the joint model's: every run (diagonals see
+    the component at positions between its straightness targets, where a spline through the
+    targets and a sinusoid differ), the model without and with the sinusoid each at its own
+    BIC-best smoothing of the component over :data:`JOINT_LAM_LOG10_OFFSETS` (a change of
+    smoothing alone earns nothing). Sets ``fixed_delta_bic`` and ``lam_update``."""
+    from ..shapes import penalty_matrix
+
+    st = ctx.state
+    comp = cand.place["component"]
+    idx, E = cand.projected(ctx.meas)
+    log_n = np.log(st.n_eff)
+    best0 = best1 = np.inf
+    lam_best = None
+    for off in JOINT_LAM_LOG10_OFFSETS:
+        lam = ctx.lam[comp] * 10.0**off
+        s_l = st.at_penalty(penalty_matrix(ctx.shapes, st.p, {**ctx.lam, comp: lam}))
+        ext = s_l.extend(E, idx)
+        best0 = min(best0, s_l.bic)
+        b1 = ext.bic + log_n * cand.extra_params
+        if b1 < best1:
+            best1, lam_best = b1, lam
+    cand.fixed_delta_bic = float(best0 - best1)
+    cand.lam_update = {comp: float(lam_best)}
+    # the shape's own gain at the sinusoid's frequency with the smoothing chosen with it
+    sb = ctx.shape_of(comp)
+    w = sb.dr.mu / (sb.dr.mu + lam_best)
+    design = _design(ctx, sb, ctx.meas.pos_mm[sb.rows, axis_index(comp[0])], np.array([1.0 / cand.evidence["period_mm"]]))
+    _, XtX, C, _ = design
+    gain = float(np.sqrt(np.einsum("k,kfi->", w**2, C**2) / np.trace(XtX[0])))
+    cand.evidence["shape_gain"] = gain
+    cand.evidence["joint_lam_log10_offset"] = float(np.log10(lam_best / ctx.lam[comp]))
+    cand.evidence["joint_delta_bic"] = cand.fixed_delta_bic
+
+
+class PeriodicEffect:
+    name = "periodic"
+
+    def candidates(self, ctx: Context) -> list[Candidate]:
+        m = ctx.meas
+        st = ctx.state
+        out = []
+        for comp in COMPONENTS:
+            sb = ctx.shape_of(comp)
+            if sb is None or sb.n_targets < 8:
+                continue
+            rows = sb.rows
+            p = m.pos_mm[rows, axis_index(comp[0])]
+            L = float(p.max() - p.min())
+            h = L / (sb.n_targets - 1)
+            f_lo, f_hi = 1.0 / (MAX_PERIOD_TRAVEL_FRAC * L), 1.0 / (MIN_PERIOD_SPACINGS * h)
+            if f_hi <= f_lo:
+                continue
+            # data of the component's rows without everything but its own shape
+            other = np.ones(st.p, dtype=bool)
+            other[sb.cols] = False
+            y_c = st.yp[rows] - st.Xp[rows][:, other] @ st.theta[other]
+            sb.dr.set_y(y_c)
+            lam0 = ctx.lam[comp]
+            edf0 = float(sb.dr.edf(lam0))
+            n_eff = sb.dr.n_eff
+            bic0 = _bic0(sb.dr, lam0)
+            df = 1.0 / (OVERSAMPLE * L)
+            freqs = np.arange(f_lo, f_hi + 0.5 * df, df)
+            design = ctx.memo(("periodic", comp), lambda: _design(ctx, sb, p, freqs))
+            bic, rss, edf, lam = _scan(ctx, sb, y_c, p, freqs, lam0, design)
+            i = int(np.argmin(bic))
+            fine = np.linspace(freqs[i] - df, freqs[i] + df, REFINE_POINTS)
+            fine = fine[(fine >= f_lo) & (fine <= f_hi)]
+            fine_design = ctx.memo(("periodic", comp, i), lambda: _design(ctx, sb, p, fine))
+            bic2, rss2, edf2, lam2 = _scan(ctx, sb, y_c, p, fine, lam0, fine_design)
+            k = int(np.argmin(bic2))
+            f_best, lam_best = float(fine[k]), float(lam2[k])
+            period = 1.0 / f_best
+            n_indep = max((f_hi - f_lo) * L, 1.0)
+            term0 = PeriodicTerm(comp, period, [0.0, 0.0])
+            X = columns_of(term0, ctx)
+            sigma = float(np.sqrt(rss2[k] / max(n_eff - edf2[k], 1.0)))
+            n_pts = int(rows.sum())
+
+            def summarize(theta, cov, period=period, sigma=sigma, n_pts=n_pts, L=L):
+                a, b = float(theta[0]), float(theta[1])
+                amp = float(np.hypot(a, b))
+                g = np.array([a, b]) / max(amp, 1e-300)
+                se_amp = float(np.sqrt(max(g @ cov @ g, 0.0)))
+                sf = np.sqrt(6.0 / n_pts) * sigma / (np.pi * max(amp, 1e-300) * L)
+                return ({"period_mm": period, "amplitude_um": amp, "phase_rad": float(np.arctan2(b, a))},
+                        {"period_mm": float(period**2 * sf), "amplitude_um": se_amp}, {})
+
+            ev = {"period_mm": period, "search_delta_bic": float(bic0 - bic2[k]), "independent_frequencies": float(n_indep),
+                  "period_range_mm": [1.0 / f_hi, 1.0 / f_lo], "shape_edf_before": edf0,
+                  "shape_edf_after": float(edf2[k] - 2.0)}
+            if not np.isfinite(bic2[k]):
+                continue  # every frequency is one the shape carries itself
+            out.append(Candidate("periodic", {"component": comp}, X,
+                                 term=lambda th, comp=comp, period=period: PeriodicTerm(comp, period, th),
+                                 summarize=summarize, n_tests=n_indep, lam_update={comp: lam_best},
+                                 evidence=ev, variant=f"period {period:.1f} mm", extra_params=1.0,
+                                 fixed_delta_bic=float(bic0 - bic2[k])))
+        # the decision: the best screened components in the joint model
+        out.sort(key=lambda c: -c.fixed_delta_bic)
+        for c in out[:JOINT_TESTS]:
+            _joint_test(ctx, c)
+        for c in out[JOINT_TESTS:]:
+            c.fixed_delta_bic = -np.inf
+        return out

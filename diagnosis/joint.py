@@ -1,0 +1,251 @@
+"""One joint penalised linear model over every run of a machine.
+
+Model (all rows, after each run's nuisance is projected out, :meth:`Measurements.project`):
+
+    M y = M [B_1 ... B_6 | E_1 ... E_m] theta + noise,
+    minimise ||M y - M X theta||^2 + sum_c lam_c c_c' Omega_c c_c
+
+B_c the line-free cubic spline basis of straightness component c (values u_Q * b(p) on every row,
+so diagonal runs see the components they cross), Omega_c its roughness penalty, E_j the columns
+of accepted effects (unpenalised). Frisch-Waugh-Lovell: profiling the per-run nuisance out by the
+projection M is exact, also with the penalty (Wand & Ormerod 2008 for the O'Sullivan penalty).
+
+Tests of a candidate use the Schur complement of the current normal matrix, so a candidate with
+k columns on r rows costs O(r p k + p^2 k) (p = current parameters), never a refit.
+
+Effective degrees of freedom ``edf = tr(A^-1 G)`` (A = G + P); residual variance
+``sigma^2 = RSS / (n - n_nuisance - edf)`` (Ruppert, Wand & Carroll 2003, §3.14).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .data import Measurements
+
+__all__ = ["FitState", "Extension", "bic", "make_folds"]
+
+
+def bic(rss: float, edf: float, n_eff: int) -> float:
+    """Bayesian information criterion of a Gaussian linear smoother, nuisance omitted (common to
+    every model): ``n log(RSS/n) + log(n) edf`` (Schwarz 1978; edf for penalised fits, Hastie &
+    Tibshirani 1990 §3.5)."""
+    return float(n_eff * np.log(max(rss, 1e-300) / n_eff) + np.log(n_eff) * edf)
+
+
+def _inv_spd(A: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive (semi)definite matrix; pseudo-inverse if singular."""
+    try:
+        c = sla.cho_factor(A, lower=True, check_finite=False)
+        return sla.cho_solve(c, np.eye(A.shape[0]), check_finite=False)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(A, hermitian=True)
+
+
+def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve A x = b for symmetric positive (semi)definite A (least squares if singular)."""
+    try:
+        return sla.cho_solve(sla.cho_factor(A, lower=True, check_finite=False), b, check_finite=False)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def make_folds(meas: Measurements, k: int) -> np.ndarray:
+    """(R,) fold index of every run, stratified so that runs of one kind spread over folds.
+
+    Runs are grouped by (test, axis, direction); within a group they are ordered by condition,
+    temperature and fixed-axis position, and dealt to folds in turn from a group-dependent start,
+    so that the training part of every fold keeps runs of each kind, condition, temperature and
+    offset whenever the group has two or more of them.
+    """
+    R = meas.R
+    key_group = np.char.add(np.char.add(meas.run_test.astype(str), meas.run_axis.astype(str)),
+                            meas.run_direction.astype(str))
+    cut = np.add.reduceat(meas.cutting.astype(float), meas.starts) / meas.counts
+    if meas.temperature_c is not None:
+        temp = np.add.reduceat(meas.temperature_c, meas.starts) / meas.counts
+    else:
+        temp = np.zeros(R)
+    mid = np.add.reduceat(meas.pos_mm, meas.starts, axis=0) / meas.counts[:, None]
+    groups, gi = np.unique(key_group, return_inverse=True)
+    order = np.lexsort((mid[:, 2], mid[:, 1], mid[:, 0], np.round(temp, 0), cut, gi))
+    folds = np.empty(R, dtype=np.int64)
+    start = 0
+    for g in range(groups.size):
+        members = order[gi[order] == g]
+        folds[members] = (start + np.arange(members.size)) % k
+        start += members.size
+    return folds
+
+
+@dataclass
+class Extension:
+    """Result of testing extra columns against a :class:`FitState`."""
+
+    rss: float
+    edf: float
+    theta: np.ndarray  # (k,) estimate of the extra columns
+    cov_unscaled: np.ndarray  # (k, k): covariance / sigma^2 of theta
+    bic: float
+
+
+class FitState:
+    """The current joint model: design columns, penalty, solution and fold Gram matrices.
+
+    Parameters
+    ----------
+    meas : Measurements
+    Xp : (n, p) projected design; yp : (n,) projected data.
+    pen : (p, p) penalty matrix (already scaled by the smoothing parameters).
+    folds : (R,) fold of each run, or None (no cross-validation).
+    """
+
+    def __init__(self, meas: Measurements, Xp: np.ndarray, yp: np.ndarray, pen: np.ndarray, folds=None,
+                 G=None, Gf=None, n_base: int | None = None):
+        self.meas = meas
+        self.Xp = Xp
+        self.yp = yp
+        self.pen = pen
+        #: leading columns that are never dropped (the straightness shapes); candidates cache
+        #: their cross products with these (:meth:`extend` ``C0``)
+        self.n_base = Xp.shape[1] if n_base is None else int(n_base)
+        self.n_eff = meas.n - meas.n_nuisance
+        self.G = Xp.T @ Xp if G is None else G
+        self.b = Xp.T @ yp
+        self.yy = float(yp @ yp)
+        self.folds = folds
+        if folds is not None:
+            self.row_fold = folds[meas.run]
+            self.K = int(folds.max()) + 1
+            onehot = self.row_fold[:, None] == np.arange(self.K)[None, :]  # (n, K)
+            if Gf is None:
+                perm = np.argsort(self.row_fold, kind="stable")
+                Xs = Xp[perm]
+                cut = np.searchsorted(self.row_fold[perm], np.arange(self.K + 1))
+                Gf = np.stack([Xs[cut[f]:cut[f + 1]].T @ Xs[cut[f]:cut[f + 1]] for f in range(self.K)])
+            self.Gf = Gf
+            self.bf = (Xp.T @ (onehot * yp[:, None])).T  # (K, p)
+        self._solve()
+
+    def _solve(self):
+        A = self.G + self.pen
+        self.Ainv = _inv_spd(A)
+        self.theta = self.Ainv @ self.b
+        t = self.theta
+        self.rss = max(float(self.yy - 2 * t @ self.b + t @ self.G @ t), 0.0)
+        self.edf = float(np.sum(self.Ainv * self.G))  # tr(A^-1 G), both symmetric
+        self.bic = bic(self.rss, self.edf, self.n_eff)
+
+    @property
+    def p(self) -> int:
+        return self.Xp.shape[1]
+
+    @property
+    def sigma2(self) -> float:
+        dof = self.n_eff - self.edf
+        return self.rss / dof if dof > 0 else float("nan")
+
+    def residual(self) -> np.ndarray:
+        return self.yp - self.Xp @ self.theta
+
+    # ---------------------------------------------------------------- candidates
+    def extend(self, Ep: np.ndarray, rows: np.ndarray | None = None, C0: np.ndarray | None = None) -> Extension:
+        """Test projected columns, unpenalised, by the Schur complement.
+
+        ``Ep`` (n, k) on every row, or (m, k) on the rows ``rows`` (m,) int (zero elsewhere).
+        ``C0`` (n_base, k): ``Xp[:, :n_base]' Ep`` if known (it does not change between states).
+        """
+        if rows is None:
+            rows = np.flatnonzero(np.any(Ep != 0.0, axis=1))
+            E = Ep[rows]
+        else:
+            E = Ep
+        if C0 is None:
+            C = self.Xp[rows].T @ E  # (p, k)
+        else:  # cached cross products with the base columns, only the effect columns here
+            C = np.vstack([C0, self.Xp[rows, self.n_base:].T @ E])
+        D = E.T @ E
+        e = E.T @ self.yp[rows]
+        Z = self.Ainv @ C
+        S = D - C.T @ Z
+        S = 0.5 * (S + S.T)
+        Sinv = _inv_spd(S)
+        th_e = Sinv @ (e - Z.T @ self.b)
+        th_x = self.theta - Z @ th_e
+        rss = float(self.yy - 2 * (th_x @ self.b + th_e @ e)
+                    + th_x @ self.G @ th_x + 2 * th_x @ C @ th_e + th_e @ D @ th_e)
+        rss = max(rss, 0.0)
+        # tr(M^-1 G_full) = (p + k) - tr((M^-1)_11 P),  (M^-1)_11 = A^-1 + Z S^-1 Z'
+        trAP = self.p - self.edf  # tr(A^-1 P)
+        ZPZ = Z.T @ self.pen @ Z
+        edf = (self.p + E.shape[1]) - (trAP + float(np.sum(Sinv * ZPZ)))
+        return Extension(rss, edf, th_e, Sinv, bic(rss, edf, self.n_eff))
+
+    def add(self, Ep: np.ndarray) -> "FitState":
+        """A new state with the projected columns Ep (n, k) appended (unpenalised)."""
+        C = self.Xp.T @ Ep
+        D = Ep.T @ Ep
+        G = np.block([[self.G, C], [C.T, D]])
+        k = Ep.shape[1]
+        pen = np.zeros((self.p + k, self.p + k))
+        pen[: self.p, : self.p] = self.pen
+        Gf = None
+        if self.folds is not None:
+            rows = np.flatnonzero(np.any(Ep != 0.0, axis=1))
+            Xr, Er = self.Xp[rows], Ep[rows]
+            oh = (self.row_fold[rows][:, None] == np.arange(self.K)[None, :]).astype(float)  # (m, K)
+            EK = (oh[:, :, None] * Er[:, None, :]).reshape(rows.size, self.K * k)  # (m, K k)
+            Cf = (Xr.T @ EK).reshape(self.p, self.K, k).transpose(1, 0, 2)  # (K, p, k)
+            Df = (EK.T @ Er).reshape(self.K, k, k)
+            Gf = np.empty((self.K, self.p + k, self.p + k))
+            Gf[:, : self.p, : self.p] = self.Gf
+            Gf[:, : self.p, self.p:] = Cf
+            Gf[:, self.p:, : self.p] = Cf.transpose(0, 2, 1)
+            Gf[:, self.p:, self.p:] = Df
+        return FitState(self.meas, np.hstack([self.Xp, Ep]), self.yp, pen, self.folds, G=G, Gf=Gf,
+                        n_base=self.n_base)
+
+    def with_penalty(self, pen: np.ndarray) -> "FitState":
+        """The same columns with another penalty (new smoothing parameters)."""
+        return FitState(self.meas, self.Xp, self.yp, pen, self.folds, G=self.G,
+                        Gf=self.Gf if self.folds is not None else None, n_base=self.n_base)
+
+    def at_penalty(self, pen: np.ndarray) -> "FitState":
+        """The same columns with another penalty, without cross-validation folds: a cheap state
+        (one p x p factorisation) for comparing smoothing parameters by BIC."""
+        st = FitState.__new__(FitState)
+        st.meas, st.Xp, st.yp, st.pen, st.n_base = self.meas, self.Xp, self.yp, pen, self.n_base
+        st.n_eff, st.G, st.b, st.yy, st.folds = self.n_eff, self.G, self.b, self.yy, None
+        st._solve()
+        return st
+
+    def drop(self, cols: np.ndarray) -> "FitState":
+        """A new state without the columns ``cols`` (indices; effect columns only)."""
+        cols = np.asarray(cols)
+        if cols.size and cols.min() < self.n_base:
+            raise ValueError("drop: only effect columns (index >= n_base) can be dropped")
+        keep = np.setdiff1d(np.arange(self.p), cols)
+        Gf = self.Gf[:, keep][:, :, keep] if self.folds is not None else None
+        return FitState(self.meas, self.Xp[:, keep], self.yp, self.pen[np.ix_(keep, keep)], self.folds,
+                        G=self.G[np.ix_(keep, keep)], Gf=Gf, n_base=self.n_base)
+
+    # ---------------------------------------------------------------- cross-validation
+    def cv_residual(self) -> np.ndarray:
+        """(n,) residual of every row predicted by the model fitted without its run's fold.
+
+        The held-out run's nuisance (line or constant) is refitted to the residual, which is
+        what the projection already did to its rows: comparing a held-out run with a model
+        always leaves its set-up line free (contracts §1).
+        """
+        if self.folds is None:
+            raise ValueError("no folds")
+        out = np.empty(self.meas.n)
+        for f in range(self.K):
+            r = self.row_fold == f
+            A = self.G - self.Gf[f] + self.pen
+            th = _solve_spd(A, self.b - self.bf[f])
+            out[r] = self.yp[r] - self.Xp[r] @ th
+        return out

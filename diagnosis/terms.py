@@ -1,0 +1,241 @@
+"""Model terms of the effects the diagnosis finds, for :class:`fitting.SpatialModel` (``terms=``).
+
+Every term is linear in its parameters ``theta``: :meth:`basis` returns the field's derivative
+``dΔ/dθ`` at the points, shape (n, 3, k) (axis order x, y, z), and ``predict`` is
+``basis @ theta``. The diagnosis builds its design columns from the same :meth:`basis`
+(``u · dΔ/dθ``), so what is fitted and what is predicted are one formula. Conventions are
+docs/DESIGN.md's (signs and units restated in each class).
+
+State (the ``state`` dict of ``SpatialModel.predict``): ``temperature_c`` scalar or (n,) (None:
+the 20 °C reference), ``condition`` 'no_load' | 'cutting' scalar or (n,) (None: no_load),
+``travel`` 'forward' | 'reverse' scalar or (n,) (None: mean of both passes). 'forward' means
+every axis moving toward + (the simulator's and the straightness runs' convention); the
+diagnosis itself uses each row's measured direction of motion per axis (``motion``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fitting import register_term
+
+from .basis import LineFreeSpline
+from .data import AXES, REFERENCE_TEMPERATURE_C
+
+__all__ = ["SquarenessTerm", "ThermalTerm", "ReversalTerm", "PeriodicTerm", "LoadTerm", "AbbeTerm",
+           "prepare_state", "UM_PER_URAD_MM"]
+
+#: 1 urad x 1 mm = 1e-3 um (DESIGN conventions).
+UM_PER_URAD_MM = 1e-3
+
+
+def _bcast(v, n, dtype=float):
+    a = np.asarray(v, dtype=dtype)
+    if a.ndim == 0:
+        return np.full(n, a.item(), dtype=dtype)
+    a = a.ravel()
+    if a.size != n:
+        raise ValueError(f"state array has {a.size} entries, expected {n}")
+    return a
+
+
+def prepare_state(n: int, state: dict | None) -> dict:
+    """Normalise a predict() state to arrays: temperature_c (n,), cutting (n,) bool, motion (n, 3)."""
+    state = state or {}
+    t = state.get("temperature_c")
+    temp = np.full(n, REFERENCE_TEMPERATURE_C) if t is None else _bcast(t, n)
+    temp = np.where(np.isfinite(temp), temp, REFERENCE_TEMPERATURE_C)
+    if "cutting" in state:
+        cutting = _bcast(state["cutting"], n, bool)
+    else:
+        c = state.get("condition")
+        if c is None:
+            cutting = np.zeros(n, dtype=bool)
+        else:
+            c = _bcast(c, n, object).astype(str)
+            bad = ~np.isin(c, ("no_load", "cutting"))
+            if bad.any():
+                raise ValueError(f"condition must be 'no_load' or 'cutting', got {c[bad][0]!r}")
+            cutting = c == "cutting"
+    if "motion" in state:
+        motion = np.asarray(state["motion"], dtype=float).reshape(n, 3)
+    else:
+        tr = state.get("travel")
+        if tr is None:
+            motion = np.zeros((n, 3))
+        else:
+            tr = _bcast(tr, n, object).astype(str)
+            bad = ~np.isin(tr, ("forward", "reverse"))
+            if bad.any():
+                raise ValueError(f"travel must be 'forward' or 'reverse', got {tr[bad][0]!r}")
+            motion = np.repeat(np.where(tr == "forward", 1.0, -1.0)[:, None], 3, axis=1)
+    return {"temperature_c": temp, "cutting": cutting, "motion": motion}
+
+
+class _Term:
+    """Shared predict / serialisation for linear terms."""
+
+    theta: np.ndarray
+
+    def basis(self, pos_mm: np.ndarray, state: dict) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def predict(self, x_mm, y_mm, z_mm, state=None):
+        """(dx_um, dy_um, dz_um) of this term at the points (n,) each."""
+        x, y, z = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)).ravel() for v in (x_mm, y_mm, z_mm)))
+        pos = np.column_stack([x, y, z])
+        st = prepare_state(pos.shape[0], state)
+        d = self.basis(pos, st) @ np.asarray(self.theta, dtype=float)
+        return d[:, 0], d[:, 1], d[:, 2]
+
+    def __eq__(self, other):
+        return type(self) is type(other) and self.to_dict() == other.to_dict()
+
+
+def _axis(a: str) -> int:
+    return AXES.index(a)
+
+
+@register_term("squareness")
+class SquarenessTerm(_Term):
+    """Plane PQ, theta = [urad]: ΔP += urad * q_mm * 1e-3 um (XY: Δx += α y; YZ: Δy += α z; ZX: Δz += α x)."""
+
+    def __init__(self, plane: str, theta):
+        self.plane = plane
+        self.theta = np.asarray(theta, dtype=float).reshape(1)
+
+    def basis(self, pos, state):
+        out = np.zeros((pos.shape[0], 3, 1))
+        out[:, _axis(self.plane[0]), 0] = pos[:, _axis(self.plane[1])] * UM_PER_URAD_MM
+        return out
+
+    def to_dict(self):
+        return {"plane": self.plane, "theta": self.theta.tolist()}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(d["plane"], d["theta"])
+
+
+@register_term("reversal")
+class ReversalTerm(_Term):
+    """Component PQ, theta = [um] (forward minus reverse): ΔQ += motion_P * um / 2,
+    motion_P = +1 while P moves toward +P, -1 toward -P, 0 at rest / mean of both."""
+
+    def __init__(self, component: str, theta):
+        self.component = component
+        self.theta = np.asarray(theta, dtype=float).reshape(1)
+
+    def basis(self, pos, state):
+        out = np.zeros((pos.shape[0], 3, 1))
+        out[:, _axis(self.component[1]), 0] = 0.5 * state["motion"][:, _axis(self.component[0])]
+        return out
+
+    def to_dict(self):
+        return {"component": self.component, "theta": self.theta.tolist()}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(d["component"], d["theta"])
+
+
+@register_term("periodic")
+class PeriodicTerm(_Term):
+    """Component PQ, theta = [a_um, b_um]: ΔQ += a sin(2π p/period) + b cos(2π p/period),
+    p the absolute machine coordinate of P; amplitude sqrt(a²+b²), phase atan2(b, a)."""
+
+    def __init__(self, component: str, period_mm: float, theta):
+        self.component = component
+        self.period_mm = float(period_mm)
+        self.theta = np.asarray(theta, dtype=float).reshape(2)
+
+    def basis(self, pos, state):
+        out = np.zeros((pos.shape[0], 3, 2))
+        w = 2.0 * np.pi * pos[:, _axis(self.component[0])] / self.period_mm
+        q = _axis(self.component[1])
+        out[:, q, 0] = np.sin(w)
+        out[:, q, 1] = np.cos(w)
+        return out
+
+    def to_dict(self):
+        return {"component": self.component, "period_mm": self.period_mm, "theta": self.theta.tolist()}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(d["component"], d["period_mm"], d["theta"])
+
+
+class _ShapeTerm(_Term):
+    """A line-free spline shape s(p) of component PQ's moving axis times a state factor."""
+
+    def __init__(self, component: str, spline: LineFreeSpline, theta):
+        self.component = component
+        self.spline = spline
+        self.theta = np.asarray(theta, dtype=float).reshape(spline.k)
+
+    def factor(self, pos, state) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def basis(self, pos, state):
+        f = self.factor(pos, state)
+        out = np.zeros((pos.shape[0], 3, self.spline.k))
+        nz = f != 0.0
+        if np.any(nz):
+            out[nz, _axis(self.component[1]), :] = self.spline.design(pos[nz, _axis(self.component[0])]) * f[nz, None]
+        return out
+
+    def shape(self, p_mm) -> np.ndarray:
+        """The shape s(p) (um/°C, um or urad) at moving-axis positions p_mm."""
+        return self.spline.evaluate(self.theta, p_mm)
+
+    def to_dict(self):
+        return {"component": self.component, "spline": self.spline.to_dict(), "theta": self.theta.tolist()}
+
+
+@register_term("thermal")
+class ThermalTerm(_ShapeTerm):
+    """Component PQ: ΔQ += (T - 20 °C) * g(p), g line-free (um/°C)."""
+
+    def factor(self, pos, state):
+        return state["temperature_c"] - REFERENCE_TEMPERATURE_C
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(d["component"], LineFreeSpline.from_dict(d["spline"]), d["theta"])
+
+
+@register_term("load")
+class LoadTerm(_ShapeTerm):
+    """Component PQ: ΔQ += h(p) when condition = cutting, h line-free (um)."""
+
+    def factor(self, pos, state):
+        return state["cutting"].astype(float)
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(d["component"], LineFreeSpline.from_dict(d["spline"]), d["theta"])
+
+
+@register_term("abbe")
+class AbbeTerm(_ShapeTerm):
+    """Component PQ, offset axis R: ΔQ += ε(p)[urad] * (r - r_ref)[mm] * 1e-3 um, ε line-free.
+
+    ``r_ref_mm`` is where the fitted straightness shape already contains ε (the mean offset of
+    the component's runs): the straightness shape is f(p) + ε(p) r_ref, so the sum is f + ε r,
+    exactly DESIGN's term with r the absolute coordinate of the offset axis.
+    """
+
+    def __init__(self, component: str, offset_axis: str, r_ref_mm: float, spline: LineFreeSpline, theta):
+        super().__init__(component, spline, theta)
+        self.offset_axis = offset_axis
+        self.r_ref_mm = float(r_ref_mm)
+
+    def factor(self, pos, state):
+        return (pos[:, _axis(self.offset_axis)] - self.r_ref_mm) * UM_PER_URAD_MM
+
+    def to_dict(self):
+        return {**super().to_dict(), "offset_axis": self.offset_axis, "r_ref_mm": self.r_ref_mm}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(d["component"], d["offset_axis"], d["r_ref_mm"], LineFreeSpline.from_dict(d["spline"]), d["theta"])
