@@ -31,7 +31,17 @@ def _kind_labels(columns: Mapping[str, np.ndarray], rows: np.ndarray) -> np.ndar
                     np.char.add(np.char.add(np.char.add("diagonal ", axis), " "), direction))
 
 
-def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, noise_um: float) -> None:
+def _passes(res, travel: np.ndarray, mask: np.ndarray):
+    """Row masks of each pass (run and travel direction) within ``mask``, points in order of s."""
+    for g in np.unique(res.group[mask]):
+        for t in ("forward", "reverse"):
+            m = mask & (res.group == g) & (travel == t)
+            if m.any():
+                idx = np.flatnonzero(m)
+                yield idx[np.argsort(res.s_mm[idx])], t
+
+
+def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.ndarray, noise_um: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -43,10 +53,8 @@ def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, noise_um: fl
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 2.8 * nrows), squeeze=False, sharey=True)
     for ax, label in zip(axes.ravel(), labels):
         m = kinds == label
-        for g in np.unique(res.group[m]):
-            mg = m & (res.group == g)
-            order = np.argsort(res.s_mm[mg])
-            ax.plot(res.s_mm[mg][order], res.residual_um[mg][order], lw=0.7, marker=".", ms=2)
+        for idx, t in _passes(res, travel, m):
+            ax.plot(res.s_mm[idx], res.residual_um[idx], lw=0.7, marker=".", ms=2, ls="-" if t == "forward" else "--")
         ax.axhspan(-2 * noise_um, 2 * noise_um, color="0.85", zorder=0)
         rms = float(np.sqrt(np.mean(res.residual_um[m] ** 2)))
         ax.set_title(f"{label}  (RMS {rms:.2f} um)", fontsize=8)
@@ -63,18 +71,17 @@ def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, noise_um: fl
     plt.close(fig)
 
 
-def _plot_effect(path: Path, title: str, without, with_) -> None:
+def _plot_effect(path: Path, title: str, without, with_, travel_without, travel_with) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True)
-    for a, res, name in ((ax[0], without, "without this effect"), (ax[1], with_, "with it")):
-        for g in np.unique(res.group):
-            mg = res.group == g
-            order = np.argsort(res.s_mm[mg])
-            a.plot(res.s_mm[mg][order], res.residual_um[mg][order], lw=0.6, marker=".", ms=2)
+    for a, res, travel, name in ((ax[0], without, travel_without, "without this effect"),
+                                 (ax[1], with_, travel_with, "with it")):
+        for idx, t in _passes(res, travel, np.ones(res.group.size, bool)):
+            a.plot(res.s_mm[idx], res.residual_um[idx], lw=0.6, marker=".", ms=2, ls="-" if t == "forward" else "--")
         rms = float(np.sqrt(np.mean(res.residual_um**2)))
         a.set_title(f"{name}: RMS {rms:.2f} um", fontsize=9)
         a.set_xlabel("distance along run, mm", fontsize=8)
@@ -173,14 +180,17 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
     before = measurement_residuals(columns, base_model.predict)
     after = measurement_residuals(columns, extended_model.predict)
     kinds = _kind_labels(columns, before.rows)
+    travel = np.asarray(columns["travel"]).astype(str)
     for name, res, title in (("residual_before.png", before, "straightness-only model"),
                              ("residual_after.png", after, "with the effects found")):
-        _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title}", res, kinds, noise)
+        _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title} (dashed: reverse passes)",
+                        res, kinds, travel[res.rows], noise)
         written.append(out / name)
     for i, (effect, (without_model, rows)) in enumerate(zip(report.get("effects", []), evidence or []), 1):
         w = measurement_residuals(columns, without_model.predict, rows)
         a = measurement_residuals(columns, extended_model.predict, rows)
         path = out / f"effect_{i}_{effect['effect']}.png"
-        _plot_effect(path, f"{effect['effect']} ({_place(effect)}): {_fmt_params(effect)}", w, a)
+        _plot_effect(path, f"{effect['effect']} ({_place(effect)}): {_fmt_params(effect)}", w, a,
+                     travel[w.rows], travel[a.rows])
         written.append(path)
     return written

@@ -26,23 +26,33 @@ def load_spatial_model(wh, machine_id: str, version: int | None = None):
 def predict_table(model, points: pa.Table) -> pa.Table:
     """``points`` (from :func:`read_query_points`) plus ``dx_um, dy_um, dz_um``.
 
+    Rows without ``travel`` get the mean of the forward and reverse predictions (contracts §3).
     The correction a controller applies is the negative of the predicted error.
     """
     col = lambda name: points.column(name).to_numpy(zero_copy_only=False)  # noqa: E731
-    travel = points.column("travel")
-    dx, dy, dz = model.predict(
-        np.asarray(col("x_mm"), float),
-        np.asarray(col("y_mm"), float),
-        np.asarray(col("z_mm"), float),
-        temperature_c=np.asarray(col("temperature_c"), float),
-        condition=np.asarray(col("condition"), dtype=object),
-        travel=np.asarray(travel.to_pylist(), dtype=object),
-    )
+    xyz = [np.asarray(col(c), float) for c in ("x_mm", "y_mm", "z_mm")]
+    temperature = np.asarray(col("temperature_c"), float)
+    condition = np.asarray(col("condition"), dtype=object)
+    travel = np.asarray(points.column("travel").to_pylist(), dtype=object)
+    missing = np.array([t is None for t in travel], bool)
+
+    def run(rows, travel_values):
+        return np.stack(model.predict(*(v[rows] for v in xyz), temperature_c=temperature[rows],
+                                      condition=condition[rows], travel=travel_values), axis=1)
+
+    out_um = np.empty((points.num_rows, 3))
+    if (~missing).any():
+        out_um[~missing] = run(~missing, travel[~missing])
+    if missing.any():
+        n = int(missing.sum())
+        forward = run(missing, np.full(n, "forward", dtype=object))
+        reverse = run(missing, np.full(n, "reverse", dtype=object))
+        out_um[missing] = 0.5 * (forward + reverse)
     out = points
-    for name, values in (("dx_um", dx), ("dy_um", dy), ("dz_um", dz)):
+    for j, name in enumerate(("dx_um", "dy_um", "dz_um")):
         if name in out.column_names:
             out = out.drop_columns([name])
-        out = out.append_column(name, pa.array(np.round(np.asarray(values, float), 4)))
+        out = out.append_column(name, pa.array(np.round(out_um[:, j], 4)))
     return out
 
 
