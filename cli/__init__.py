@@ -1,0 +1,9 @@
+"""The ``truerail`` command line."""
+
+import os
+
+# The numerics solve many small systems (tens to a few hundred unknowns): BLAS threads only add
+# contention there (measured: 40 ms vs 200-900 ms per machine fit on 2 cores), so pin them to one
+# unless the user chose otherwise. Must run before numpy is first imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")

@@ -7,6 +7,9 @@ import os
 import pytest
 
 os.environ.setdefault("GX_ANALYTICS_ENABLED", "False")
+# As the truerail command and the Dagster code location do (cli/__init__.py): one BLAS thread.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 
 @pytest.fixture(scope="session")
