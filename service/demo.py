@@ -75,6 +75,7 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
         file=out,
     )
 
+    diagnoses = _diagnoses(runs.results)
     _, machine_rows = wh.sql(
         "SELECT r.machine_id, count(*) AS n_runs, sum(r.n_points) AS n_points FROM runs r"
         " GROUP BY r.machine_id ORDER BY r.machine_id"
@@ -84,7 +85,8 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
     )
     latest = dict(model_rows)
     print("", file=out)
-    header = f"  {'machine':<12}{'runs':>6}{'points':>9}{'model':>7}{'noise um':>10}{'diag before um':>16}{'after um':>10}"
+    header = (f"  {'machine':<12}{'runs':>6}{'points':>9}{'model':>7}{'noise um':>10}{'diag before um':>16}"
+              f"{'after um':>10}   closed loop: effects found, CV error before -> after (um RMS)")
     print(header, file=out)
     summary = {"machines": {}, "rejections": []}
     for machine_id, n_runs, n_points in machine_rows:
@@ -97,7 +99,14 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
             line += f"{'v' + str(latest[machine_id]):>7}{record['noise_um']:>10.2f}"
             line += f"{_num(before):>16}{_num(after):>10}"
             figures.update(version=latest[machine_id], noise_um=record["noise_um"], before_rms_um=before, after_rms_um=after)
+        if machine_id in diagnoses:
+            d = diagnoses[machine_id]
+            line += f"   {d['effects']}; {d['before']:.2f} -> {d['after']:.2f}"
+            figures["diagnosis"] = d
         print(line, file=out)
+        truth = _truth_effects(truth_dir, machine_id)
+        if truth is not None:
+            print(f"  {'':<12}{'':>38}   simulator truth, for comparison: {truth}", file=out)
         summary["machines"][machine_id] = figures
     _, rejections = wh.sql("SELECT path, reason FROM rejections ORDER BY rejected_at")
     print("", file=out)
@@ -107,9 +116,39 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
         summary["rejections"].append({"path": path, "reason": reason})
     print("", file=out)
     print("  diag before/after: RMS of the held-out diagonal runs' straightness, uncompensated and", file=out)
-    print("  after the model's correction (not used by the fit).", file=out)
+    print("  after the straightness-only model's correction (diagonals are not used by the fit).", file=out)
+    print("  closed loop: effects the straightness-only model lacks, found in the residual of every run;", file=out)
+    print("  errors by cross-validation over runs. Details: truerail diagnose --machine ID --report DIR", file=out)
     print(f"  Next: truerail --home {home} sql \"SELECT * FROM runs LIMIT 5\"; truerail --home {home} ui", file=out)
     return summary
+
+
+def _truth_effects(truth_dir: Path, machine_id: str) -> str | None:
+    """What the simulator put into the machine (read here for display only: the pipeline and
+    the diagnosis never see it)."""
+    from simulator import load_truth
+    from simulator.effects import effect_key
+
+    try:
+        truth = load_truth(truth_dir, machine_id)
+    except (FileNotFoundError, KeyError, ValueError):
+        return None
+    keys = [effect_key(e).replace(":", " ", 1).replace(":", " offset ") for e in truth.effects]
+    return ", ".join(keys) if keys else "none"
+
+
+def _diagnoses(results) -> dict[str, dict]:
+    """Per machine, the closed-loop figures of the diagnosis asset's materialisation."""
+    out = {}
+    for result in results:
+        for mat in result.asset_materializations_for_node("machine_diagnosis"):
+            meta = mat.metadata
+            out[mat.partition] = {
+                "effects": meta["effects"].value,
+                "before": float(meta["error_before_rms_um"].value),
+                "after": float(meta["error_after_rms_um"].value),
+            }
+    return out
 
 
 def _num(value) -> str:

@@ -1,7 +1,13 @@
 """Blocking checks in front of fitting: a machine's stored data must conform to format v1."""
 
 
+import warnings
+
 import dagster as dg
+
+# Per-partition asset checks are a Dagster preview feature that this project relies on on
+# purpose (one GX verdict per machine); the warning says nothing a user can act on.
+warnings.filterwarnings("ignore", message="Specifying a partitions_def on an AssetCheckSpec")
 
 from pipelines.ingest.assets import measurements
 from pipelines.partitions import machines
