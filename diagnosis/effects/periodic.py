@@ -52,7 +52,9 @@ MAX_SHAPE_GAIN = 0.95
 #: Components whose periodogram screen is best are then tested in the joint model (all runs,
 #: diagonals included, each model at its own BIC-best smoothing): this many per step.
 JOINT_TESTS = 3
-#: Smoothing parameters of the joint test: log10 offsets from the current lam of the component.
+#: Smoothing parameters of the joint test: log10 offsets from the current (GCV) lam of the
+#: component. BIC's optimum lies above GCV's (its log n per edf exceeds GCV's ~2): on simulated
+#: machines 0.5-3 decades above, with and without a sinusoid; half-decade steps, with margin.
 JOINT_LAM_LOG10_OFFSETS = np.arange(-1.0, 4.01, 0.5)
 #: Frequency grid oversampling relative to the natural resolution 1/L (VanderPlas 2018 uses 5-10).
 OVERSAMPLE = 5

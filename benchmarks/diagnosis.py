@@ -1,0 +1,96 @@
+"""Closed-loop diagnosis time per machine, against the straightness-only fit of the same data.
+
+Target (issue: closed-loop diagnosis): one machine's diagnosis (one default campaign of
+:func:`simulator.default_plan`, all runs: straightness, diagonals, cutting) in under 2 s on this
+machine. Machines are random (:func:`simulator.random_machine`) with the fleet's random mix of
+effects (:func:`simulator.random_effects`: 30 % clean, else 1-3 effects), simulated before any
+timing. Each diagnosis is timed once, after one untimed warm-up machine (imports, caches).
+
+Baseline, measured in the same run on the same machines: ``fitting.fit_machine`` (default method)
+on the machine's straightness rows, the straightness-only model the diagnosis starts from.
+
+BLAS threads: left as the environment sets them unless ``--threads N`` is given (then
+``OMP_NUM_THREADS`` / ``OPENBLAS_NUM_THREADS`` / ``MKL_NUM_THREADS`` = N before numpy loads).
+
+    uv run python -m benchmarks.diagnosis [--machines 10] [--seed 1] [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+#: Issue target: seconds per machine for one diagnosis.
+TARGET_S = 2.0
+
+
+def _parse(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--machines", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=None, help="BLAS threads (default: environment)")
+    return parser.parse_args(argv)
+
+
+def simulate(n: int, seed: int) -> list[tuple[str, dict, list]]:
+    """(machine_id, v1 columns, effect names) of n random machines, one default campaign each."""
+    import numpy as np
+
+    from simulator import default_plan, measure, random_effects, random_machine
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        spec = random_machine(f"D{i:03d}", rng)
+        spec = spec.with_effects(random_effects(spec, rng))
+        t = measure(spec, default_plan(spec), np.random.default_rng([seed, i]))
+        cols = {k: t.column(k).to_numpy(zero_copy_only=False) for k in t.column_names}
+        out.append((spec.machine_id, cols, [type(e).__name__.lower() for e in spec.effects]))
+    return out
+
+
+def main(argv=None) -> int:
+    args = _parse(argv)
+    if args.threads is not None:
+        if "numpy" in sys.modules:
+            raise SystemExit("--threads must be set before numpy is imported")
+        for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ[v] = str(args.threads)
+    import numpy as np
+
+    from diagnosis import diagnose
+    from fitting import fit_machine
+
+    threads = os.environ.get("OMP_NUM_THREADS", "default")
+    pool = simulate(args.machines + 1, args.seed)
+    warm_id, warm_cols, _ = pool[0]
+    diagnose(warm_cols)
+    fit_machine({k: v[warm_cols["test"] == "straightness"] for k, v in warm_cols.items()})
+    print(f"diagnosis benchmark: {args.machines} machines, BLAS threads {threads}, {os.cpu_count()} cpus")
+    print(f"{'machine':8s} {'points':>6s} {'fit s':>7s} {'diagnose s':>10s} {'ratio':>6s}  effects true -> found")
+    t_fit, t_diag = [], []
+    for mid, cols, truth in pool[1:]:
+        straight = {k: v[cols["test"] == "straightness"] for k, v in cols.items()}
+        t0 = time.perf_counter()
+        fit_machine(straight)
+        t1 = time.perf_counter()
+        d = diagnose(cols)
+        t2 = time.perf_counter()
+        t_fit.append(t1 - t0)
+        t_diag.append(t2 - t1)
+        found = [f.candidate.key for f in d.effects]
+        print(f"{mid:8s} {cols['error_um'].size:6d} {t1 - t0:7.3f} {t2 - t1:10.3f} {(t2 - t1) / (t1 - t0):6.1f}"
+              f"  {','.join(truth) or '-'} -> {','.join(found) or '-'}")
+    f, g = np.array(t_fit), np.array(t_diag)
+    print(f"fit_machine (straightness-only, baseline): mean {f.mean():.3f} s/machine")
+    print(f"diagnose (closed loop)                  : mean {g.mean():.3f} s/machine, max {g.max():.3f} s, "
+          f"ratio to baseline {g.mean() / f.mean():.1f}")
+    met = g.max() < TARGET_S
+    print(f"target: < {TARGET_S:g} s per machine (every machine): {'met' if met else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
