@@ -13,6 +13,10 @@ Outside a component's measured travel the model never extrapolates: ``outside='h
 the component's value at the nearest end of its travel (the compensation stays at its last
 measured value, which is what a controller table does), ``outside='raise'`` refuses with a
 ValueError naming the axis, the first offending value and the travel.
+
+Evaluation merges the two components of each moving axis on common pieces (derived once and
+cached, never serialised), so each point's piece is located once per axis
+(:mod:`fitting._axis_eval`).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ._axis_eval import CHUNK, AxisEvaluator, make_buffers
 from .component import COMPONENTS, ComponentFit
 
 __all__ = ["SpatialModel", "TERMS", "register_term", "AXIS_INDEX"]
@@ -69,6 +74,64 @@ class SpatialModel:
             if not hasattr(t, "predict"):
                 raise TypeError(f"term {t!r} has no predict(x, y, z, state)")
 
+    def _axis_evaluators(self) -> list:
+        """[(moving-axis index, AxisEvaluator)] in X, Y, Z order, built once and cached.
+
+        The cache is keyed on the component names and the identity of the component and shape
+        objects, so replacing a component (``model.components[k] = ...``) rebuilds it; it is
+        never serialised.
+        """
+        key = [(name, c, c.shape) for name, c in self.components.items()]
+        cache = getattr(self, "_axes_cache", None)
+        if cache is None or len(cache[0]) != len(key) or any(
+            n0 != n1 or c0 is not c1 or s0 is not s1 for (n0, c0, s0), (n1, c1, s1) in zip(cache[0], key)
+        ):
+            axes = []
+            for axis, ai in AXIS_INDEX.items():
+                shapes = [(AXIS_INDEX[n[1]], c.shape) for n, c in self.components.items() if n[0] == axis]
+                if shapes:
+                    axes.append((ai, AxisEvaluator(shapes)))
+            cache = self._axes_cache = (key, axes)
+        return cache[1]
+
+    def _check_travel(self, pos) -> None:
+        """outside='raise': ValueError for the first component (in COMPONENTS order) with a
+        position outside its measured travel, naming the first such point."""
+        for name, comp in self.components.items():
+            p = pos[AXIS_INDEX[name[0]]]
+            lo, hi = comp.travel_mm
+            if p.size == 0 or (p.min() >= lo and p.max() <= hi):  # fast path; NaN falls through
+                continue
+            bad = np.flatnonzero((p < lo) | (p > hi))
+            if bad.size:
+                raise ValueError(
+                    f"{name[0]} = {p[bad[0]]:g} mm (point {int(bad[0])}) is outside the measured "
+                    f"travel [{lo:g}, {hi:g}] mm of component {name}"
+                )
+
+    def _predict_components(self, pos) -> list:
+        """Sum of the fitted components at positions ``pos = (x, y, z)`` ((n,) mm each), as
+        [dx, dy, dz] (n,) um; beyond a component's domain its end value is held.
+
+        Equal (to rounding, ~1e-13 um) to ``sum comp.shape(p)`` per direction, summed in
+        COMPONENTS order, but one piece lookup per moving axis (fitting._axis_eval), in
+        cache-sized chunks.
+        """
+        n = pos[0].size
+        axes = self._axis_evaluators()
+        covered = {d for _, ev in axes for d in ev.directions}
+        out = [np.empty(n) if d in covered else np.zeros(n) for d in range(3)]
+        buf = make_buffers(min(n, CHUNK))
+        for s in range(0, n, CHUNK):
+            views = [o[s:s + CHUNK] for o in out]
+            started = [False, False, False]  # X, Y, Z order keeps the original summation order
+            for ai, ev in axes:
+                ev.add_into(pos[ai][s:s + CHUNK], views, started, buf)
+        return out
+
+    def __getstate__(self):  # pickling: the merged evaluators are derived data, not state
+        return {k: v for k, v in self.__dict__.items() if k != "_axes_cache"}
+
     @property
     def missing(self) -> list[str]:
         """Components without a fit (they contribute 0)."""
@@ -92,18 +155,9 @@ class SpatialModel:
         x, y, z = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in (x_mm, y_mm, z_mm)))
         x, y, z = (v.ravel() for v in (x, y, z))
         pos = (x, y, z)
-        out = [np.zeros(x.size), np.zeros(x.size), np.zeros(x.size)]
-        for name, comp in self.components.items():
-            p = pos[AXIS_INDEX[name[0]]]
-            if self.outside == "raise":
-                lo, hi = comp.travel_mm
-                bad = np.flatnonzero((p < lo) | (p > hi))
-                if bad.size:
-                    raise ValueError(
-                        f"{name[0]} = {p[bad[0]]:g} mm (point {int(bad[0])}) is outside the measured "
-                        f"travel [{lo:g}, {hi:g}] mm of component {name}"
-                    )
-            out[AXIS_INDEX[name[1]]] += comp.shape(p)
+        if self.outside == "raise":
+            self._check_travel(pos)
+        out = self._predict_components(pos)
         if self.terms:
             st = {"temperature_c": temperature_c, "condition": condition, "travel": travel, **state}
             for t in self.terms:
