@@ -308,13 +308,13 @@ class ComponentFit:
         return {
             "name": self.name,
             "method": self.method,
-            "params": _jsonable(self.params),
+            "params": jsonable(self.params),
             "shape": self.shape.to_dict(),
             "travel_mm": [float(self.travel_mm[0]), float(self.travel_mm[1])],
             "setup_lines": np.asarray(self.setup_lines, float).tolist(),
             "run_labels": [int(v) for v in self.run_labels],
             "noise_um": float(self.noise_um),
-            "stats": _jsonable(self.stats),
+            "stats": jsonable(self.stats),
         }
 
     @classmethod
@@ -337,19 +337,24 @@ class ComponentFit:
         return self.to_dict() == other.to_dict()
 
 
-def _jsonable(v):
+def jsonable(v):
+    """``v`` with numpy types turned into Python ones and non-finite floats into ``None``.
+
+    Model artefacts are strict JSON (no NaN/inf): an undefined statistic, e.g. the replicate
+    noise of a component measured in one pass only, is stored as null.
+    """
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.floating,)):
-        return float(v)
-    if isinstance(v, (np.integer,)):
-        return int(v)
+        return jsonable(v.tolist())
     if isinstance(v, (np.bool_,)):
         return bool(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if np.isfinite(v) else None
     return v
 
 
@@ -464,7 +469,7 @@ def _finish(prep, data, method, params, out: FitterOutput, warnings) -> Componen
     return ComponentFit(
         name=data.name,
         method=method,
-        params=_jsonable(params),
+        params=jsonable(params),
         shape=shape,
         travel_mm=(prep.lo, prep.hi),
         setup_lines=setup,

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fitting.component import jsonable
 from service.modeling import table_columns
 
 
@@ -14,22 +15,6 @@ class DiagnoseOutcome:
     report: dict
     applied_version: int | None
     files: list
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        return float(value) if np.isfinite(value) else None
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: str | None = None) -> DiagnoseOutcome:
@@ -46,7 +31,7 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
     base_method = record["method"].split("+")[0]
     columns = table_columns(wh.points(machine_id))
     result = diagnose(columns, base_method=base_method)
-    report = _jsonable(result.to_report(machine_id, int(record["version"])))
+    report = jsonable(result.to_report(machine_id, int(record["version"])))
     applied = None
     if apply and result.effects:
         extended = result.extended_model()
