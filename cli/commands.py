@@ -13,6 +13,10 @@ from cli import output
 from cli.main import EXIT_PARTIAL, CommandError
 
 
+#: Warnings printed per ingested file; the rest are counted (a file of one-pass runs warns per run).
+MAX_WARNINGS_SHOWN = 5
+
+
 def _warehouse(home: str):
     from warehouse import Warehouse
 
@@ -32,8 +36,12 @@ def cmd_ingest(home: str, args: argparse.Namespace) -> int:
             print(f"unchanged  {f.path}  (every run already in the warehouse)")
         else:
             print(f"refused    {f.path}")
-        for warning in getattr(f, "warnings", ()) or ():
+        warnings = list(getattr(f, "warnings", ()) or ())
+        for warning in warnings[:MAX_WARNINGS_SHOWN]:
             print(f"  warning: {warning}", file=sys.stderr)
+        if len(warnings) > MAX_WARNINGS_SHOWN:
+            print(f"  ... and {len(warnings) - MAX_WARNINGS_SHOWN} more warnings for {f.path} "
+                  "(all are in the ingest_log view)", file=sys.stderr)
     if not report.files:
         raise CommandError(f"no v1 file (.csv, .parquet) in {', '.join(args.paths)}")
     if refused:

@@ -146,3 +146,23 @@ def test_export_beyond_the_safe_limit_is_refused(ingested, tmp_path, capsys):
                        "--out", str(out), "--max-correction-um", "1")
     assert code == 2 and "exceeds the safe limit of 1 um" in err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_one_pass_runs_fit_and_warnings_are_summarised(tmp_path, capsys):
+    """Runs measured in one direction only (a common shortcut) still give a model: their line
+    is estimable; the replicate noise of such a component is undefined and stored as null."""
+    import pyarrow.compute as pc
+
+    from simulator import random_machine, simulate_machine, write_v1
+
+    table, _ = simulate_machine(random_machine("F1", np.random.default_rng(3)), seed=2)
+    path = write_v1(table.filter(pc.equal(table["travel"], "forward")), tmp_path / "forward.csv")
+    home = str(tmp_path / "home")
+    code, out, err = run(capsys, "--home", home, "ingest", str(path))
+    assert code == 0
+    n_runs = len(set(table["run_id"].to_pylist()))
+    assert err.count("warning:") == 5 and f"and {n_runs - 5} more warnings" in err
+    code, out, err = run(capsys, "--home", home, "fit", "--machine", "F1")
+    assert code == 0, err
+    _, out, _ = run(capsys, "--home", home, "sql", "--csv", "SELECT n_warnings FROM ingest_log")
+    assert out.splitlines()[1] == str(n_runs)
