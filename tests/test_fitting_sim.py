@@ -69,8 +69,9 @@ def test_lsq_volumetric_error_at_noise_floor(fleet):
 
 def test_lsq_rigid_only(fleet):
     """With only the rigid motion removed (not the 3 squareness shears), against the truth in
-    the reporting convention, lsq stays within 1.5 sigma."""
-    for spec, cols in fleet[:8]:
+    the reporting convention (each true component against its least-squares line at the measured
+    positions, as every fitted shape is reported), lsq stays within 1.5 sigma on all 20 machines."""
+    for spec, cols in fleet:
         mf = fitting.fit_machine(cols, "lsq")
         X = _grid(spec)
         true_ref, _ = _true_field(spec, mf, X, cols)
