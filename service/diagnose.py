@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fitting.component import jsonable
-from service.modeling import table_columns
+from service.modeling import machine_columns
 
 
 @dataclass
@@ -29,7 +29,7 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
 
     record = wh.load_model(machine_id)
     base_method = record["method"].split("+")[0]
-    columns = table_columns(wh.points(machine_id))
+    columns, _ = machine_columns(wh, machine_id)  # the latest campaign, as the fit uses
     result = diagnose(columns, base_method=base_method)
     report = jsonable(result.to_report(machine_id, int(record["version"])))
     applied = None

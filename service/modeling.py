@@ -32,18 +32,28 @@ def table_columns(table: pa.Table) -> dict[str, np.ndarray]:
     return out
 
 
+def machine_columns(wh, machine_id: str) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """The latest campaign of ``machine_id`` as numpy columns, and the campaign figures."""
+    from fitting.campaigns import latest_campaign
+
+    return latest_campaign(table_columns(wh.points(machine_id)))
+
+
 def fit_and_register(wh, machine_id: str, method: str | None = None) -> FitOutcome:
     """Fit ``machine_id`` from all its straightness runs and register the model.
 
-    The diagonal runs are not used by the fit: they measure the error before and after the
-    model's correction (``holdout_*`` figures, stored with the version's statistics).
+    Only the latest measurement campaign is used (``fitting.campaigns``: the model describes the
+    machine as it is now, not an average over months of drift). The diagonal runs are not used
+    by the fit: they measure the error before and after the model's correction (``holdout_*``
+    figures, stored with the version's statistics).
     """
     from fitting import DEFAULT_METHOD, fit_machine
     from fitting.holdout import diagonal_holdout
 
-    columns = table_columns(wh.points(machine_id))
+    columns, campaign = machine_columns(wh, machine_id)
     fit = fit_machine(columns, method=method or DEFAULT_METHOD)
     figures = {k: float(v) for k, v in fit.stats.items() if isinstance(v, (int, float, np.floating, np.integer))}
+    figures.update(campaign)
     holdout = diagonal_holdout(columns, fit.model.predict)
     if holdout:
         figures.update(holdout)

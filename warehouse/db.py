@@ -37,7 +37,7 @@ from .layout import Layout
 
 #: Version of the DuckDB table layout below; bump together with a migration step in
 #: ``ensure_schema``.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: component_history view
 
 #: Default time (s) to wait for the writer lock or for DuckDB's file lock.  A Dagster run or a
 #: large ingest can legitimately hold the file for tens of seconds; two minutes is long enough for
@@ -371,6 +371,30 @@ def refresh_views(con: duckdb.DuckDBPyConnection, layout: Layout) -> None:
         SELECT machine_id, version, method, created_at, n_runs, noise_um, content_hash,
                parent_version, stats, effects, run_ids, {home} || artifact_rel AS artifact_path
         FROM catalog_models""")
+    # Drift: each component's straightness per registered version, its change since the
+    # machine's previous version and the rate of change between the campaigns they were fitted
+    # on (when the version records its campaign; see fitting.campaigns).
+    con.execute("""
+        CREATE OR REPLACE VIEW component_history AS
+        WITH keyed AS (
+            SELECT machine_id, version, created_at, method, noise_um, stats,
+                   unnest(json_keys(stats)) AS stat
+            FROM catalog_models),
+        comp AS (
+            SELECT machine_id, version, created_at, method, noise_um,
+                   split_part(stat, '.', 1) AS component,
+                   CAST(stats ->> ('$."' || stat || '"') AS DOUBLE) AS straightness_um,
+                   make_timestamp(CAST(CAST(stats ->> '$.campaign_last_at_us' AS DOUBLE) AS BIGINT))
+                       AS measured_until
+            FROM keyed WHERE stat LIKE '%.straightness_um')
+        SELECT machine_id, version, created_at, measured_until, method, component,
+               straightness_um, noise_um,
+               straightness_um - lag(straightness_um) OVER w AS change_um,
+               (straightness_um - lag(straightness_um) OVER w)
+                   / nullif(date_diff('second', lag(measured_until) OVER w, measured_until), 0)
+                   * 86400 * 365.25 AS change_um_per_year
+        FROM comp
+        WINDOW w AS (PARTITION BY machine_id, component ORDER BY version)""")
 
 
 def current_home_ok(layout: Layout, timeout_s: float = DEFAULT_TIMEOUT_S) -> bool:

@@ -1,0 +1,75 @@
+"""Measurement campaigns: the runs of one calibration visit, told apart by time.
+
+A machine is re-measured every few months and changes slowly in between (drift), so a model
+describes the machine as one campaign found it: fitting the runs of several campaigns together
+would average states months apart, and a diagnosis could mistake the drift between them for an
+effect (e.g. a thermal one, when the campaigns ran at different temperatures). The model is
+therefore fitted on the latest campaign; the earlier ones stay in the warehouse, and their models
+are the versions registered when they were current.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+#: Runs closer in time than this belong to one campaign, days. Measuring the six straightness
+#: components and the diagonals of a large machine takes a few days of set-ups (more across a
+#: weekend or with production in between); re-verification campaigns are months apart (ISO 230-1
+#: leaves the interval to the user; quarterly to yearly is common). Two weeks separates the two
+#: with a wide margin on both sides.
+CAMPAIGN_GAP_DAYS = 14.0
+
+_US_PER_DAY = 86_400e6
+
+
+def campaign_of_rows(measured_at_us: np.ndarray, run: np.ndarray) -> np.ndarray:
+    """Campaign index (0 = earliest) of every row.
+
+    Parameters
+    ----------
+    measured_at_us : (n,) int, microseconds since the epoch (UTC).
+    run : (n,) int, dense run index (a run is never split between campaigns).
+
+    Returns
+    -------
+    (n,) int campaign index.
+    """
+    t = np.asarray(measured_at_us, dtype=np.int64)
+    run = np.asarray(run)
+    n_runs = int(run.max()) + 1 if run.size else 0
+    start = np.full(n_runs, np.iinfo(np.int64).max)
+    end = np.full(n_runs, np.iinfo(np.int64).min)
+    np.minimum.at(start, run, t)
+    np.maximum.at(end, run, t)
+    order = np.argsort(start, kind="stable")
+    # A new campaign starts where a run begins more than the gap after every earlier run ended.
+    latest_end = np.maximum.accumulate(end[order])
+    gap_days = (start[order][1:] - latest_end[:-1]) / _US_PER_DAY
+    label_sorted = np.concatenate([[0], np.cumsum(gap_days > CAMPAIGN_GAP_DAYS)])
+    label = np.empty(n_runs, dtype=int)
+    label[order] = label_sorted
+    return label[run]
+
+
+def latest_campaign(columns: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """The rows of the latest campaign of one machine's v1 columns.
+
+    ``measured_at`` must be microseconds since the epoch (as ``service.modeling.table_columns``
+    gives it). Returns the filtered columns and ``{"n_campaigns", "campaign_first_at_us",
+    "campaign_last_at_us", "n_rows_earlier_campaigns"}``.
+    """
+    t = np.asarray(columns["measured_at"], dtype=np.int64)
+    keys = np.char.add(np.char.add(np.asarray(columns["machine_id"]).astype(str), "\x1f"),
+                       np.asarray(columns["run_id"]).astype(str))
+    _, run = np.unique(keys, return_inverse=True)
+    label = campaign_of_rows(t, run.ravel())
+    last = label == label.max()
+    info = {
+        "n_campaigns": float(label.max() + 1),
+        "campaign_first_at_us": float(t[last].min()),
+        "campaign_last_at_us": float(t[last].max()),
+        "n_rows_earlier_campaigns": float((~last).sum()),
+    }
+    return {k: np.asarray(v)[last] for k, v in columns.items()}, info

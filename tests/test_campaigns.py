@@ -1,0 +1,52 @@
+"""Campaigns: the model is fitted on the latest calibration visit; drift shows in SQL."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyarrow.compute as pc
+import pytest
+
+from fitting.campaigns import CAMPAIGN_GAP_DAYS, campaign_of_rows
+from service.modeling import fit_and_register
+from simulator import random_machine, simulate_machine, write_v1
+from warehouse import Warehouse
+
+DAY_US = 86_400 * 10**6
+
+
+def test_runs_are_grouped_by_time_gaps():
+    # Three runs over two days, then two runs 90 days later; a run straddling midnight stays whole.
+    starts = np.array([0, 1, 2, 90, 91]) * DAY_US
+    t = np.concatenate([starts, starts + DAY_US // 2])
+    run = np.tile(np.arange(5), 2)
+    assert campaign_of_rows(t, run).tolist() == [0, 0, 0, 1, 1] * 2
+    # A gap just under the threshold keeps one campaign; just over it splits.
+    gap = int((CAMPAIGN_GAP_DAYS - 0.5) * DAY_US)
+    assert campaign_of_rows(np.array([0, gap]), np.array([0, 1])).tolist() == [0, 0]
+    gap = int((CAMPAIGN_GAP_DAYS + 0.5) * DAY_US)
+    assert campaign_of_rows(np.array([0, gap]), np.array([0, 1])).tolist() == [0, 1]
+
+
+def test_refit_after_a_new_campaign_uses_it_alone_and_drift_is_queryable(tmp_path):
+    spec = random_machine("D1", np.random.default_rng(5), drift_um_per_year=40.0)
+    table, _ = simulate_machine(spec, campaigns=2, days_between=120, seed=1)
+    first = table.filter(pc.starts_with(table["run_id"], "C1-"))
+    second = table.filter(pc.starts_with(table["run_id"], "C2-"))
+    wh = Warehouse(tmp_path / "home")
+    wh.ingest([write_v1(first, tmp_path / "c1.csv")])
+    v1 = fit_and_register(wh, "D1")
+    wh.ingest([write_v1(second, tmp_path / "c2.csv")])
+    v2 = fit_and_register(wh, "D1")
+    assert (v1.version, v2.version) == (1, 2)
+    straight_c2 = len(set(second.filter(pc.equal(second["test"], "straightness"))["run_id"].to_pylist()))
+    assert v2.n_runs == straight_c2
+    assert v2.figures["n_campaigns"] == 2 and v2.figures["n_rows_earlier_campaigns"] == first.num_rows
+    _, rows = wh.sql(
+        "SELECT component, change_um, change_um_per_year FROM component_history "
+        "WHERE machine_id = 'D1' AND version = 2 ORDER BY component"
+    )
+    assert [r[0] for r in rows] == ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    assert all(r[1] is not None for r in rows)
+    # The rate is the change over the 120 days between the campaigns, per year.
+    for _, change, rate in rows:
+        assert rate == pytest.approx(change * 365.25 / 120, rel=0.1)
