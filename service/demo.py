@@ -14,6 +14,7 @@ Re-running the demo on the same home changes nothing (ingest and registry are id
 from __future__ import annotations
 
 import csv
+import shutil
 import sys
 from pathlib import Path
 from typing import TextIO
@@ -52,34 +53,45 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
 
     wh = Warehouse(home)
     landing = Path(wh.layout.landing_dir) / DEMO_FOLDER
+    simulated = Path(home) / "simulator-out"
     truth_dir = Path(home) / "simulator-truth"
     print(f"Truerail demo: {n_machines} simulated machines, {DEMO_CAMPAIGNS} campaigns, home {home}", file=out)
-    if landing.exists() and any(landing.iterdir()):
-        print(f"  landing folder {landing} already holds the demo fleet: re-using it", file=out)
-    else:
+    if not simulated.exists():
         manifest = simulate_fleet(
-            landing, truth_dir, n_machines=n_machines, seed=seed, campaigns=DEMO_CAMPAIGNS, file_format="mixed"
+            simulated, truth_dir, n_machines=n_machines, seed=seed, campaigns=DEMO_CAMPAIGNS, file_format="mixed"
         )
         csvs = sorted(p for p in map(Path, manifest.files) if p.suffix == ".csv")
         if csvs:
-            _write_careless_export(csvs[0], landing / "careless-export.csv")
+            _write_careless_export(csvs[0], simulated / "careless-export_C2.csv")
         print(
             f"  simulated {manifest.n_points} points in {manifest.n_runs} runs -> {len(manifest.files)} files",
             file=out,
         )
+    summary_runs = []
+    # The campaigns arrive months apart: each lands in the watched folder, the sensor routes it,
+    # every machine is ingested, checked, refitted and diagnosed; then the next one arrives.
+    for campaign in range(1, DEMO_CAMPAIGNS + 1):
+        landing.mkdir(parents=True, exist_ok=True)
+        for path in sorted(simulated.glob(f"*_C{campaign}.*")):
+            target = landing / path.name
+            if not target.exists():
+                shutil.copyfile(path, target)
+        runs = process_landing(home)
+        if not runs.results:
+            print(f"  campaign {campaign}: already processed (nothing new in the landing folder)", file=out)
+            continue
+        print(
+            f"  campaign {campaign} landed: Dagster added {len(runs.partitions_added)} machine partitions, "
+            f"{len(runs.succeeded)} runs succeeded, {len(runs.failed)} failed",
+            file=out,
+        )
+        summary_runs.append({"campaign": campaign, "succeeded": len(runs.succeeded), "failed": len(runs.failed)})
 
-    runs = process_landing(home)
-    print(
-        f"  Dagster: {len(runs.partitions_added)} machine partitions added, "
-        f"{len(runs.succeeded)} runs succeeded, {len(runs.failed)} failed",
-        file=out,
-    )
-
-    diagnoses = _diagnoses(runs.results)
     _, machine_rows = wh.sql(
         "SELECT r.machine_id, count(*) AS n_runs, sum(r.n_points) AS n_points FROM runs r"
         " GROUP BY r.machine_id ORDER BY r.machine_id"
     )
+    diagnoses = _latest_diagnoses(home, [r[0] for r in machine_rows])
     _, model_rows = wh.sql(
         "SELECT machine_id, max(version) FROM model_versions GROUP BY machine_id ORDER BY machine_id"
     )
@@ -88,7 +100,7 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
     header = (f"  {'machine':<12}{'runs':>6}{'points':>9}{'model':>7}{'noise um':>10}{'diag before um':>16}"
               f"{'after um':>10}   closed loop: effects found, CV error before -> after (um RMS)")
     print(header, file=out)
-    summary = {"machines": {}, "rejections": []}
+    summary = {"machines": {}, "rejections": [], "runs": summary_runs}
     for machine_id, n_runs, n_points in machine_rows:
         line = f"  {machine_id:<12}{n_runs:>6}{int(n_points):>9}"
         figures = {"n_runs": int(n_runs), "n_points": int(n_points)}
@@ -108,6 +120,18 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
         if truth is not None:
             print(f"  {'':<12}{'':>38}   simulator truth, for comparison: {truth}", file=out)
         summary["machines"][machine_id] = figures
+    _, drift = wh.sql(
+        "SELECT machine_id, component, version, straightness_um, change_um, change_um_per_year"
+        " FROM component_history WHERE change_um IS NOT NULL"
+        " ORDER BY abs(change_um_per_year) DESC NULLS LAST LIMIT 5"
+    )
+    if drift:
+        print("", file=out)
+        print("  largest drift between the campaigns (component straightness, view component_history):", file=out)
+        for machine_id, component, version, pv, change, rate in drift:
+            rate_text = "-" if rate is None else f"{rate:+.1f} um/year"
+            print(f"    {machine_id} {component}: {pv:7.2f} um at v{version}, {change:+.2f} um ({rate_text})", file=out)
+        summary["drift"] = [list(r) for r in drift]
     _, rejections = wh.sql("SELECT path, reason FROM rejections ORDER BY rejected_at")
     print("", file=out)
     print(f"  {len(rejections)} file(s) refused and kept in quarantine:", file=out)
@@ -137,17 +161,27 @@ def _truth_effects(truth_dir: Path, machine_id: str) -> str | None:
     return ", ".join(keys) if keys else "none"
 
 
-def _diagnoses(results) -> dict[str, dict]:
-    """Per machine, the closed-loop figures of the diagnosis asset's materialisation."""
+def _latest_diagnoses(home: str, machine_ids) -> dict[str, dict]:
+    """Per machine, the closed-loop figures of the latest diagnosis materialisation."""
+    import dagster as dg
+
+    from pipelines.instance import instance_for
+
+    instance = instance_for(home)
     out = {}
-    for result in results:
-        for mat in result.asset_materializations_for_node("machine_diagnosis"):
-            meta = mat.metadata
-            out[mat.partition] = {
-                "effects": meta["effects"].value,
-                "before": float(meta["error_before_rms_um"].value),
-                "after": float(meta["error_after_rms_um"].value),
-            }
+    for machine_id in machine_ids:
+        records = instance.fetch_materializations(
+            dg.AssetRecordsFilter(asset_key=dg.AssetKey("machine_diagnosis"), asset_partitions=[machine_id]),
+            limit=1,
+        ).records
+        if not records:
+            continue
+        meta = records[0].asset_materialization.metadata
+        out[machine_id] = {
+            "effects": meta["effects"].value,
+            "before": float(meta["error_before_rms_um"].value),
+            "after": float(meta["error_after_rms_um"].value),
+        }
     return out
 
 

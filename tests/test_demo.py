@@ -1,0 +1,32 @@
+"""``truerail demo``, the main job: two campaigns through the Dagster definitions, a refused
+careless export, models per campaign, the closed loop, drift; and a re-run changes nothing."""
+
+from __future__ import annotations
+
+import io
+
+from service.demo import run_demo
+from warehouse import Warehouse
+
+
+def test_demo_end_to_end_and_rerun_is_a_noop(tmp_path):
+    home = str(tmp_path / "home")
+    text = io.StringIO()
+    summary = run_demo(home, n_machines=2, seed=3, out=text)
+    printed = text.getvalue()
+    assert [r["campaign"] for r in summary["runs"]] == [1, 2]
+    assert all(r["failed"] == 0 and r["succeeded"] == 2 for r in summary["runs"])
+    assert sorted(summary["machines"]) == ["M001", "M002"]
+    for figures in summary["machines"].values():
+        assert figures["version"] == 2  # one model per campaign
+        assert figures["after_rms_um"] < figures["before_rms_um"]
+        assert "diagnosis" in figures
+    assert len(summary["rejections"]) == 1 and "no UTC offset" in summary["rejections"][0]["reason"]
+    assert summary["drift"] and "largest drift" in printed
+
+    wh = Warehouse(home)
+    before = wh.sql("SELECT count(*), max(version) FROM model_versions")[1]
+    again = run_demo(home, n_machines=2, seed=3, out=io.StringIO())
+    assert again["runs"] == []
+    assert wh.sql("SELECT count(*), max(version) FROM model_versions")[1] == before
+    assert again["machines"] == summary["machines"]
