@@ -53,8 +53,7 @@ def runs_are_bidirectional(
 ) -> dg.AssetCheckResult:
     wh = warehouse.get()
     _, rows = wh.sql(
-        "SELECT run_id FROM points WHERE machine_id = ? GROUP BY run_id"
-        " HAVING count(DISTINCT travel) < 2 ORDER BY run_id",
+        "SELECT run_id FROM runs WHERE machine_id = ? AND (n_forward = 0 OR n_reverse = 0) ORDER BY run_id",
         [context.partition_key],
     )
     one_pass = [r[0] for r in rows]
