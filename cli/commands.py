@@ -37,11 +37,12 @@ def cmd_ingest(home: str, args: argparse.Namespace) -> int:
         else:
             print(f"refused    {f.path}")
         warnings = list(getattr(f, "warnings", ()) or ())
+        # Warnings go to stdout: stderr carries only the one-line reason of a refusal (contracts §3).
         for warning in warnings[:MAX_WARNINGS_SHOWN]:
-            print(f"  warning: {warning}", file=sys.stderr)
+            print(f"  warning: {warning}")
         if len(warnings) > MAX_WARNINGS_SHOWN:
             print(f"  ... and {len(warnings) - MAX_WARNINGS_SHOWN} more warnings for {f.path} "
-                  "(all are in the ingest_log view)", file=sys.stderr)
+                  "(all are in the ingest_log view)")
     if not report.files:
         raise CommandError(f"no v1 file (.csv, .parquet) in {', '.join(args.paths)}")
     if refused:

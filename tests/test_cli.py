@@ -161,7 +161,8 @@ def test_one_pass_runs_fit_and_warnings_are_summarised(tmp_path, capsys):
     code, out, err = run(capsys, "--home", home, "ingest", str(path))
     assert code == 0
     n_runs = len(set(table["run_id"].to_pylist()))
-    assert err.count("warning:") == 5 and f"and {n_runs - 5} more warnings" in err
+    assert err == ""  # stderr is kept for the one-line reason of a refusal
+    assert out.count("warning:") == 5 and f"and {n_runs - 5} more warnings" in out
     code, out, err = run(capsys, "--home", home, "fit", "--machine", "F1")
     assert code == 0, err
     _, out, _ = run(capsys, "--home", home, "sql", "--csv", "SELECT n_warnings FROM ingest_log")
