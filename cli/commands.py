@@ -65,18 +65,26 @@ def cmd_sql(home: str, args: argparse.Namespace) -> int:
 
 
 def cmd_fit(home: str, args: argparse.Namespace) -> int:
-    from service.modeling import fit_and_register
+    from service.modeling import fit_model, register
 
     wh = _warehouse(home)
     machine_ids = [args.machine] if args.machine else wh.machines()
     if not machine_ids:
         raise CommandError("the warehouse holds no machine yet: run 'truerail ingest PATH' first")
-    rows = []
+    # Every machine is fitted before anything is registered: a machine that cannot be fitted
+    # refuses the command and leaves the registry as it was.
+    pending = []
     for machine_id in machine_ids:
-        r = fit_and_register(wh, machine_id, method=args.method)
+        try:
+            pending.append(fit_model(wh, machine_id, method=args.method))
+        except ValueError as exc:
+            raise CommandError(f"machine {machine_id}: {exc}; nothing registered") from exc
+    rows = []
+    for p in pending:
+        r = register(wh, p)
         rows.append(
             [
-                machine_id,
+                r.machine_id,
                 r.version,
                 r.method,
                 r.n_runs,

@@ -39,8 +39,21 @@ def machine_columns(wh, machine_id: str) -> tuple[dict[str, np.ndarray], dict[st
     return latest_campaign(table_columns(wh.points(machine_id)))
 
 
-def fit_and_register(wh, machine_id: str, method: str | None = None) -> FitOutcome:
-    """Fit ``machine_id`` from all its straightness runs and register the model.
+@dataclass(frozen=True)
+class PendingFit:
+    """A fitted model not yet registered (so that several machines can be fitted first and
+    registered only when every fit succeeded)."""
+
+    machine_id: str
+    method: str
+    model: dict
+    run_ids: list
+    noise_um: float
+    figures: dict
+
+
+def fit_model(wh, machine_id: str, method: str | None = None) -> PendingFit:
+    """Fit ``machine_id`` from the straightness runs of its latest campaign; writes nothing.
 
     Only the latest measurement campaign is used (``fitting.campaigns``: the model describes the
     machine as it is now, not an average over months of drift). The diagonal runs are not used
@@ -57,12 +70,23 @@ def fit_and_register(wh, machine_id: str, method: str | None = None) -> FitOutco
     holdout = diagonal_holdout(columns, fit.model.predict)
     if holdout:
         figures.update(holdout)
+    return PendingFit(machine_id, fit.method, fit.model.to_dict(), list(fit.run_ids), float(fit.noise_um), figures)
+
+
+def register(wh, pending: PendingFit) -> FitOutcome:
+    """Register a fitted model as the machine's next version (idempotent for equal content)."""
     version = wh.register_model(
-        machine_id,
-        fit.method,
-        fit.model.to_dict(),
-        run_ids=list(fit.run_ids),
-        noise_um=float(fit.noise_um),
-        stats=figures,
+        pending.machine_id,
+        pending.method,
+        pending.model,
+        run_ids=pending.run_ids,
+        noise_um=pending.noise_um,
+        stats=pending.figures,
     )
-    return FitOutcome(machine_id, version, fit.method, float(fit.noise_um), len(fit.run_ids), figures)
+    return FitOutcome(pending.machine_id, version, pending.method, pending.noise_um, len(pending.run_ids),
+                      pending.figures)
+
+
+def fit_and_register(wh, machine_id: str, method: str | None = None) -> FitOutcome:
+    """:func:`fit_model` then :func:`register`."""
+    return register(wh, fit_model(wh, machine_id, method))

@@ -167,3 +167,14 @@ def test_one_pass_runs_fit_and_warnings_are_summarised(tmp_path, capsys):
     assert code == 0, err
     _, out, _ = run(capsys, "--home", home, "sql", "--csv", "SELECT n_warnings FROM ingest_log")
     assert out.splitlines()[1] == str(n_runs)
+
+
+def test_fit_of_the_fleet_is_all_or_nothing(ingested, capsys):
+    manifest, home = ingested
+    code, _, err = run(capsys, "--home", home, "fit", "--method", "no-such-method")
+    assert code == 2 and "nothing registered" in err and len(err.strip().splitlines()) == 1
+    _, out, _ = run(capsys, "--home", home, "sql", "--csv", "SELECT count(*) FROM model_versions")
+    assert out.splitlines()[1] == "0"
+    assert run(capsys, "--home", home, "fit")[0] == 0
+    _, out, _ = run(capsys, "--home", home, "sql", "--csv", "SELECT count(*) FROM model_versions")
+    assert out.splitlines()[1] == str(len(manifest.machine_ids))
