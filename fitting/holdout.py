@@ -102,6 +102,50 @@ def _state(col: Mapping[str, np.ndarray]) -> dict:
     return state
 
 
+#: An axis whose coordinate spans less than this within a pass does not move in it, mm (the
+#: format's own tolerance for fixed axes, schemas.v1.FIXED_AXIS_TOL_MM).
+MOVING_AXIS_MIN_MM = 0.5
+
+
+def _trend_sign(rows: np.ndarray, group: np.ndarray, n_groups: int, xyz: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(n_groups, 3): sign of each axis' change with time over the given rows of each run, 0
+    where the axis spans less than :data:`MOVING_AXIS_MIN_MM`."""
+    g, tt, c = group[rows], t[rows], xyz[rows]
+    count = np.bincount(g, minlength=n_groups).astype(float)
+    safe = np.where(count > 0, count, 1.0)
+    dt = tt - (np.bincount(g, tt, n_groups) / safe)[g]
+    out = np.zeros((n_groups, 3))
+    for i in range(3):
+        dc = c[:, i] - (np.bincount(g, c[:, i], n_groups) / safe)[g]
+        lo = np.full(n_groups, np.inf)
+        hi = np.full(n_groups, -np.inf)
+        np.minimum.at(lo, g, c[:, i])
+        np.maximum.at(hi, g, c[:, i])
+        moves = (hi - lo) > MOVING_AXIS_MIN_MM
+        out[:, i] = np.where(moves, np.sign(np.bincount(g, dt * dc, n_groups)), 0.0)
+    return out
+
+
+def _motion(col: Mapping[str, np.ndarray], group: np.ndarray, n_groups: int, xyz: np.ndarray) -> np.ndarray | None:
+    """Direction of motion of each axis at each row, (n, 3) in {-1, 0, +1}, or None.
+
+    ``travel`` says forward or reverse, but on a diagonal from (hi, lo) to (lo, hi) the forward
+    pass moves X toward -: each axis' direction comes from how its coordinate changes with time
+    within the run's forward pass (or, failing that, the opposite of its reverse pass). None when
+    ``travel`` or ``measured_at`` is missing.
+    """
+    if "travel" not in col or "measured_at" not in col:
+        return None
+    travel = np.asarray(col["travel"]).astype(str)
+    t = np.asarray(col["measured_at"], dtype=float)
+    forward, reverse = travel == "forward", travel == "reverse"
+    from_forward = _trend_sign(forward, group, n_groups, xyz, t)
+    from_reverse = -_trend_sign(reverse, group, n_groups, xyz, t)
+    direction = np.where(from_forward != 0, from_forward, from_reverse)
+    sign = np.where(forward, 1.0, np.where(reverse, -1.0, 0.0))
+    return direction[group] * sign[:, None]
+
+
 def measurement_residuals(
     columns: Mapping[str, np.ndarray],
     predict: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]],
@@ -118,7 +162,8 @@ def measurement_residuals(
     rows : (m,) bool mask or indices of the rows to use (default all).
 
     The prediction is taken along each row's ``direction``; for ``path`` it is projected on the
-    run's unit vector from its first point to its farthest point.
+    run's unit vector from its first point to its farthest point. The state passed to ``predict``
+    includes ``motion`` (n, 3): each axis' direction of motion at the row (see :func:`_motion`).
     """
     n = len(np.asarray(columns["error_um"]))
     idx = np.arange(n) if rows is None else np.arange(n)[rows] if np.asarray(rows).dtype == bool else np.asarray(rows)
@@ -141,7 +186,11 @@ def measurement_residuals(
     vec = xyz[far_idx] - xyz[first_idx]
     unit = vec / np.maximum(np.linalg.norm(vec, axis=1, keepdims=True), 1e-12)
 
-    dxyz = np.stack(predict(xyz[:, 0], xyz[:, 1], xyz[:, 2], **_state(col)), axis=1)
+    state = _state(col)
+    motion = _motion(col, group, n_groups, xyz)
+    if motion is not None:
+        state["motion"] = motion  # effect terms (e.g. reversal) read it instead of ``travel``
+    dxyz = np.stack(predict(xyz[:, 0], xyz[:, 1], xyz[:, 2], **state), axis=1)
     predicted = np.empty(len(group))
     for i, axis in enumerate(AXES):
         m = direction == axis

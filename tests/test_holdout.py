@@ -55,3 +55,30 @@ def test_zero_model_leaves_the_measured_shape_without_nuisance():
     # The straightness run: the set-up line is removed, the bump stays.
     r = measurement_residuals(columns, zero, np.asarray(columns["test"]) == "straightness")
     assert 4.0 < np.ptp(r.measured_um) < 5.0
+
+
+def test_motion_follows_each_axis_on_an_anti_diagonal():
+    """Forward on the diagonal from (hi, lo) to (lo, hi) moves X toward - and Y toward +; the
+    reverse pass the other way; Z does not move. predict receives that as state['motion']."""
+    n = 6
+    s = np.linspace(0.0, 1.0, n)
+    x = np.concatenate([1000.0 - 1000.0 * s, 1000.0 * s])      # forward then reverse
+    y = np.concatenate([800.0 * s, 800.0 - 800.0 * s])
+    seen = {}
+
+    def spy(x_mm, y_mm, z_mm, **state):
+        seen.update(state)
+        return (np.zeros_like(x_mm),) * 3
+
+    columns = {
+        "machine_id": np.array(["M"] * 2 * n, dtype=object),
+        "run_id": np.array(["D2"] * 2 * n, dtype=object),
+        "direction": np.array(["path"] * 2 * n, dtype=object),
+        "x_mm": x, "y_mm": y, "z_mm": np.full(2 * n, 50.0),
+        "error_um": np.zeros(2 * n),
+        "travel": np.array(["forward"] * n + ["reverse"] * n, dtype=object),
+        "measured_at": np.arange(2 * n) * 10**6,
+    }
+    measurement_residuals(columns, spy)
+    assert seen["motion"][:n].tolist() == [[-1.0, 1.0, 0.0]] * n
+    assert seen["motion"][n:].tolist() == [[1.0, -1.0, 0.0]] * n
