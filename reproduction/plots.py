@@ -16,7 +16,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-import fitting  # noqa: E402
 
 from .paper import measured_profile  # noqa: E402
 

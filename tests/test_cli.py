@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import csv
-import io
 import json
-import shutil
 
 import numpy as np
 import pytest

@@ -9,10 +9,8 @@ import shutil
 
 import dagster as dg
 import pyarrow as pa
-import pyarrow.compute as pc
-import pytest
 
-from pipelines.definitions import ASSETS, CHECKS, build_definitions, defs
+from pipelines.definitions import ASSETS, CHECKS, defs
 from pipelines.ingest import sensors
 from pipelines.modeling.schedules import nightly_refit
 from pipelines.partitions import machines

@@ -10,7 +10,6 @@ import csv
 import datetime as dt
 import hashlib
 import json
-import os
 import shutil
 import subprocess
 import sys
