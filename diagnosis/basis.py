@@ -84,6 +84,19 @@ class LineFreeSpline:
         p = np.asarray(p_mm, dtype=float)
         return (self.design(p.ravel()) @ np.asarray(coef, dtype=float)).reshape(p.shape)
 
+    def to_piecewise(self, coef):
+        """The function with reduced coefficients ``coef`` (k,) as a :class:`fitting.PiecewisePoly`
+        on [lo, hi] (um of mm), exact: the B-spline part converted piece by piece, its removed
+        line subtracted. Outside [lo, hi] PiecewisePoly holds the end values, as :meth:`design`."""
+        from fitting import PiecewisePoly
+
+        c = np.asarray(coef, dtype=float)
+        full = self.T @ c
+        spl = BSpline(self.lo + self.t * self._span, full, 3)
+        a_u, b_u = self._line @ c  # line a_u + b_u * u, u = (p - lo) / span
+        b = b_u / self._span
+        return PiecewisePoly.from_bspline(spl).minus_line(a_u - b * self.lo, b)
+
     def grid(self, n: int = LINE_GRID_POINTS) -> np.ndarray:
         return np.linspace(self.lo, self.hi, n)
 

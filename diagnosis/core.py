@@ -8,13 +8,20 @@
    number of hypotheses tested in that step (candidates, shape resolutions and independent
    periodogram frequencies): a Bonferroni-type look-elsewhere correction in BIC units (a BIC
    gain of 2 ln M is a likelihood ratio of M), on top of BIC's own log(n) per parameter.
-   The nested F-test p-value is reported as evidence. Repeat until nothing passes.
+   The nested F-test p-value is reported as evidence. After every accepted effect the model is
+   backfitted (:func:`_refine`): straightness smoothing re-chosen by GCV with the effects in the
+   model, accepted shape effects' resolutions re-chosen by BIC. Repeat until nothing passes.
+   Then a backward check: effects no longer worth their threshold, or explaining out of sample
+   less than ``MIN_CV_GAIN_SIGMA`` noise sigmas on their runs, are dropped one at a time.
 3. Errors before and after are measured by K-fold cross-validation over runs (stratified by run
    kind, :func:`diagnosis.joint.make_folds`): every run is predicted by the model fitted without
    its fold, its set-up line (or laser zero) refitted, as a held-out run must be (contracts §3).
    Per effect: on the runs that see it, the final model without that effect (before) and with it
    (after); overall: the straightness-only model (before) and the final model (after). These
-   include the measurement noise (``noise_um``), which no model can remove.
+   include the measurement noise (``noise_um``), which no model can remove. With the default
+   ``base_method='lsq'`` the models returned (:meth:`Diagnosis.base_model`,
+   :meth:`Diagnosis.extended_model`, also ``without=``) are exactly these joint fits, exported as
+   fitting ``ComponentFit`` / ``PiecewisePoly`` components plus the effect terms.
 4. Residual structure no effect explains is reported in ``unexplained`` (Wald-Wolfowitz runs test
    of the final residual's signs along each pass, pooled per run kind, Bonferroni over kinds),
    not forced into an effect.
@@ -28,18 +35,21 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy import stats as sst
 
-from .data import Measurements
+from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, make_folds
-from .shapes import build_shapes, penalty_matrix
+from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
-__all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA"]
+__all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA", "ablate"]
 
 #: Cross-validation folds over runs. 8 keeps >= 7/8 of every kind of run in each training set
 #: (the default campaign has 6-11 runs per component) at 8 small solves per model.
 DEFAULT_FOLDS = 8
 #: Upper bound on accepted effects (a guard; selection normally stops far earlier).
 MAX_EFFECTS = 12
+#: The fitting method the joint model's straightness shapes follow (knot rule, GCV smoothing):
+#: with this ``base_method`` the returned models are the joint fit itself.
+JOINT_METHOD = "lsq"
 #: Family-wise level of the residual-structure tests in ``unexplained``.
 UNEXPLAINED_ALPHA = 0.01
 
@@ -68,6 +78,7 @@ class FoundEffect:
     error_before_um: dict = field(default_factory=dict)
     error_after_um: dict = field(default_factory=dict)
     term: object = None
+    family: list | None = None  # every resolution of the place (shape effects), for re-selection
 
 
 class Diagnosis:
@@ -86,8 +97,11 @@ class Diagnosis:
     """
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
-                 base_state, final_state):
+                 base_state, final_state, shapes=None, X_shapes=None, lam=None):
         self._columns = columns
+        self.shapes = shapes
+        self._Xs = X_shapes
+        self.lam = dict(lam or {})
         self.meas = meas
         self.base_method = base_method
         self.effects = effects
@@ -120,31 +134,108 @@ class Diagnosis:
         out["error_um"] = e
         return out
 
-    def base_model(self):
-        """The straightness-only model of ``base_method`` (fitting.fit_machine) on the data."""
-        from fitting import fit_machine
+    @property
+    def joint(self) -> bool:
+        """True if the returned models are the diagnosis's own joint fit (``base_method='lsq'``):
+        then :meth:`base_model` and :meth:`extended_model` are exactly the models whose
+        cross-validated errors the report gives (its straightness shapes are the joint model's
+        penalised splines, fitting's ``lsq`` knot rule and GCV smoothing, fitted over every run
+        together with the effects)."""
+        return self.base_method == JOINT_METHOD and self.shapes is not None
 
+    def base_model(self):
+        """The straightness-only model: the joint model without effects (the report's overall
+        ``error_before_um``) for ``base_method='lsq'``; else ``base_method`` (fitting.fit_machine)
+        on the data."""
         if self._base is None:
-            self._base = fit_machine(self._columns, method=self.base_method).model
+            if self.joint:
+                self._base = self._model_of(self.base_state, [], self.lam_base)
+            else:
+                from fitting import fit_machine
+
+                self._base = fit_machine(self._columns, method=self.base_method).model
         return self._base
 
     def extended_model(self, without: Sequence[str] = ()):
-        """fitting.SpatialModel: components by ``base_method`` refitted on the data with the
-        accepted effects removed, plus the effects as terms; ``predict(x, y, z, temperature_c=,
-        condition=, travel=)`` includes them. ``without``: effect keys (``candidate.key``, e.g.
-        ``"reversal:XZ"``) left out, their contribution left in the data the components see
-        (the final model without those effects, as the report's per-effect ``error_before_um``)."""
+        """fitting.SpatialModel: straightness components plus the effects as terms;
+        ``predict(x, y, z, temperature_c=, condition=, travel=)`` includes them. ``without``:
+        effect keys (``candidate.key``, e.g. ``"reversal:XZ"``) left out.
+
+        For ``base_method='lsq'`` it is the final joint model (the report's ``error_after_um``),
+        and with ``without`` the final joint model refitted without those effects (the report's
+        per-effect ``error_before_um``). For other methods the components are ``base_method``
+        refitted on the data with the accepted effects removed (their contribution left in for
+        the effects in ``without``)."""
         from fitting import SpatialModel, fit_machine
 
         without = tuple(without)
-        if without or self._ext is None:
+        unknown = [k for k in without if k not in {f.candidate.key for f in self.effects}]
+        if unknown:
+            raise ValueError(f"extended_model: no accepted effect {unknown}; accepted: "
+                             f"{[f.candidate.key for f in self.effects]}")
+        if not without and self._ext is not None:
+            return self._ext
+        if self.joint:
+            drop = [f for f in self.effects if f.candidate.key in without]
+            st, kept, lam = ablate(self.final_state, self.effects, drop, self.shapes, self.lam)
+            model = self._model_of(st, kept, lam)
+        else:
             fit = fit_machine(self.corrected_columns(without), method=self.base_method)
             model = SpatialModel(fit.model.components,
                                  terms=[f.term for f in self.effects if f.candidate.key not in without])
-            if without:
-                return model
+        if not without:
             self._ext = model
-        return self._ext
+        return model
+
+    @property
+    def lam_base(self) -> dict:
+        return {b.comp: b.lam for b in self.shapes}
+
+    def _model_of(self, state, effects: list, lam: dict):
+        """fitting.SpatialModel of a joint state: every straightness block as a ComponentFit
+        (its spline exactly, as PiecewisePoly) and ``effects`` [(FoundEffect, cols)] as terms."""
+        from fitting import ComponentFit, SpatialModel
+
+        m = self.meas
+        th = state.theta
+        pred = self._Xs @ th[: state.n_base]
+        terms = []
+        for f, cols in effects:
+            pred = pred + f.candidate.columns @ th[cols]
+            terms.append(f.candidate.term(th[cols]))
+        resid = m.y_um - pred
+        straight = m.run_test == "straightness"
+        labels = np.full(m.R, -1, dtype=np.int64)
+        order = np.argsort(m.run_ids[straight], kind="stable")
+        labels[np.flatnonzero(straight)[order]] = np.arange(order.size)  # index of sorted straightness run ids
+        edf_rows = np.einsum("ij,ji->i", state.Ainv, state.G)
+        sigma = float(np.sqrt(state.sigma2))
+        comps = {}
+        for b in self.shapes:
+            rows = np.flatnonzero(b.rows)
+            p = m.pos_mm[rows, AXES.index(b.comp[0])]
+            z = resid[rows]
+            runs, g = np.unique(m.run[rows], return_inverse=True)
+            cnt = np.bincount(g).astype(float)
+            pm, zm = np.bincount(g, p) / cnt, np.bincount(g, z) / cnt
+            pc = p - pm[g]
+            spp = np.bincount(g, pc * pc)
+            slope = np.divide(np.bincount(g, pc * (z - zm[g])), spp, out=np.zeros_like(spp), where=spp > 0)
+            setup = np.column_stack([zm - slope * pm, slope])
+            r = z - setup[g, 0] - setup[g, 1] * p
+            shape = b.spline.to_piecewise(th[b.cols])
+            ft = b.spline.evaluate(th[b.cols], distinct_positions(p))
+            stats = {"n_points": int(rows.size), "n_runs": int(runs.size), "n_targets": int(b.n_targets),
+                     "n_params": float(edf_rows[b.cols].sum()), "n_knots": int(shape.breaks_mm.size),
+                     "rms_residual_um": float(np.sqrt(np.mean(r**2))), "max_residual_um": float(np.max(np.abs(r))),
+                     "residual_sd_um": sigma, "straightness_um": float(ft.max() - ft.min()), "warnings": []}
+            comps[b.comp] = ComponentFit(
+                name=b.comp, method=f"{JOINT_METHOD}-joint",
+                params={"lam": float(lam[b.comp]), "breaks_mm": b.spline.breaks_mm.tolist(),
+                        "effects": [f.candidate.key for f, _ in effects]},
+                shape=shape, travel_mm=(b.spline.lo, b.spline.hi), setup_lines=setup,
+                run_labels=labels[runs], noise_um=sigma, stats=stats)
+        return SpatialModel(comps, terms=terms)
 
     # ------------------------------------------------------------------ report
     def to_report(self, machine_id: str, model_version) -> dict:
@@ -160,6 +251,143 @@ class Diagnosis:
                 "noise_um": self.noise_um, "unexplained": self.unexplained,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R)}}
+
+
+def ablate(state: FitState, accepted: list, drop: list, shapes, lam: dict):
+    """The joint model ``state`` refitted without the effects ``drop`` (FoundEffect list).
+
+    The other smoothing parameters stay (the same model minus the effect's terms); a periodic
+    effect's smoothing-parameter update is undone with it (its component's lam before the effect
+    was accepted: that smoothing is part of the periodic explanation). Returns ``(state, [(FoundEffect, cols)] of the kept effects, lam)``.
+    """
+    if not drop:
+        return state, [(f, f.cols) for f in accepted], dict(lam)
+    cols = np.concatenate([np.arange(f.cols.start, f.cols.stop) for f in drop])
+    st = state.drop(cols)
+    kept = []
+    for g in accepted:
+        if any(g is f for f in drop):
+            continue
+        shift = sum(f.cols.stop - f.cols.start for f in drop if f.cols.start < g.cols.start)
+        kept.append((g, slice(g.cols.start - shift, g.cols.stop - shift)))
+    lam2 = dict(lam)
+    for f in drop:
+        if f.candidate.lam_update:
+            lam2.update({k: f.lam_before[k] for k in f.candidate.lam_update})
+    if lam2 != lam:
+        st = st.with_penalty(penalty_matrix(shapes, st.p, lam2))
+    return st, kept, lam2
+
+
+#: Least out-of-sample size of an accepted effect, in noise standard deviations: the RMS it
+#: explains on the cross-validated runs that see it. An effect below sigma/3 adds less than
+#: sqrt(1 + 1/9) - 1 = 5.4 % to those runs' RMS error when left out, less than the scatter of a
+#: CV error estimate over a few runs: no compensation built on it could be verified.
+MIN_CV_GAIN_SIGMA = 1.0 / 3.0
+#: Share of a component's straightness rows that must be untouched by every accepted effect (and
+#: span its travel) for its smoothing to be chosen on those runs alone (:func:`gcv_lam`):
+#: half keeps the GCV's residual degrees of freedom within a factor 2 of the full set's.
+CLEAN_RUNS_FRAC = 0.5
+#: Rounds of :func:`_refine` (smoothing, then shape resolutions) after each accepted effect; the
+#: second round settles the resolution chosen under the first round's smoothing.
+REFINE_ROUNDS = 2
+
+
+def _refine(state: FitState, accepted: list, shapes, lam: dict, meas: Measurements, Xsp: np.ndarray):
+    """Backfitting after a change of the effect set: (1) the straightness smoothing re-chosen with
+    the accepted effects removed from the runs (:func:`gcv_lam`); (2) every accepted shape effect's
+    resolution re-chosen by BIC among its own resolutions (already counted in its multiplicity),
+    the others in the model. A resolution picked while the smoothing still carried the effect (or
+    before another effect took its share) is otherwise kept for good. Returns ``(state, lam)``;
+    ``accepted`` entries are updated in place (candidate, columns, rows)."""
+    for _ in range(REFINE_ROUNDS):
+        changed = False
+        effs = [(f, f.cols) for f in accepted]
+        new = {**lam, **gcv_lam(state, effs, shapes, [b.comp for b in shapes], fixed=_periodic_comps(effs))}
+        if new != lam:
+            lam = new
+            state = state.with_penalty(penalty_matrix(shapes, state.p, lam))
+            changed = True
+        for f in list(accepted):
+            if not f.family or f.candidate.lam_update:
+                continue
+            w = f.cols.stop - f.cols.start
+            wo = state.drop(np.arange(f.cols.start, f.cols.stop))
+            cur = None
+            best = None
+            for c in f.family:
+                idx, E = c.projected(meas)
+                b = wo.extend(E, idx, c.cross_base(meas, Xsp)).bic
+                if c is f.candidate:
+                    cur = b
+                if best is None or b < best[0]:
+                    best = (b, c)
+            if best[1] is f.candidate or cur is None or best[0] >= cur:
+                continue
+            c = best[1]
+            for g in accepted:
+                if g.cols.start > f.cols.start:
+                    g.cols = slice(g.cols.start - w, g.cols.stop - w)
+            Ep = c.projected_full(meas)
+            f.cols = slice(wo.p, wo.p + Ep.shape[1])
+            f.candidate = c
+            f.rows = _touched_rows(meas, Ep)
+            state = wo.add(Ep)
+            changed = True
+        if not changed:
+            break
+    return state, lam
+
+
+def _periodic_comps(effects) -> set:
+    """Components whose smoothing parameter an accepted periodic effect set (by its own search)."""
+    out = set()
+    for f, _ in effects:
+        out |= set(f.candidate.lam_update or ())
+    return out
+
+
+def gcv_lam(state: FitState, effects: list, shapes, comps, fixed=()) -> dict:
+    """Smoothing parameters of the components ``comps`` re-chosen by GCV on their straightness
+    runs with the effects' contributions (``effects`` [(FoundEffect, cols)] of ``state``) removed.
+
+    The first choice (:func:`diagnosis.shapes.build_shapes`) sees the runs with every effect
+    still in them: an unmodelled load or reversal inflates the residual and GCV then picks
+    almost no smoothing, so the spline interpolates between targets and points of other runs
+    between them (diagonals) pin it down. Once the effects are in the model, the straightness
+    residual is what GCV is meant for (one backfitting step, Hastie & Tibshirani 1990 §5.3).
+    Components in ``fixed`` (periodic: the smoothing is part of that effect) are left alone.
+    """
+    out = {}
+    m = state.meas
+    for b in shapes:
+        if b.comp not in comps or b.comp in fixed:
+            continue
+        rows = np.flatnonzero(b.rows)
+        touched = np.zeros(m.n, dtype=bool)
+        contrib = np.zeros(rows.size)
+        for f, cols in effects:
+            c = state.Xp[rows, cols] @ state.theta[cols]
+            if np.any(c):
+                contrib += c
+                touched |= f.rows
+        if not np.any(contrib):
+            out[b.comp] = b.lam
+            continue
+        clean = np.flatnonzero(b.rows & ~touched)
+        pc = m.pos_mm[clean, AXES.index(b.comp[0])]
+        if (clean.size >= CLEAN_RUNS_FRAC * rows.size and pc.min() <= b.spline.lo + TARGET_TOL_MM
+                and pc.max() >= b.spline.hi - TARGET_TOL_MM):
+            # the runs no effect touches measure the shape alone: GCV there does not depend on
+            # how well an effect's own shape is resolved
+            n_eff = clean.size - int(np.sum(np.where(m.run_line, 2, 1)[np.unique(m.run[clean])]))
+            dr = DemmlerReinsch(state.Xp[clean, b.cols], state.yp[clean], b.omega, n_eff)
+            out[b.comp] = dr.gcv_choose()
+            continue
+        b.dr.set_y(state.yp[rows] - contrib)
+        out[b.comp] = b.dr.gcv_choose()
+        b.dr.set_y(state.yp[rows])
+    return out
 
 
 def _touched_rows(meas: Measurements, Ep: np.ndarray) -> np.ndarray:
@@ -223,8 +451,12 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
         direction, x_mm, y_mm, z_mm, error_um, travel``; ``measured_at`` (direction of motion,
         forward path), ``temperature_c`` (thermal) and ``condition`` (load) when present.
     base_method : str
-        fitting method of the straightness shapes in :meth:`Diagnosis.base_model` and
-        :meth:`Diagnosis.extended_model` (fitting's default ``lsq``).
+        Method of the diagnosed model. ``'lsq'`` (default): :meth:`Diagnosis.base_model` and
+        :meth:`Diagnosis.extended_model` are the diagnosis's own joint fits (fitting's ``lsq``
+        knot rule and GCV smoothing), the very models whose errors the report gives. Any other
+        fitting method: their straightness components are that method refitted on the data
+        (with the accepted effects removed for the extended model); the report's errors are
+        still the joint model's.
     folds : int
         Cross-validation folds over runs (>= 2).
     effects : sequence of str, optional
@@ -278,8 +510,10 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
             d_bic = state.bic - (ext.bic + log_n * c.extra_params)
             if best is None or d_bic > best[0]:
                 best = (d_bic, c, state, ext)
+        family = None
         if best is not None and best[1].alternatives is not None:
-            for c in best[1].alternatives():
+            family = [best[1]] + list(best[1].alternatives())
+            for c in family[1:]:
                 idx, E = c.projected(meas)
                 ext = state.extend(E, idx, c.cross_base(meas, Xsp))
                 d_bic = state.bic - ext.bic
@@ -306,12 +540,18 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
             lam.update(c.lam_update)
         state = st.add(Ep)
         accepted.append(FoundEffect(c, slice(p0, p0 + Ep.shape[1]), lam_before, float(d_bic), float(thr),
-                                    f_stat, p_val, _touched_rows(meas, Ep)))
+                                    f_stat, p_val, _touched_rows(meas, Ep), family=family))
         taken.add(c.key)
+        state, lam = _refine(state, accepted, shapes, lam, meas, Xsp)
 
     # backward check: an effect accepted early may be explained by ones found later (e.g. a
     # squareness slope picked from diagonals before a periodic error of a crossed component was
     # modelled); drop, one at a time, any effect whose removal now costs less than its threshold
+    # Then practical relevance: an effect must explain, out of sample, at least
+    # MIN_CV_GAIN_SIGMA noise standard deviations on the runs that see it (cross-validated mean
+    # square of those runs without it minus with it): BIC alone passes effects far below any
+    # practical size when the model is a little off somewhere else with a large lever arm
+    # (e.g. 0.1 urad of squareness next to a 20 urad Abbe error over a 13 m axis).
     while True:
         worst = None
         for f in accepted:
@@ -322,7 +562,18 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
             if loss <= f.threshold and (worst is None or loss < worst[0]):
                 worst = (loss, f, abl)
         if worst is None:
-            break
+            cv_now = state.cv_residual()
+            sig = float(np.sqrt(state.sigma2))
+            for f in accepted:
+                if f.candidate.lam_update:
+                    continue
+                abl = state.drop(np.arange(f.cols.start, f.cols.stop))
+                r_a, r_b = cv_now[f.rows], abl.cv_residual()[f.rows]
+                gain = float(np.sqrt(max(np.mean(r_b**2) - np.mean(r_a**2), 0.0))) / sig
+                if gain < MIN_CV_GAIN_SIGMA and (worst is None or gain < worst[0]):
+                    worst = (gain, f, abl)
+            if worst is None:
+                break
         _, f, state = worst
         w = f.cols.stop - f.cols.start
         accepted.remove(f)
@@ -330,7 +581,8 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
         for g in accepted:
             if g.cols.start > f.cols.start:
                 g.cols = slice(g.cols.start - w, g.cols.stop - w)
-        log.append({"dropped": f.candidate.key, "bic_loss": float(_)})
+        log.append({"dropped": f.candidate.key, "criterion": float(_)})
+        state, lam = _refine(state, accepted, shapes, lam, meas, Xsp)
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
     cv_base = state0.cv_residual()
@@ -340,10 +592,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
         params, unc, extra = f.candidate.summarize(th, cov[f.cols, f.cols])
         f.parameters, f.uncertainty = params, unc
         f.term = f.candidate.term(th)
-        abl = state.drop(np.arange(f.cols.start, f.cols.stop))
-        if f.candidate.lam_update:
-            restore = {k: f.lam_before[k] for k in f.candidate.lam_update}
-            abl = abl.with_penalty(penalty_matrix(shapes, abl.p, {**lam, **restore}))
+        abl = ablate(state, accepted, [f], shapes, lam)[0]
         cv_abl = abl.cv_residual()
         f.error_before_um = _err_stats(cv_abl[f.rows])
         f.error_after_um = _err_stats(cv_final[f.rows])
@@ -356,7 +605,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base), _err_stats(cv_final),
-                     unexplained, log, state0, state)
+                     unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam)
 
 
 def params_z(params: dict, unc: dict) -> float:

@@ -190,6 +190,38 @@ def test_extended_model_predicts_effects_and_round_trips():
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
 
 
+def _fit_residual(meas, model):
+    """(n,) projected residual of ``model`` on the diagnosis's own rows (set-up lines refitted)."""
+    x, y, z = meas.pos_mm.T
+    p = np.column_stack(model.predict(x, y, z, temperature_c=meas.temperature_c, cutting=meas.cutting,
+                                      motion=meas.motion))
+    return meas.project(meas.y_um - np.einsum("ij,ij->i", meas.u, p))
+
+
+def test_returned_models_are_the_reported_joint_models():
+    """base_model / extended_model(without=...) are exactly the joint fits whose CV errors the
+    report gives: their residuals on the data equal the joint states' to rounding (1e-8 um,
+    against errors of ~1-40 um), also after a JSON round trip."""
+    from diagnosis.core import ablate
+
+    spec = _machine(24, lambda s, r: [Squareness("XY", 30.0), Load("XZ", 9.0), Reversal("YX", 6.0)])
+    d = diagnose(_columns(spec, 24))
+    keys = sorted(f.candidate.key for f in d.effects)
+    assert keys == ["load:XZ", "reversal:YX", "squareness:XY"], keys
+    m = d.meas
+    np.testing.assert_allclose(_fit_residual(m, d.base_model()), d.base_state.residual(), rtol=0, atol=1e-8)
+    ext = SpatialModel.from_dict(json.loads(json.dumps(d.extended_model().to_dict())))
+    np.testing.assert_allclose(_fit_residual(m, ext), d.final_state.residual(), rtol=0, atol=1e-8)
+    for f in d.effects:
+        st = ablate(d.final_state, d.effects, [f], d.shapes, d.lam)[0]
+        r = _fit_residual(m, d.extended_model(without=[f.candidate.key]))
+        np.testing.assert_allclose(r, st.residual(), rtol=0, atol=1e-8)
+        # the left-out effect matters on its runs: the residual there grows by more than the noise
+        assert np.sqrt(np.mean(r[f.rows] ** 2)) > np.sqrt(np.mean(d.final_state.residual()[f.rows] ** 2)) + d.noise_um
+    with pytest.raises(ValueError, match="no accepted effect"):
+        d.extended_model(without=["thermal:XY"])
+
+
 def test_bad_input_names_row_and_column():
     spec = _machine(23, gen_none)
     cols = _columns(spec, 23)
@@ -296,10 +328,8 @@ def _fresh_checks(spec, seed, d, rep) -> list[tuple[str, float, float]]:
 
 #: Cases that do not meet issue 4's criteria yet (kept running, so that a fix shows as XPASS).
 KNOWN_GAPS = {
-    "reversal": "one seed's reported CV error after differs from a fresh campaign by > 20 %",
-    "periodic": "16/20 found: periods at the 1/6-travel search limit on short axes are missed",
-    "load": "reported 'before' comes from the joint model, not fitting's lsq: fresh-campaign check fails",
-    "abbe": "16/20: a tiny extra squareness is sometimes reported beside the Abbe effect",
+    "periodic": "17/20 found: waves of 4-7 target spacings (at the L/6 search limit) are carried by the "
+                "straightness spline (86-95 % of their amplitude), joint BIC gain below the look-elsewhere threshold",
 }
 CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair"]
 
