@@ -58,7 +58,7 @@ def simulate_pool(n: int, seed: int) -> list[dict]:
 def splrep_inputs(pool: list[dict]) -> list[list[tuple]]:
     """Per machine, per component: (p sorted, e detrended per run, s = n sigma^2)."""
     import fitting
-    from fitting.component import cluster_positions
+    from fitting.evaluate import run_detrended_target_means
 
     out = []
     for cols in pool:
@@ -68,18 +68,9 @@ def splrep_inputs(pool: list[dict]) -> list[list[tuple]]:
         for c in fitting.COMPONENTS:
             idx = np.flatnonzero(comp == c)
             p = cols[f"{c[0].lower()}_mm"][idx].astype(float)
-            e = cols["error_um"][idx].astype(float)
-            run = cols["run_id"][idx].astype(str)
-            z = np.empty_like(e)
-            for r in np.unique(run):
-                k = run == r
-                b, a = np.polyfit(p[k], e[k], 1)
-                z[k] = e[k] - a - b * p[k]
             # FITPACK needs distinct abscissae: targets averaged (weights sqrt(count), so that
             # sum w^2 (g - mean)^2 has expectation G sigma^2 at the noise floor)
-            gid, centres = cluster_positions(p)
-            cnt = np.bincount(gid)
-            zbar = np.bincount(gid, weights=z) / cnt
+            centres, zbar, cnt = run_detrended_target_means(p, cols["error_um"][idx], cols["run_id"][idx])
             items.append((centres, zbar, np.sqrt(cnt), centres.size * mf.components[c].noise_um ** 2))
         out.append(items)
     return out

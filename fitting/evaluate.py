@@ -179,3 +179,40 @@ def volumetric_error(true_dxyz_um, pred_dxyz_um, xyz_mm, remove: str = "rigid") 
     return {"rms_um": float(np.sqrt(np.mean(length**2))), "max_um": float(length.max()),
             "rms_axis_um": np.sqrt(np.mean(r**2, axis=0)).tolist(),
             "max_axis_um": np.abs(r).max(axis=0).tolist(), "removed": removed}
+
+
+def run_detrended_target_means(p_mm, e_um, run) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A measured profile as a plot or a reference fit wants it: each run's own least-squares
+    line removed, then the points averaged per target (forward and reverse together).
+
+    Parameters
+    ----------
+    p_mm, e_um : (n,) positions and errors of one component's runs.
+    run : (n,) run labels.
+
+    Returns
+    -------
+    centres_mm : (G,) increasing target positions.
+    mean_um : (G,) mean detrended error per target.
+    count : (G,) points averaged per target.
+
+    Detrending each run alone is what the joint fits avoid (fitting.component); this is for
+    displays and baselines, not for the model.
+    """
+    from .component import cluster_positions
+
+    p = np.asarray(p_mm, dtype=float)
+    e = np.asarray(e_um, dtype=float)
+    _, r = np.unique(np.asarray(run).astype(str), return_inverse=True)
+    r = r.ravel()
+    n_runs = int(r.max()) + 1
+    w = np.bincount(r, minlength=n_runs).astype(float)
+    p_mean = np.bincount(r, p, n_runs) / w
+    e_mean = np.bincount(r, e, n_runs) / w
+    dp = p - p_mean[r]
+    sxx = np.bincount(r, dp * dp, n_runs)
+    slope = np.bincount(r, dp * (e - e_mean[r]), n_runs) / np.where(sxx > 0, sxx, 1.0)
+    z = e - e_mean[r] - slope[r] * dp
+    gid, centres = cluster_positions(p)
+    count = np.bincount(gid)
+    return centres, np.bincount(gid, weights=z) / count, count

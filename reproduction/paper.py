@@ -205,16 +205,8 @@ def measured_profile(columns, component: str, condition: str):
     """Target averages of a component's runs (forward and reverse averaged), each run's own
     least-squares line removed: ``(position_mm (G,), error_um (G,))``, increasing positions."""
     idx = _straightness_rows(columns, component, condition)
-    p = columns[f"{component[0].lower()}_mm"][idx].astype(float)
-    e = columns["error_um"][idx].astype(float)
-    run = columns["run_id"][idx].astype(str)
-    z = np.empty_like(e)
-    for r in np.unique(run):
-        k = run == r
-        b, a = np.polyfit(p[k], e[k], 1)
-        z[k] = e[k] - a - b * p[k]
-    gid, centres = fitting.component.cluster_positions(p)
-    avg = np.bincount(gid, weights=z) / np.bincount(gid)
+    centres, avg, _ = fitting.evaluate.run_detrended_target_means(
+        columns[f"{component[0].lower()}_mm"][idx], columns["error_um"][idx], columns["run_id"][idx])
     return centres, avg
 
 

@@ -407,3 +407,15 @@ def test_volumetric_error_removes_rigid_motion_only():
     res = volumetric_error(shear, 0 * shear, X)
     assert res["rms_um"] > 0.3 * 1e-2 * np.std(c[:, 1])
     assert volumetric_error(shear, 0 * shear, X, remove="straightness")["rms_um"] < 1e-9
+
+
+def test_run_detrended_target_means_removes_each_runs_line():
+    from fitting.evaluate import run_detrended_target_means
+
+    p = np.tile(np.linspace(0.0, 900.0, 10), 2)
+    shape = 4.0 * np.sin(p / 150.0)
+    shape_ref = shape - np.polyval(np.polyfit(p[:10], shape[:10], 1), p)
+    e = shape + np.where(np.arange(20) < 10, 3.0 + 0.02 * p, -1.0 - 0.01 * p)
+    centres, mean, count = run_detrended_target_means(p, e, np.repeat(["a", "b"], 10))
+    assert np.allclose(centres, p[:10]) and count.tolist() == [2] * 10
+    assert np.allclose(mean, shape_ref[:10], atol=1e-9)
