@@ -116,6 +116,8 @@ def cmd_diagnose(home: str, args: argparse.Namespace) -> int:
     print(report_text(outcome.report), end="")
     if outcome.applied_version is not None:
         print(f"\nregistered as model version {outcome.applied_version} (parent {outcome.report['model_version']})")
+    elif args.apply and outcome.report["effects"]:
+        print(f"\nnothing new to apply: model version {outcome.report['model_version']} already includes these effects")
     elif args.apply:
         print("\nnothing to apply: no effect found")
     for path in outcome.files:

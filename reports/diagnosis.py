@@ -135,6 +135,10 @@ def report_text(report: dict) -> str:
         f"Error with the effects found:        {_fmt_err(report['error_after_um'])}",
         "",
     ]
+    if report.get("effects_in_current_model"):
+        lines.append("The current model already includes: " + ", ".join(report["effects_in_current_model"])
+                     + " (the diagnosis starts from the straightness-only model, so they are found again).")
+        lines.append("")
     effects = report.get("effects", [])
     if not effects:
         lines.append("No effect beyond the straightness-only model is significant against the noise.")

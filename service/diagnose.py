@@ -17,6 +17,11 @@ class DiagnoseOutcome:
     files: list
 
 
+def _place_key(effect: dict) -> tuple[str, ...]:
+    """An effect's name and place, e.g. ``("abbe", "XY", "Z")``."""
+    return tuple(str(effect[k]) for k in ("effect", "plane", "component", "offset_axis") if effect.get(k))
+
+
 def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: str | None = None) -> DiagnoseOutcome:
     """Diagnose ``machine_id`` against its current (latest) model.
 
@@ -25,15 +30,19 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
     parent is the diagnosed version); ``report_dir`` writes the text + PNG report there.
     """
     from diagnosis import diagnose
-    from fitting import SpatialModel
 
     record = wh.load_model(machine_id)
     base_method = record["method"].split("+")[0]
     columns, _ = machine_columns(wh, machine_id)  # the latest campaign, as the fit uses
     result = diagnose(columns, base_method=base_method)
     report = jsonable(result.to_report(machine_id, int(record["version"])))
+    # The diagnosis starts from the straightness-only model, so effects a previous --apply added
+    # are found again: say so, and do not register the same extension twice.
+    in_model = {_place_key(e) for e in record.get("effects") or []}
+    report["effects_in_current_model"] = sorted(" ".join(k) for k in in_model)
+    found = {_place_key(e) for e in report["effects"]}
     applied = None
-    if apply and result.effects:
+    if apply and result.effects and not (found <= in_model and record["method"].endswith("+effects")):
         extended = result.extended_model()
         effects = [{k: v for k, v in e.items() if k in ("effect", "plane", "component", "offset_axis", "parameters")}
                    for e in report["effects"]]
@@ -56,14 +65,11 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
     if report_dir:
         from reports.diagnosis import write_report
 
-        extended = result.extended_model()
-        terms = list(extended.terms)
         order = result.meas.order
         evidence = []
-        for i, found in enumerate(result.effects):
-            without = SpatialModel(extended.components, terms=terms[:i] + terms[i + 1:])
+        for effect in result.effects:
             rows = np.zeros(len(order), bool)
-            rows[order[found.rows]] = True
-            evidence.append((without, rows))
-        files = write_report(report_dir, report, columns, result.base_model(), extended, evidence)
+            rows[order[effect.rows]] = True
+            evidence.append((result.extended_model(without=[effect.candidate.key]), rows))
+        files = write_report(report_dir, report, columns, result.base_model(), result.extended_model(), evidence)
     return DiagnoseOutcome(report, applied, files)

@@ -74,3 +74,8 @@ def test_apply_registers_a_version_that_predict_uses(machine_home, tmp_path, cap
         preds[version] = [float(r["dx_um"]) for r in csv.DictReader(out_csv.open())]
     shear = (preds["2"][1] - preds["1"][1]) - (preds["2"][0] - preds["1"][0])
     assert shear == pytest.approx(ALPHA_URAD * (hi - lo) * 1e-3, rel=0.2)
+    # Applying again finds the same effect in the extended model's data: nothing new registered.
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "SQ1", "--apply")
+    assert code == 0, err
+    assert "nothing new to apply: model version 2 already includes these effects" in out
+    assert "already includes: squareness XY" in out
