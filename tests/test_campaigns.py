@@ -50,3 +50,21 @@ def test_refit_after_a_new_campaign_uses_it_alone_and_drift_is_queryable(tmp_pat
     # The rate is the change over the 120 days between the campaigns, per year.
     for _, change, rate in rows:
         assert rate == pytest.approx(change * 365.25 / 120, rel=0.1)
+
+
+def test_recalibration_view_schedules_by_drift(tmp_path):
+    """A machine drifting fast is due before the yearly interval; the due date follows from the
+    tolerance and its rate (view ``recalibration``)."""
+    from warehouse.db import RECALIBRATION_MAX_INTERVAL_DAYS, RECALIBRATION_TOLERANCE_UM
+
+    spec = random_machine("D2", np.random.default_rng(8), drift_um_per_year=60.0)
+    table, _ = simulate_machine(spec, campaigns=2, days_between=120, seed=4)
+    wh = Warehouse(tmp_path / "home")
+    for k in ("C1-", "C2-"):
+        wh.ingest([write_v1(table.filter(pc.starts_with(table["run_id"], k)), tmp_path / f"{k}.csv")])
+        fit_and_register(wh, "D2")
+    _, rows = wh.sql("SELECT fastest_component, drift_um_per_year, date_diff('day', last_campaign_at, due_at) FROM recalibration")
+    ((component, rate, days),) = rows
+    assert component in {"XY", "XZ", "YX", "YZ", "ZX", "ZY"} and rate > 0
+    assert days == min(RECALIBRATION_MAX_INTERVAL_DAYS, int(RECALIBRATION_TOLERANCE_UM / rate * 365.25))
+    assert days < RECALIBRATION_MAX_INTERVAL_DAYS

@@ -23,6 +23,7 @@ def test_demo_end_to_end_and_rerun_is_a_noop(tmp_path):
         assert "diagnosis" in figures
     assert len(summary["rejections"]) == 1 and "no UTC offset" in summary["rejections"][0]["reason"]
     assert summary["drift"] and "largest drift" in printed
+    assert sorted(r[0] for r in summary["recalibration"]) == ["M001", "M002"]
 
     wh = Warehouse(home)
     before = wh.sql("SELECT count(*), max(version) FROM model_versions")[1]

@@ -37,7 +37,19 @@ from .layout import Layout
 
 #: Version of the DuckDB table layout below; bump together with a migration step in
 #: ``ensure_schema``.
-SCHEMA_VERSION = 2  # 2: component_history view
+SCHEMA_VERSION = 3  # 2: component_history view; 3: recalibration view
+
+#: Recalibration scheduling (view ``recalibration``). A machine is due again when the drift of its
+#: fastest-changing component, extrapolated from its last campaign, reaches this change of
+#: straightness, µm: a few times a laser straightness measurement's noise (0.5-1 µm), i.e. the
+#: smallest change a new campaign can confirm.
+RECALIBRATION_TOLERANCE_UM = 5.0
+#: ... and at the latest this long after its last campaign, days (ISO 230-1 leaves the interval to
+#: the user; yearly re-verification is the common practice).
+RECALIBRATION_MAX_INTERVAL_DAYS = 365
+#: A component's change between two versions counts as drift only beyond this many times the
+#: model's noise estimate: smaller changes are within what refitting new noisy data gives.
+DRIFT_SIGNIFICANCE_NOISE = 2.0
 
 #: Default time (s) to wait for the writer lock or for DuckDB's file lock.  A Dagster run or a
 #: large ingest can legitimately hold the file for tens of seconds; two minutes is long enough for
@@ -384,8 +396,7 @@ def refresh_views(con: duckdb.DuckDBPyConnection, layout: Layout) -> None:
             SELECT machine_id, version, created_at, method, noise_um,
                    split_part(stat, '.', 1) AS component,
                    CAST(stats ->> ('$."' || stat || '"') AS DOUBLE) AS straightness_um,
-                   make_timestamp(CAST(CAST(stats ->> '$.campaign_last_at_us' AS DOUBLE) AS BIGINT))
-                       AS measured_until
+                   to_timestamp(CAST(stats ->> '$.campaign_last_at_us' AS DOUBLE) / 1e6) AS measured_until
             FROM keyed WHERE stat LIKE '%.straightness_um')
         SELECT machine_id, version, created_at, measured_until, method, component,
                straightness_um, noise_um,
@@ -395,6 +406,30 @@ def refresh_views(con: duckdb.DuckDBPyConnection, layout: Layout) -> None:
                    * 86400 * 365.25 AS change_um_per_year
         FROM comp
         WINDOW w AS (PARTITION BY machine_id, component ORDER BY version)""")
+    # Fleet recalibration schedule: per machine, its last campaign, its fastest significant drift
+    # and the date when that drift reaches the tolerance (or the maximum interval, if sooner).
+    con.execute(f"""
+        CREATE OR REPLACE VIEW recalibration AS
+        WITH latest AS (
+            SELECT * FROM component_history
+            QUALIFY row_number() OVER (PARTITION BY machine_id, component ORDER BY version DESC) = 1),
+        drift AS (
+            SELECT machine_id, component, measured_until,
+                   CASE WHEN abs(change_um) > {DRIFT_SIGNIFICANCE_NOISE} * noise_um
+                        THEN abs(change_um_per_year) ELSE 0 END AS drift_um_per_year
+            FROM latest),
+        per_machine AS (
+            SELECT machine_id, max(measured_until) AS last_campaign_at,
+                   max(drift_um_per_year) AS drift_um_per_year,
+                   arg_max(component, drift_um_per_year) FILTER (WHERE drift_um_per_year > 0)
+                       AS fastest_component
+            FROM drift GROUP BY machine_id)
+        SELECT machine_id, last_campaign_at, fastest_component, drift_um_per_year,
+               last_campaign_at + to_days(CAST(least({RECALIBRATION_MAX_INTERVAL_DAYS},
+                   CASE WHEN drift_um_per_year > 0
+                        THEN floor({RECALIBRATION_TOLERANCE_UM} / drift_um_per_year * 365.25)
+                        ELSE {RECALIBRATION_MAX_INTERVAL_DAYS} END) AS INTEGER)) AS due_at
+        FROM per_machine""")
 
 
 def current_home_ok(layout: Layout, timeout_s: float = DEFAULT_TIMEOUT_S) -> bool:
