@@ -2,7 +2,9 @@
 
 Multi-seed statistical tests (one per case, 20 random machines each, in CI): detection (right
 name and place, parameter within 20 %) in >= 95 % of machines, no effect on clean machines in
->= 95 %; on the same machines the extended model's volumetric error against the truth; on the
+>= 95 %; on the same machines the extended model's volumetric error against the truth (rigid
+motion only removed, every machine within 1.5 x the true noise sigma, at the reference state and
+at the case's other measured states); on the
 first few machines, the report's before/after errors against a fresh campaign of the machine.
 Plus the JSON contract, the extended model's predictions and round trip, and bad input.
 """
@@ -15,7 +17,7 @@ import numpy as np
 import pytest
 
 from diagnosis import diagnose
-from fitting import SpatialModel, fit_machine, volumetric_error
+from fitting import SpatialModel, volumetric_error
 from simulator import (Abbe, Load, Periodic, Reversal, Squareness, Thermal, TrueField, default_plan, measure,
                        random_machine)
 
@@ -244,46 +246,123 @@ N_SEEDS = 20
 RATE = 0.95
 #: Parameter tolerance (issue): 20 %.
 PARAM_TOL = 0.20
-#: Volumetric error of the extended model against the truth, in units of the true noise sigma
-#: (issue: within 1.5x the noise floor). Checked on the first N_VOL machines of each case, against
-#: the same machine without the effects ("clean twin": same shapes, same plan and noise draws)
-#: fitted by the straightness-only model: what the diagnosis can be held to is removing the
-#: effect, i.e. ending within VOL_EXCESS_SIGMA of what the straightness model reaches on the twin
-#: (the straightness fit itself, fitting/, is not the diagnosis's to improve; its own figure is
-#: reported in the assertion message next to the absolute 1.5 sigma).
-N_VOL = 5
+#: Volumetric error of the extended model against the truth (issue 4): RMS over a 7^3 grid of the
+#: volume, after removing only a rigid translation + rotation (fitting.volumetric_error(...,
+#: remove='rigid'); squareness shears stay in), within VOL_TOL_SIGMA x the true noise sigma, on
+#: every machine of every case (N_VOL = N_SEEDS: the diagnosis itself is the cost, the check is
+#: one prediction per state). The truth is taken in the model's reference convention (see
+#: :func:`_true_field_ref`).
+N_VOL = 20
 VOL_TOL_SIGMA = 1.5
-VOL_EXCESS_SIGMA = 0.5
 #: Machines per case whose report is checked against a fresh campaign, and the agreement (issue: 20 %).
 N_FRESH = 2
 FRESH_TOL = 0.20
-#: Machine states at which the volumetric error is evaluated: both passes, the campaign's
-#: temperatures (default_plan: 18, 20, 23 °C) and the cutting condition; the worst one counts.
-STATES = (dict(temperature_c=20.0, travel="forward"), dict(temperature_c=20.0, travel="reverse"),
-          dict(temperature_c=18.0), dict(temperature_c=23.0), dict(temperature_c=20.0, condition="cutting"))
+#: Reference state (ISO 230-1: 20 °C, no load, mean of both passes), checked on every case.
+REF_STATE = dict(temperature_c=20.0)
+#: Second states inside the measured range, for the cases whose effect depends on the state: the
+#: campaign's other temperatures (default_plan: 18, 20, 23 °C), the cutting condition (over the
+#: span the cutting runs cover) and, for reversal, both passes plus a mixed approach (each grid
+#: point reached with its own per-axis directions of motion, :data:`MIXED_MOTION_SEED`): with one
+#: direction for the whole volume a reversal is a constant offset, i.e. a rigid translation the
+#: check removes. The worst state counts.
+CASE_STATES = {
+    "thermal": (dict(temperature_c=18.0), dict(temperature_c=23.0)),
+    "load": (dict(temperature_c=20.0, condition="cutting"),),
+    "reversal": (dict(temperature_c=20.0, travel="forward"), dict(temperature_c=20.0, travel="reverse"),
+                 dict(temperature_c=20.0, motion="mixed")),
+    "pair": (dict(temperature_c=20.0, travel="forward"), dict(temperature_c=20.0, travel="reverse"),
+             dict(temperature_c=20.0, motion="mixed")),
+}
+#: Seed of the mixed-approach state's per-point, per-axis directions of motion (+1 / -1).
+MIXED_MOTION_SEED = 4
 
 
 def _seed(case, s):
     return 1000 * (list(GENERATORS).index(case) + 1) + s
 
 
-def _volumetric_sigma(spec, model) -> float:
-    """Worst over :data:`STATES` of the RMS volumetric error (truth minus model on a 7^3 grid of
-    the working volume, rigid translation + rotation removed), over the true noise sigma."""
-    from simulator.plan import CUTTING_COVER_FRAC
+def _span(cols, comp, cutting=None):
+    """(lo, hi) mm of the moving-axis positions of component ``comp``'s straightness rows
+    (``cutting``: True = only cutting rows)."""
+    sel = (cols["test"] == "straightness") & (cols["axis"] == comp[0]) & (cols["direction"] == comp[1])
+    if cutting is not None:
+        sel &= (cols["condition"] == "cutting") == cutting
+    p = cols[f"{comp[0].lower()}_mm"][sel].astype(float)
+    return float(p.min()), float(p.max())
+
+
+def _line(fn, lo, hi):
+    """(slope, intercept) of the LS line of ``fn`` over the uniform reference grid of [lo, hi]."""
+    from diagnosis.basis import LINE_GRID_POINTS
+
+    g = np.linspace(lo, hi, LINE_GRID_POINTS)
+    return np.polyfit(g, fn(g), 1)
+
+
+def _true_field_ref(spec, cols, x, y, z, **state):
+    """(n, 3) true error at the state, every line-free shape in the model's reference convention.
+
+    A line a + b p per component (and per thermal / load / Abbe shape) is invisible to
+    straightness data; the simulator's shapes have zero *continuous* LS line over the full
+    travel, the diagnosis's (diagnosis.basis.LineFreeSpline) zero LS line over a uniform grid of
+    the span of the component's measured targets (the cutting rows' span for a load shape). The
+    truth is re-referenced to the latter: each raw shape's line over that grid is subtracted
+    (times the state factor: T - 20 °C, cutting, or the offset coordinate). Squareness and the
+    periodic and reversal terms carry no such line and are kept as they are; so are the shears
+    the re-referenced lines leave (rigid rotation only is removed afterwards).
+    """
+    from simulator.field import REFERENCE_TEMPERATURE_C, UM_PER_URAD_MM
 
     field = TrueField.from_spec(spec)
-    worst = 0.0
-    for st in STATES:
+    if "motion" in state:  # (n, 3) per-point direction of motion of X, Y, Z
+        m = state["motion"]
+        st = {k: v for k, v in state.items() if k != "motion"}
+        t = np.column_stack(field.error_um_signed(x, y, z, motion_sign={a: m[:, i] for i, a in enumerate(AXES)}, **st))
+    else:
+        t = np.column_stack(field.error_um(x, y, z, **state))
+    pos = {"X": x, "Y": y, "Z": z}
+    for c in field.components:
+        b, a = _line(lambda p, c=c: field.component_um(c, p), *_span(cols, c))
+        t[:, AXES.index(c[1])] -= a + b * pos[c[0]]
+    for e in spec.effects:
+        sh = field.effect_shape(e)
+        if sh is None:
+            continue
+        c = e.component
+        lo, hi = _span(cols, c, cutting=True) if isinstance(e, Load) else _span(cols, c)
+        b, a = _line(sh, lo, hi)
+        line = a + b * pos[c[0]]
+        if isinstance(e, Thermal):
+            line = line * (state.get("temperature_c", REFERENCE_TEMPERATURE_C) - REFERENCE_TEMPERATURE_C)
+        elif isinstance(e, Load):
+            line = line * (state.get("condition", "no_load") == "cutting")
+        elif isinstance(e, Abbe):
+            line = line * pos[e.offset_axis] * UM_PER_URAD_MM
+        t[:, AXES.index(c[1])] -= line
+    return t
+
+
+def _volumetric_sigma(spec, cols, model, states) -> tuple[float, str]:
+    """Worst over ``states`` of the RMS volumetric error (truth in the model's reference
+    convention minus model, on a 7^3 grid of the working volume, rigid translation + rotation
+    removed), over the true noise sigma; and the worst state."""
+    from simulator.plan import CUTTING_COVER_FRAC
+
+    worst, where = -1.0, ""
+    for st in states:
         # the load shape is measured (and defined) over the cutting runs' span only (the middle
         # CUTTING_COVER_FRAC of the travel): its volume is the one checked under cutting
         cover = CUTTING_COVER_FRAC if st.get("condition") == "cutting" else 1.0
         x, y, z = _grid(spec, cover=cover)
-        xyz = np.column_stack([x, y, z])
-        t = np.column_stack(field.error_um(x, y, z, **st))
+        label = ",".join(f"{k}={val}" for k, val in st.items())
+        if st.get("motion") == "mixed":
+            st = dict(st, motion=np.random.default_rng(MIXED_MOTION_SEED).choice([-1.0, 1.0], size=(x.size, 3)))
+        t = _true_field_ref(spec, cols, x, y, z, **st)
         p = np.column_stack(model.predict(x, y, z, **st))
-        worst = max(worst, volumetric_error(t, p, xyz)["rms_um"])
-    return worst / spec.noise_um
+        v = volumetric_error(t, p, np.column_stack([x, y, z]), remove="rigid")["rms_um"] / spec.noise_um
+        if v > worst:
+            worst, where = v, label
+    return worst, where
 
 
 def _fresh_rms(meas, model, run_ids=None) -> float:
@@ -351,17 +430,17 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
         hits += good
         errs.append((seed, round(worst, 3), [(f["effect"], f.get("plane", f.get("component"))) for f in rep["effects"]]))
         if s < N_VOL:
-            v = _volumetric_sigma(spec, d.extended_model())
-            twin = spec.with_effects([])
-            v_twin = _volumetric_sigma(twin, fit_machine(_columns(twin, seed)).model)
-            vols.append((seed, round(v, 2), round(v_twin, 2)))
-            if v > max(VOL_TOL_SIGMA, v_twin + VOL_EXCESS_SIGMA):
+            v, where = _volumetric_sigma(spec, _columns(spec, seed), d.extended_model(),
+                                         (REF_STATE,) + CASE_STATES.get(case, ()))
+            vols.append((seed, round(v, 2), where))
+            if v > VOL_TOL_SIGMA:
                 vol_bad.append(vols[-1])
         if s < N_FRESH and good:
             for what, got, truth in _fresh_checks(spec, seed, d, rep):
                 if abs(got - truth) > FRESH_TOL * truth:
                     fresh_bad.append((seed, what, round(got, 3), round(truth, 3)))
+    print(case, "volumetric worst v/sigma", max(v[1] for v in vols), "median", float(np.median([v[1] for v in vols])))
     need = int(np.ceil(RATE * N_SEEDS))
     assert hits >= need, (case, hits, [e for e in errs if e[1] > PARAM_TOL or not np.isfinite(e[1])])
-    assert not vol_bad, (case, "volumetric (seed, extended, clean twin) in sigma", vols)
+    assert not vol_bad, (case, f"volumetric (seed, v/sigma, worst state) above {VOL_TOL_SIGMA}", vol_bad, vols)
     assert not fresh_bad, (case, fresh_bad)
