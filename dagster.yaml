@@ -1,17 +1,7 @@
 # Dagster instance of Truerail. `truerail` copies this file to $TRUERAIL_HOME/dagster/ and points
-# DAGSTER_HOME there, so runs, events and schedules live beside the warehouse they describe
-# (local SQLite; nothing to install).
-storage:
-  sqlite:
-    base_dir:
-      env: DAGSTER_HOME
-
-local_artifact_storage:
-  module: dagster._core.storage.root
-  class: LocalArtifactStorage
-  config:
-    base_dir:
-      env: DAGSTER_HOME
+# DAGSTER_HOME there, so runs, events and schedules live beside the warehouse they describe:
+# with no storage section, Dagster keeps them in local SQLite files under DAGSTER_HOME (nothing to
+# install, nothing to configure).
 
 # DuckDB admits one writer process at a time: runs that write the warehouse carry the tag
 # truerail/warehouse-writer and are queued one at a time (the warehouse also takes a file lock).

@@ -111,3 +111,16 @@ def test_nightly_schedule_requests_one_refit_per_machine():
         requests = nightly_refit(dg.build_schedule_context(instance=instance, scheduled_execution_time=NIGHT))
         assert [r.partition_key for r in requests] == ["M01", "M02"]
         assert [r.run_key for r in requests] == ["M01:2026-12-14", "M02:2026-12-14"]
+
+
+def test_dg_loads_the_code_location():
+    """`dg dev` / `dg check defs` (dagster-dg-cli) load the project from pyproject's [tool.dg]."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    dg_cli = Path(sys.executable).with_name("dg")
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run([str(dg_cli), "check", "defs"], cwd=root, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "All definitions loaded successfully." in done.stdout + done.stderr
