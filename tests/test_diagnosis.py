@@ -224,6 +224,28 @@ def test_returned_models_are_the_reported_joint_models():
         d.extended_model(without=["thermal:XY"])
 
 
+def test_periodic_marginal_evidence_penalised_rss():
+    """The periodic effect's marginal-likelihood check uses the penalised RSS
+    min ||y - X t - E e||^2 + t' P t of the joint state without / with unpenalised columns E
+    (Schur complement): equal to the direct augmented solve to 1e-9 relative."""
+    from diagnosis.effects.periodic import _penalised_rss
+
+    spec = _machine(25, gen_none)
+    d = diagnose(_columns(spec, 25), effects=["squareness"])
+    st = d.base_state
+    rng = np.random.default_rng(0)
+    idx = np.arange(0, st.meas.n, 3)
+    E = rng.normal(size=(idx.size, 2))
+    q0, q1 = _penalised_rss(st, E, idx)
+    Ef = np.zeros((st.meas.n, 2))
+    Ef[idx] = E
+    for X, pen, q in ((st.Xp, st.pen, q0), (np.hstack([st.Xp, Ef]), np.pad(st.pen, ((0, 2), (0, 2))), q1)):
+        th = np.linalg.solve(X.T @ X + pen, X.T @ st.yp)
+        direct = float(np.sum((st.yp - X @ th) ** 2) + th @ pen @ th)
+        assert q == pytest.approx(direct, rel=1e-9)
+    assert q1 < q0
+
+
 def test_bad_input_names_row_and_column():
     spec = _machine(23, gen_none)
     cols = _columns(spec, 23)
@@ -407,8 +429,9 @@ def _fresh_checks(spec, seed, d, rep) -> list[tuple[str, float, float]]:
 
 #: Cases that do not meet issue 4's criteria yet (kept running, so that a fix shows as XPASS).
 KNOWN_GAPS = {
-    "periodic": "17/20 found: waves of 4-7 target spacings (at the L/6 search limit) are carried by the "
-                "straightness spline (86-95 % of their amplitude), joint BIC gain below the look-elsewhere threshold",
+    "periodic": "18/20 found: waves of 4-7 target spacings (at the L/6 search limit, seeds 4004, 4006) are "
+                "carried by the straightness spline (86-95 % of their amplitude), joint BIC gain below the "
+                "look-elsewhere threshold",
 }
 CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair"]
 

@@ -17,6 +17,17 @@ onto long ones; 2.5 spacings keeps ~2.5 samples per period in every run. The gri
 the natural resolution 1/L by :data:`OVERSAMPLE`; the number of independent frequencies
 (f_max - f_min) L is the look-elsewhere multiplicity of the test (Horne & Baliunas 1986).
 
+Second opinion (:func:`_joint_test`): the same comparison by the marginal likelihood of the
+penalised spline read as a Gaussian random effect (the smoothing spline's Bayesian form, Wahba
+1978; Ruppert, Wand & Carroll 2003 §4.9): ``-2 log L = n log(Q / n) + log det(G + P) - log det P``
+(Q the penalised RSS, G, P the shapes' Gram and penalty blocks), each model at its own ML-best
+smoothing over the joint grid, the sinusoid's (a, b, period) charged log n each. Edf-BIC charges the
+shape log n per effective degree of freedom whatever the coefficients; the marginal likelihood
+charges it for how improbable its coefficients are under the roughness prior the data set. A
+candidate is accepted only if both favour the sinusoid: on simulated clean components a free
+sinusoid re-describing a few of the shape's local bumps (e.g. 1773 mm on a 13 m axis) passes the
+BIC test by ~1 unit and loses the marginal one by ~16, while true periodic errors win both.
+
 Uncertainty: amplitude from the joint model's covariance of (a, b); period from the standard
 least-squares frequency error sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue
 1999), sigma_P = P^2 sigma_f.
@@ -127,29 +138,56 @@ def _bic0(dr, lam0) -> float:
     return float(np.min(dr.n_eff * np.log(rss / dr.n_eff) + np.log(dr.n_eff) * edf))
 
 
+def _penalised_rss(s_l, E, idx) -> tuple[float, float]:
+    """Penalised residual sums of squares ``y'y - b'A^-1 b`` of the state ``s_l`` without and
+    with the projected columns ``E`` (m, k) on rows ``idx`` (unpenalised, Schur complement)."""
+    q0 = float(s_l.yy - s_l.b @ s_l.theta)
+    C = s_l.Xp[idx].T @ E
+    Z = s_l.Ainv @ C
+    S = E.T @ E - C.T @ Z
+    r = E.T @ s_l.yp[idx] - Z.T @ s_l.b
+    q1 = q0 - float(r @ np.linalg.lstsq(S, r, rcond=None)[0])
+    return max(q0, 1e-300), max(q1, 1e-300)
+
+
 def _joint_test(ctx: Context, cand: Candidate) -> None:
     """Replace the screen's BIC gain of ``cand`` by the joint model's: every run (diagonals see
     the component at positions between its straightness targets, where a spline through the
     targets and a sinusoid differ), the model without and with the sinusoid each at its own
     BIC-best smoothing of the component over :data:`JOINT_LAM_LOG10_OFFSETS` (a change of
-    smoothing alone earns nothing). Sets ``fixed_delta_bic`` and ``lam_update``."""
+    smoothing alone earns nothing). Sets ``fixed_delta_bic`` and ``lam_update``; ``fixed_delta_bic``
+    is -inf unless the marginal likelihood (module docstring) also favours the sinusoid (its gain
+    in BIC units is ``evidence["marginal_delta_bic"]``)."""
     from ..shapes import penalty_matrix
 
     st = ctx.state
     comp = cand.place["component"]
     idx, E = cand.projected(ctx.meas)
-    log_n = np.log(st.n_eff)
+    n = st.n_eff
+    log_n = np.log(n)
+    nb = st.n_base
+    k_c = ctx.shape_of(comp).spline.k
     best0 = best1 = np.inf
+    ml0 = ml1 = np.inf
     lam_best = None
     for off in JOINT_LAM_LOG10_OFFSETS:
         lam = ctx.lam[comp] * 10.0**off
-        s_l = st.at_penalty(penalty_matrix(ctx.shapes, st.p, {**ctx.lam, comp: lam}))
+        pen = penalty_matrix(ctx.shapes, st.p, {**ctx.lam, comp: lam})
+        s_l = st.at_penalty(pen)
         ext = s_l.extend(E, idx)
         best0 = min(best0, s_l.bic)
         b1 = ext.bic + log_n * cand.extra_params
         if b1 < best1:
             best1, lam_best = b1, lam
+        # marginal likelihood of the shapes as Gaussian random effects (see _marginal_terms)
+        q0, q1 = _penalised_rss(s_l, E, idx)
+        ld = np.linalg.slogdet(st.G[:nb, :nb] + pen[:nb, :nb])[1] - k_c * np.log(lam)
+        ml0 = min(ml0, n * np.log(q0 / n) + ld)
+        ml1 = min(ml1, n * np.log(q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
     cand.fixed_delta_bic = float(best0 - best1)
+    cand.evidence["marginal_delta_bic"] = float(ml0 - ml1)
+    if ml0 - ml1 <= 0.0:
+        cand.fixed_delta_bic = -np.inf
     cand.lam_update = {comp: float(lam_best)}
     # the shape's own gain at the sinusoid's frequency with the smoothing chosen with it
     sb = ctx.shape_of(comp)
