@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import io
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +11,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from schemas.query_points import read_query_points
+from warehouse.ingest import write_atomic_bytes
 
 
 def load_spatial_model(wh, machine_id: str, version: int | None = None):
@@ -71,13 +70,5 @@ def predict_file(wh, machine_id: str, points_path: str, *, version: int | None =
         sys.stdout.write(data.decode())
         sys.stdout.flush()
     else:
-        target = Path(out)
-        fd, tmp = tempfile.mkstemp(dir=target.parent if str(target.parent) else ".", prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_atomic_bytes(Path(out), data)
     return result.num_rows

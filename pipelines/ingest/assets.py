@@ -36,6 +36,14 @@ def machine_metadata(wh, machine_id: str) -> dict[str, dg.MetadataValue]:
     }
 
 
+def report_metadata(report) -> dict[str, dg.MetadataValue]:
+    """Numeric metadata of one ingest call: files seen and refused."""
+    return {
+        "n_files": dg.MetadataValue.int(len(report.files)),
+        "n_files_refused": dg.MetadataValue.int(sum(o.status == "refused" for o in report.files)),
+    }
+
+
 @dg.asset(
     partitions_def=machines,
     group_name="ingest",
@@ -61,10 +69,9 @@ def measurements(
             description=f"no valid run of machine {machine_id} in the warehouse",
             metadata={"refused": dg.MetadataValue.json([o.reason for o in report.files if o.reason])},
         )
+    meta.update(report_metadata(report))
     meta.update(
         {
-            "n_files": dg.MetadataValue.int(len(report.files)),
-            "n_files_refused": dg.MetadataValue.int(sum(o.status == "refused" for o in report.files)),
             "n_runs_new": dg.MetadataValue.int(sum(o.n_runs_new for o in report.files)),
             "n_points_new": dg.MetadataValue.int(sum(o.n_points_new for o in report.files)),
         }
@@ -88,9 +95,4 @@ def unattributed_files(
     report = wh.ingest(files)
     for outcome in report.files:
         context.log.warning(f"{outcome.status} {outcome.path}: {outcome.reason}")
-    return dg.MaterializeResult(
-        metadata={
-            "n_files": dg.MetadataValue.int(len(report.files)),
-            "n_files_refused": dg.MetadataValue.int(sum(o.status == "refused" for o in report.files)),
-        }
-    )
+    return dg.MaterializeResult(metadata=report_metadata(report))
