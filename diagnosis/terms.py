@@ -8,7 +8,7 @@ docs/DESIGN.md's (signs and units restated in each class).
 
 State (the ``state`` dict of ``SpatialModel.predict``): ``temperature_c`` scalar or (n,) (None:
 the 20 °C reference), ``condition`` 'no_load' | 'cutting' scalar or (n,) (None: no_load),
-``travel`` 'forward' | 'reverse' scalar or (n,) (None: mean of both passes). 'forward' means
+``travel`` 'forward' | 'reverse' scalar or (n,) (None, or a None entry: mean of both passes). 'forward' means
 every axis moving toward + (the simulator's and the straightness runs' convention); the
 diagnosis itself uses each row's measured direction of motion per axis (``motion``).
 """
@@ -64,11 +64,16 @@ def prepare_state(n: int, state: dict | None) -> dict:
         if tr is None:
             motion = np.zeros((n, 3))
         else:
-            tr = _bcast(tr, n, object).astype(str)
+            tr = _bcast(tr, n, object)
+            given = np.array([v is not None and v == v and v != "" for v in tr], dtype=bool)  # v == v: not NaN
+            tr = np.where(given, tr, "forward").astype(str)
             bad = ~np.isin(tr, ("forward", "reverse"))
             if bad.any():
                 raise ValueError(f"travel must be 'forward' or 'reverse', got {tr[bad][0]!r}")
-            motion = np.repeat(np.where(tr == "forward", 1.0, -1.0)[:, None], 3, axis=1)
+            # a row without travel: motion 0, the mean of both passes (contracts §3; terms are
+            # linear in the motion)
+            sign = np.where(given, np.where(tr == "forward", 1.0, -1.0), 0.0)
+            motion = np.repeat(sign[:, None], 3, axis=1)
     return {"temperature_c": temp, "cutting": cutting, "motion": motion}
 
 

@@ -45,14 +45,18 @@ def read_query_points(path: str | Path) -> pa.Table:
     """
     path = str(path)
     try:
+        # every column as text: numbers are parsed below (naming row and column), and the
+        # columns carried through are written back exactly as they were (an empty cell stays "")
+        with pacsv.open_csv(path, read_options=pacsv.ReadOptions(encoding="utf8")) as head:
+            names = head.schema.names
         raw = pacsv.read_csv(
             path,
             read_options=pacsv.ReadOptions(encoding="utf8"),
-            convert_options=pacsv.ConvertOptions(strings_can_be_null=False, auto_dict_encode=False),
+            convert_options=pacsv.ConvertOptions(column_types={c: pa.string() for c in names},
+                                                 strings_can_be_null=False, auto_dict_encode=False),
         )
     except (pa.ArrowInvalid, UnicodeDecodeError) as exc:
         raise FormatError(path, None, None, f"not a readable UTF-8 CSV file: {exc}", rule="file_format") from exc
-    raw = raw.cast(pa.schema([pa.field(f.name, pa.string()) for f in raw.schema]), safe=False) if raw.num_rows else raw
     if raw.num_rows == 0:
         raise FormatError(path, None, None, "no points (header only or empty file)", rule="empty_file")
     n = raw.num_rows

@@ -15,7 +15,9 @@ from warehouse.ingest import write_atomic_bytes
 
 
 def load_spatial_model(wh, machine_id: str, version: int | None = None):
-    """The registered model (latest, or ``version``) of ``machine_id`` as a ``SpatialModel``."""
+    """The registered model (latest, or ``version``) of ``machine_id`` as a ``SpatialModel``,
+    with the diagnosis's effect terms (``truerail diagnose --apply``) registered to read it."""
+    import diagnosis.terms  # noqa: F401  (registers the effect terms with fitting.TERMS)
     from fitting import SpatialModel
 
     record = wh.load_model(machine_id, version)
