@@ -143,6 +143,12 @@ def cmd_export(home: str, args: argparse.Namespace) -> int:
     print(f"exported {len(manifest['tables'])} tables of {args.machine} v{manifest['version']} to {folder}")
     print(f"  largest correction {manifest['max_correction_um']:.1f} um (limit {manifest['safe_limit_um']:g} um); "
           f"model not representable as tables: max {manifest['unrepresented_max_um']:.2f} um")
+    for t in manifest.get("terms", []):
+        if t["state_dependent"]:
+            place = t.get("plane") or t.get("component") or ""
+            print(f"  {t['term']} {place}: held at the reference state (20 °C, no load, mean of both directions); "
+                  f"it changes by up to {t['state_change_max_um']:.1f} um with the state: the controller's own "
+                  f"compensation must carry that part (see export.json)")
     return 0
 
 

@@ -216,3 +216,53 @@ def _check(model, tables, travel, ref, base) -> dict[str, float]:
         "unrepresented_rms_um": float(np.sqrt(np.mean(diff**2))),
         "max_correction_um": biggest,
     }
+
+
+#: Machine states at which each model term is compared with the reference state (20 °C, no
+#: load, mean of both travel directions) to tell whether the tables, sampled at the reference,
+#: carry it: a few degrees off, cutting, and each direction of motion.
+_PROBE_STATES = (
+    {"temperature_c": 25.0}, {"temperature_c": 15.0}, {"condition": "cutting"},
+    {"travel": "forward"}, {"travel": "reverse"},
+)
+
+
+def term_summaries(model, n_points: int = 2000) -> list[dict]:
+    """What the tables do with each of the model's effect terms.
+
+    For every term (``model.terms``): its serialised parameters, ``state_dependent`` (its
+    prediction changes with temperature, load or direction of motion: the tables hold it at the
+    reference state only, so a controller needs its own compensation for the rest, e.g.
+    direction-dependent tables for a reversal), and ``outside_tables_max_um`` (the largest part of
+    it at the reference state that one-axis tables cannot carry, e.g. an Abbe term coupling two
+    axes). Found numerically at random points of the travel, so any term type is classified.
+    """
+    travel = model_travel_mm(model)
+    if not model.terms:
+        return []
+    rng = np.random.default_rng(1)
+    ref = np.array([travel.get(a, (0.0, 0.0))[0] for a in AXES])
+    pts = np.stack([rng.uniform(*travel[a], n_points) if a in travel else np.full(n_points, ref[i])
+                    for i, a in enumerate(AXES)], axis=1)
+    x, y, z = pts.T
+    out = []
+    for t in model.terms:
+        at_ref = np.stack(t.predict(x, y, z, {**_reference_state(n_points), "travel": None}), axis=1)
+        changed = 0.0
+        for st in _PROBE_STATES:
+            state = {**_reference_state(n_points), "travel": None, **st}
+            other = np.stack(t.predict(x, y, z, state), axis=1)
+            changed = max(changed, float(np.max(np.abs(other - at_ref))))
+        # separable part: sum over axes of the term along each axis from the reference corner
+        sep = np.zeros_like(at_ref)
+        base = np.stack(t.predict(*ref[:, None], {**_reference_state(1), "travel": None}), axis=1)[0]
+        for i in range(3):
+            q = np.repeat(ref[None, :], n_points, axis=0)
+            q[:, i] = pts[:, i]
+            sep += np.stack(t.predict(*q.T, {**_reference_state(n_points), "travel": None}), axis=1) - base
+        rest = at_ref - base - sep
+        out.append({"term": getattr(t, "term_name", type(t).__name__), **t.to_dict(),
+                    "state_dependent": bool(changed > 1e-9), "state_change_max_um": changed,
+                    "outside_tables_max_um": float(np.max(np.abs(rest)))})
+    return out
+

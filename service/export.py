@@ -20,7 +20,7 @@ def export_tables(wh, machine_id: str, fmt: str, out_dir: str, *, version: int |
 
     Returns the folder.
     """
-    from exporters import DEFAULT_MAX_CORRECTION_UM, FORMATS, build_tables
+    from exporters import DEFAULT_MAX_CORRECTION_UM, FORMATS, build_tables, term_summaries
     from service.predict import load_spatial_model
 
     if fmt not in FORMATS:
@@ -28,6 +28,7 @@ def export_tables(wh, machine_id: str, fmt: str, out_dir: str, *, version: int |
     model, record = load_spatial_model(wh, machine_id, version)
     limit = DEFAULT_MAX_CORRECTION_UM if max_correction_um is None else float(max_correction_um)
     tables, check = build_tables(model, pitch_mm=pitch_mm, max_correction_um=limit)
+    terms = term_summaries(model)
     header = {
         "machine_id": machine_id,
         "version": int(record["version"]),
@@ -41,7 +42,10 @@ def export_tables(wh, machine_id: str, fmt: str, out_dir: str, *, version: int |
         "format": fmt,
         "safe_limit_um": limit,
         **check,
-        "state_dependent_terms": [t.get("term") for t in record["model"].get("terms", [])],
+        # the effect terms (truerail diagnose --apply): the tables hold them at the reference
+        # state; those whose size depends on the state need the controller's own compensation
+        "terms": terms,
+        "state_dependent_terms": [t["term"] for t in terms if t["state_dependent"]],
         "tables": [
             {"input_axis": t.input_axis, "output_axis": t.output_axis, "start_mm": t.start_mm,
              "pitch_mm": t.pitch_mm, "n_points": int(t.correction_um.size)}
