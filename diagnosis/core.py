@@ -55,9 +55,19 @@ UNEXPLAINED_ALPHA = 0.01
 
 
 def _err_stats(r: np.ndarray) -> dict:
+    """RMS and max |r| of cross-validated residuals (NaN entries: rows no fold could predict);
+    both None (JSON null) when no row could be predicted: such an error is not measured, and a
+    fitted residual is never reported in its place (contracts §3)."""
+    r = r[np.isfinite(r)]
     if r.size == 0:
-        return {"rms": float("nan"), "max": float("nan")}
+        return {"rms": None, "max": None}
     return {"rms": float(np.sqrt(np.mean(r**2))), "max": float(np.max(np.abs(r)))}
+
+
+def _validated(*cv: np.ndarray) -> np.ndarray:
+    """(n,) bool: rows whose cross-validated residual exists in every one of ``cv`` (a before /
+    after comparison is only made on the same rows)."""
+    return np.logical_and.reduce([np.isfinite(c) for c in cv])
 
 
 @dataclass
@@ -94,11 +104,15 @@ class Diagnosis:
         ``{"rms", "max"}`` of cross-validated residuals, straightness-only and final model.
     unexplained : list[dict]
         Run kinds whose final residual still has structure (see module docstring).
+    not_cross_validated : list[str]
+        Runs no cross-validation fold could predict (the others do not determine the model
+        without them); the before / after errors leave them out.
     """
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
-                 base_state, final_state, shapes=None, X_shapes=None, lam=None):
+                 base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=()):
         self._columns = columns
+        self.not_cross_validated = list(not_cross_validated)
         self.shapes = shapes
         self._Xs = X_shapes
         self.lam = dict(lam or {})
@@ -250,7 +264,8 @@ class Diagnosis:
                 "error_before_um": self.error_before_um, "error_after_um": self.error_after_um,
                 "noise_um": self.noise_um, "unexplained": self.unexplained,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
-                           "n_points": int(self.meas.n), "n_runs": int(self.meas.R)}}
+                           "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
+                           "runs_not_cross_validated": self.not_cross_validated}}
 
 
 def ablate(state: FitState, accepted: list, drop: list, shapes, lam: dict):
@@ -568,7 +583,11 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                 if f.candidate.lam_update:
                     continue
                 abl = state.drop(np.arange(f.cols.start, f.cols.stop))
-                r_a, r_b = cv_now[f.rows], abl.cv_residual()[f.rows]
+                cv_abl = abl.cv_residual()
+                ok = f.rows & _validated(cv_now, cv_abl)
+                if not ok.any():
+                    continue  # no run that sees it can be predicted without it: BIC decides alone
+                r_a, r_b = cv_now[ok], cv_abl[ok]
                 gain = float(np.sqrt(max(np.mean(r_b**2) - np.mean(r_a**2), 0.0))) / sig
                 if gain < MIN_CV_GAIN_SIGMA and (worst is None or gain < worst[0]):
                     worst = (gain, f, abl)
@@ -594,18 +613,21 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
         f.term = f.candidate.term(th)
         abl = ablate(state, accepted, [f], shapes, lam)[0]
         cv_abl = abl.cv_residual()
-        f.error_before_um = _err_stats(cv_abl[f.rows])
-        f.error_after_um = _err_stats(cv_final[f.rows])
+        ok = f.rows & _validated(cv_abl, cv_final)
+        f.error_before_um = _err_stats(cv_abl[ok])
+        f.error_after_um = _err_stats(cv_final[ok])
         f.evidence = {"delta_bic": f.delta_bic, "threshold_bic": f.threshold,
                       "f_statistic": f.f_stat, "p_value": f.p_value,
                       "z_score": float(params_z(params, unc)), "variant": f.candidate.variant,
-                      "n_points": int(f.rows.sum()),
+                      "n_points": int(f.rows.sum()), "n_points_cross_validated": int(ok.sum()),
                       "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra}
     structure = _runs_test(meas, state.residual(), sigma)
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
-    return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base), _err_stats(cv_final),
-                     unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam)
+    ok = _validated(cv_base, cv_final)
+    return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok]), _err_stats(cv_final[ok]),
+                     unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
+                     not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}))
 
 
 def params_z(params: dict, unc: dict) -> float:

@@ -36,21 +36,54 @@ def bic(rss: float, edf: float, n_eff: int) -> float:
     return float(n_eff * np.log(max(rss, 1e-300) / n_eff) + np.log(n_eff) * edf)
 
 
+#: Reciprocal condition number below which a normal matrix counts as singular: some combination of
+#: its unpenalised effect columns is not determined by the rows it was built from (e.g. two
+#: squareness angles from the two body diagonals left in a cross-validation fold). Cholesky still
+#: succeeds on such a matrix and returns that combination amplified by ~1/rcond; below this bound
+#: the pseudo-inverse (minimum-norm solution) is used instead, which leaves it at zero. Double
+#: precision resolves ~1e-16; well-posed joint fits here stay above ~1e-9.
+RCOND_SINGULAR = 1e-12
+#: A held-out row's prediction is estimable when the part of its design row outside the row
+#: space of the training normal matrix is below this fraction of the row: ~sqrt(RCOND_SINGULAR),
+#: the relative accuracy of that row space's basis.
+ESTIMABLE_TOL = 1e-6
+
+
+def _cholesky_ok(A: np.ndarray):
+    """Lower Cholesky factor of A, or None when A is not numerically positive definite
+    (factorisation fails, or its reciprocal condition number is below :data:`RCOND_SINGULAR`)."""
+    try:
+        c, low = sla.cho_factor(A, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    rcond, info = sla.lapack.dpocon(c, float(np.abs(A).sum(axis=0).max()), uplo="L")
+    if info != 0 or not rcond >= RCOND_SINGULAR:
+        return None
+    return c, low
+
+
+def _pinv_spd(A: np.ndarray) -> np.ndarray:
+    """Pseudo-inverse of a symmetric positive semidefinite matrix, eigenvalues below
+    RCOND_SINGULAR x the largest treated as zero."""
+    e, V = np.linalg.eigh(0.5 * (A + A.T))
+    keep = e > RCOND_SINGULAR * max(float(e.max()), 0.0)
+    return (V[:, keep] / e[keep]) @ V[:, keep].T
+
+
 def _inv_spd(A: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive (semi)definite matrix; pseudo-inverse if singular."""
-    try:
-        c = sla.cho_factor(A, lower=True, check_finite=False)
-        return sla.cho_solve(c, np.eye(A.shape[0]), check_finite=False)
-    except np.linalg.LinAlgError:
-        return np.linalg.pinv(A, hermitian=True)
+    c = _cholesky_ok(A)
+    if c is None:
+        return _pinv_spd(A)
+    return sla.cho_solve(c, np.eye(A.shape[0]), check_finite=False)
 
 
 def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve A x = b for symmetric positive (semi)definite A (least squares if singular)."""
-    try:
-        return sla.cho_solve(sla.cho_factor(A, lower=True, check_finite=False), b, check_finite=False)
-    except np.linalg.LinAlgError:
-        return np.linalg.lstsq(A, b, rcond=None)[0]
+    """Solve A x = b for symmetric positive (semi)definite A (minimum-norm solution if singular)."""
+    c = _cholesky_ok(A)
+    if c is None:
+        return _pinv_spd(A) @ b
+    return sla.cho_solve(c, b, check_finite=False)
 
 
 def make_folds(meas: Measurements, k: int) -> np.ndarray:
@@ -239,6 +272,14 @@ class FitState:
         The held-out run's nuisance (line or constant) is refitted to the residual, which is
         what the projection already did to its rows: comparing a held-out run with a model
         always leaves its set-up line free (contracts §1).
+
+        When the training runs of a fold do not determine the model (its normal matrix is
+        singular, :data:`RCOND_SINGULAR`: e.g. three squareness angles from the two body
+        diagonals left when the third is held out), a held-out row is predicted only if its
+        prediction is estimable (its design row lies in the row space of the normal matrix:
+        every solution then predicts it alike, Searle 1971 §5.4) on every row of its run; other
+        runs are NaN: they cannot be predicted from the other runs, so they give no
+        out-of-sample error.
         """
         if self.folds is None:
             raise ValueError("no folds")
@@ -246,6 +287,22 @@ class FitState:
         for f in range(self.K):
             r = self.row_fold == f
             A = self.G - self.Gf[f] + self.pen
-            th = _solve_spd(A, self.b - self.bf[f])
-            out[r] = self.yp[r] - self.Xp[r] @ th
+            rhs = self.b - self.bf[f]
+            c = _cholesky_ok(A)
+            if c is not None:
+                th = sla.cho_solve(c, rhs, check_finite=False)
+                out[r] = self.yp[r] - self.Xp[r] @ th
+                continue
+            e, V = np.linalg.eigh(0.5 * (A + A.T))
+            Vk = V[:, e > RCOND_SINGULAR * max(float(e.max()), 0.0)]
+            ek = e[e > RCOND_SINGULAR * max(float(e.max()), 0.0)]
+            th = Vk @ ((Vk.T @ rhs) / ek)  # minimum-norm solution
+            Xr = self.Xp[r]
+            off = np.linalg.norm(Xr - (Xr @ Vk) @ Vk.T, axis=1)  # part outside the row space
+            estimable = off <= ESTIMABLE_TOL * np.maximum(np.linalg.norm(Xr, axis=1), 1e-300)
+            # a run is compared whole (its set-up line is refitted over all its rows)
+            runs = self.meas.run[r]
+            bad_runs = np.unique(runs[~estimable])
+            estimable &= ~np.isin(runs, bad_runs)
+            out[r] = np.where(estimable, self.yp[r] - Xr @ th, np.nan)
         return out

@@ -112,7 +112,9 @@ def _fmt_params(effect: dict) -> str:
 
 
 def _fmt_err(e: Mapping) -> str:
-    return f"RMS {e.get('rms', float('nan')):.2f} um, max {e.get('max', float('nan')):.2f} um"
+    if e.get("rms") is None:
+        return "not measurable out of sample (no held-out run can be predicted without the others)"
+    return f"RMS {e['rms']:.2f} um, max {e['max']:.2f} um"
 
 
 def report_text(report: dict) -> str:
@@ -128,6 +130,12 @@ def report_text(report: dict) -> str:
             f"model by '{method.get('base_method', '?')}'; errors by {method.get('cv_folds_over_runs', '?')}-fold "
             "cross-validation over runs (never on the fitted points)."
         )
+        if method.get("runs_not_cross_validated"):
+            lines.append(
+                "Runs that no fold can predict without them (the others do not determine the model), left out "
+                "of the errors: " + ", ".join(method["runs_not_cross_validated"]) + ". Measure the full diagonal "
+                "set (ISO 230-6: four body diagonals) to validate the effects they carry."
+            )
     if "noise_um" in report:
         lines.append(f"Measurement noise (estimated from the data): {report['noise_um']:.2f} um")
     lines += [

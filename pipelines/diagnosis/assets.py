@@ -13,6 +13,11 @@ class DiagnosisConfig(dg.Config):
     apply: bool = False
 
 
+def _num(v) -> float:
+    """A report number for the UI's plots; NaN where the report has none (not measurable)."""
+    return float("nan") if v is None else float(v)
+
+
 @dg.asset(
     partitions_def=machines,
     deps=[error_model],
@@ -36,10 +41,10 @@ def machine_diagnosis(
         "effects": dg.MetadataValue.text(
             ", ".join(f"{e['effect']} {e.get('plane') or e.get('component')}" for e in report["effects"]) or "none"
         ),
-        "error_before_rms_um": dg.MetadataValue.float(float(report["error_before_um"]["rms"])),
-        "error_after_rms_um": dg.MetadataValue.float(float(report["error_after_um"]["rms"])),
-        "error_before_max_um": dg.MetadataValue.float(float(report["error_before_um"]["max"])),
-        "error_after_max_um": dg.MetadataValue.float(float(report["error_after_um"]["max"])),
+        "error_before_rms_um": dg.MetadataValue.float(_num(report["error_before_um"]["rms"])),
+        "error_after_rms_um": dg.MetadataValue.float(_num(report["error_after_um"]["rms"])),
+        "error_before_max_um": dg.MetadataValue.float(_num(report["error_before_um"]["max"])),
+        "error_after_max_um": dg.MetadataValue.float(_num(report["error_after_um"]["max"])),
         "noise_um": dg.MetadataValue.float(float(report.get("noise_um", float("nan")))),
         "n_unexplained": dg.MetadataValue.int(len(report.get("unexplained") or [])),
         "report": dg.MetadataValue.json(report),
