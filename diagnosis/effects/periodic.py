@@ -11,7 +11,8 @@ effective degrees of freedom, which the sinusoid does with three (a, b, period);
 decides between the two explanations. The cost per (frequency, lam) is O(K) in the
 Demmler-Reinsch basis of the shape.
 
-Frequencies: from 2/L (period L/2, L the travel) to 1/(2.5 h) (h the mean target spacing): ISO
+Frequencies: from 6/L (:data:`MAX_PERIOD_TRAVEL_FRAC`, L the travel) to 1/(2.5 h) (h the mean
+target spacing, :func:`targets_per_pass`): ISO
 230-2 recommends uneven target spacing precisely so that periods near the spacing do not alias
 onto long ones; 2.5 spacings keeps ~2.5 samples per period in every run. The grid oversamples
 the natural resolution 1/L by :data:`OVERSAMPLE`; the number of independent frequencies
@@ -73,6 +74,17 @@ OVERSAMPLE = 5
 LAM_LOG10_OFFSETS = np.linspace(-1.0, 6.0, 36)
 #: Fine search around the best coarse frequency: points across +-1 coarse step.
 REFINE_POINTS = 41
+
+
+def targets_per_pass(meas, rows: np.ndarray, axis: int) -> int:
+    """Targets of a component's straightness runs: the most points one pass (a run's rows
+    moving one way along ``axis``) visits, since a pass of an ISO 230-2 run takes each target
+    once. Counting distinct positions instead would count a scatter of recorded positions
+    around each target (a file with actual rather than commanded positions) as targets, and
+    the search would go below the real spacing, where a period aliases onto a long wave."""
+    idx = np.flatnonzero(rows)
+    key = meas.run[idx] * 3 + (np.sign(meas.motion[idx, axis]).astype(np.int64) + 1)
+    return int(np.bincount(key).max()) if idx.size else 0
 
 
 def _design(ctx: Context, sb, p_mm, freqs):
@@ -209,12 +221,15 @@ class PeriodicEffect:
         out = []
         for comp in COMPONENTS:
             sb = ctx.shape_of(comp)
-            if sb is None or sb.n_targets < 8:
+            if sb is None:
                 continue
             rows = sb.rows
             p = m.pos_mm[rows, axis_index(comp[0])]
             L = float(p.max() - p.min())
-            h = L / (sb.n_targets - 1)
+            n_t = targets_per_pass(m, rows, axis_index(comp[0]))
+            if n_t < 8:
+                continue
+            h = L / (n_t - 1)
             f_lo, f_hi = 1.0 / (MAX_PERIOD_TRAVEL_FRAC * L), 1.0 / (MIN_PERIOD_SPACINGS * h)
             if f_hi <= f_lo:
                 continue
