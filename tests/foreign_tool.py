@@ -1,0 +1,192 @@
+"""A stand-in for *another* vendor's software writing measurement format v1.
+
+It shares no code with ``simulator/``: its own error shapes, target plans, run order, set-up
+lines, timestamps and column habits, so tests built on it check the project against the
+contract (docs/contracts.md §1) rather than against the simulator's own conventions.
+
+Truth here is deliberately simple and analytic (a few sines and a bow per component) so that a
+test can state what the model must recover.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+AXES = "XYZ"
+
+
+@dataclass
+class ForeignMachine:
+    """An analytic machine: travel per axis (mm), component shapes, optional undeclared effects.
+
+    ``shapes[c](p_mm) -> um`` for c in XY XZ YX YZ ZX ZY (components not given are zero).
+    ``reversal_um[c]``: forward minus reverse of component c. ``squareness_urad[plane]``: for
+    plane "XY", δy += -s * x (and so on, right-handed as the contract's planes XY, YZ, ZX).
+    """
+
+    machine_id: str
+    travel_mm: dict
+    shapes: dict
+    noise_um: float = 0.3
+    reversal_um: dict = field(default_factory=dict)
+    squareness_urad: dict = field(default_factory=dict)
+    #: component -> g(p) um/°C: the shape's change per degree away from 20 °C
+    thermal: dict = field(default_factory=dict)
+    #: component -> h(p) um: added under condition = cutting
+    load: dict = field(default_factory=dict)
+    #: (component, offset axis) -> eps(p) urad: adds eps(p) * r_mm * 1e-3 um
+    abbe: dict = field(default_factory=dict)
+    #: component -> (period_mm, amplitude_um, phase_rad)
+    periodic: dict = field(default_factory=dict)
+
+    def effective_squareness_urad(self, plane: str) -> float:
+        """Out-of-squareness of ``plane`` as the contract's model sees it (docs/DESIGN.md): the
+        declared angle plus the least-squares slopes of the plane's two component shapes over
+        their travel (a component's line is squareness or rigid rotation, never shape)."""
+        P, Q = plane
+        total = self.squareness_urad.get(plane, 0.0)
+        for c in (Q + P, P + Q):
+            if c in self.shapes:
+                lo, hi = self.travel_mm[c[0]]
+                p = np.linspace(lo, hi, 2001)
+                total += 1e3 * np.polyfit(p, self.shapes[c](p), 1)[0]
+        return float(total)
+
+    def field_um(self, pos_mm: np.ndarray, motion: np.ndarray, temperature_c=20.0, cutting=False) -> np.ndarray:
+        """(n, 3) true error (dx, dy, dz) in um at positions (n, 3) mm; motion (n, 3) in
+        {-1, 0, +1}: each axis' direction of motion when the point was taken; temperature_c
+        and cutting scalars or (n,)."""
+        out = np.zeros_like(pos_mm, dtype=float)
+        dT = np.asarray(temperature_c, float) - 20.0
+        cut = np.asarray(cutting, bool)
+        for c, f in self.shapes.items():
+            m, q = AXES.index(c[0]), AXES.index(c[1])
+            out[:, q] += f(pos_mm[:, m])
+        for c, g in self.thermal.items():
+            m, q = AXES.index(c[0]), AXES.index(c[1])
+            out[:, q] += dT * g(pos_mm[:, m])
+        for c, h in self.load.items():
+            m, q = AXES.index(c[0]), AXES.index(c[1])
+            out[:, q] += np.where(cut, h(pos_mm[:, m]), 0.0)
+        for (c, r), eps in self.abbe.items():
+            m, q = AXES.index(c[0]), AXES.index(c[1])
+            out[:, q] += eps(pos_mm[:, m]) * pos_mm[:, AXES.index(r)] * 1e-3
+        for c, (period, amp, phase) in self.periodic.items():
+            m, q = AXES.index(c[0]), AXES.index(c[1])
+            out[:, q] += amp * np.sin(2 * np.pi * pos_mm[:, m] / period + phase)
+        for c, r in self.reversal_um.items():
+            m, q = AXES.index(c[0]), AXES.index(c[1])
+            out[:, q] += 0.5 * r * motion[:, m]
+        for plane, s in self.squareness_urad.items():
+            a, b = AXES.index(plane[0]), AXES.index(plane[1])
+            # the second axis tilts towards the first: δ_first += s * position of second (um/mm = mrad)
+            out[:, a] += s * 1e-3 * pos_mm[:, b]
+        return out
+
+
+def _stamp(t0: dt.datetime, seconds: np.ndarray) -> list[str]:
+    return [(t0 + dt.timedelta(seconds=float(s))).isoformat() for s in seconds]
+
+
+def straightness_run(mach: ForeignMachine, rng, run_id: str, axis: str, direction: str, targets_mm: np.ndarray,
+                     fixed_mm: dict, t0: dt.datetime, bidirectional: bool = True, jitter_mm: float = 0.0,
+                     temperature_c: float | None = None, condition: str | None = None) -> dict:
+    """Rows (column -> list) of one straightness run: forward then (optionally) reverse pass,
+    with the run's own set-up line a + b*s (s from the first point) and white noise."""
+    fwd = np.asarray(targets_mm, float)
+    passes = [(fwd, True)] + ([(fwd[::-1], False)] if bidirectional else [])
+    p = np.concatenate([x for x, _ in passes]) + rng.uniform(-jitter_mm, jitter_mm, sum(x.size for x, _ in passes))
+    forward = np.concatenate([np.full(x.size, f) for x, f in passes])
+    pos = np.zeros((p.size, 3))
+    for a in AXES:
+        pos[:, AXES.index(a)] = p if a == axis else fixed_mm[a]
+    q = AXES.index(direction)
+    s = np.abs(p - p[0])
+    line = rng.normal(0, 20.0) + rng.normal(0, 5e-3) * s
+    motion = np.zeros((p.size, 3))
+    motion[:, AXES.index(axis)] = np.where(forward == (fwd[-1] >= fwd[0]), 1.0, -1.0)
+    e = (mach.field_um(pos, motion, 20.0 if temperature_c is None else temperature_c, condition == "cutting")[:, q]
+         + line + rng.normal(0, mach.noise_um, p.size))
+    n = p.size
+    rows = {"machine_id": [mach.machine_id] * n, "run_id": [run_id] * n,
+            "measured_at": _stamp(t0, 20.0 * np.arange(n)), "test": ["straightness"] * n,
+            "axis": [axis] * n, "direction": [direction] * n,
+            "x_mm": pos[:, 0], "y_mm": pos[:, 1], "z_mm": pos[:, 2], "error_um": e,
+            "travel": ["forward" if f else "reverse" for f in forward]}
+    if temperature_c is not None:
+        rows["temperature_c"] = np.full(n, temperature_c)
+    if condition is not None:
+        rows["condition"] = [condition] * n
+    return rows
+
+
+def diagonal_path_run(mach: ForeignMachine, rng, run_id: str, start_mm, end_mm, n: int, t0: dt.datetime,
+                      axis: str, temperature_c: float | None = None) -> dict:
+    """Rows of one ISO 230-6 diagonal run along the path (laser zero unknown), both passes."""
+    a, b = np.asarray(start_mm, float), np.asarray(end_mm, float)
+    u = (b - a) / np.linalg.norm(b - a)
+    s = np.linspace(0.0, 1.0, n)
+    pos = np.vstack([a + np.outer(s, b - a), a + np.outer(s[::-1], b - a)])
+    forward = np.r_[np.ones(n, bool), np.zeros(n, bool)]
+    motion = np.where(forward[:, None], np.sign(b - a)[None, :], -np.sign(b - a)[None, :])
+    e = (mach.field_um(pos, motion, 20.0 if temperature_c is None else temperature_c) @ u + rng.normal(0, 3.0)
+         + rng.normal(0, mach.noise_um, 2 * n))
+    m = 2 * n
+    rows = {"machine_id": [mach.machine_id] * m, "run_id": [run_id] * m, "measured_at": _stamp(t0, 15.0 * np.arange(m)),
+            "test": ["diagonal"] * m, "axis": [axis] * m, "direction": ["path"] * m,
+            "x_mm": pos[:, 0], "y_mm": pos[:, 1], "z_mm": pos[:, 2], "error_um": e,
+            "travel": ["forward" if f else "reverse" for f in forward]}
+    if temperature_c is not None:
+        rows["temperature_c"] = np.full(m, temperature_c)
+    return rows
+
+
+def concat(runs: list[dict]) -> pa.Table:
+    cols = {}
+    keys = list(dict.fromkeys(k for r in runs for k in r))
+    for k in keys:
+        vals = []
+        for r in runs:
+            n = len(r["run_id"])
+            v = r.get(k)
+            vals.extend(list(v) if v is not None else [None] * n)
+        cols[k] = vals
+    return pa.table(cols)
+
+
+def write_csv(table: pa.Table, path, column_order: list[str] | None = None, float_fmt: str = "{:.4f}") -> None:
+    """CSV as a spreadsheet export might write it: chosen column order, fixed decimals."""
+    names = column_order or table.column_names
+    lines = [",".join(names)]
+    data = {n: table[n].to_pylist() for n in names}
+    for i in range(table.num_rows):
+        cells = []
+        for n in names:
+            v = data[n][i]
+            cells.append("" if v is None else (float_fmt.format(v) if isinstance(v, float) else str(v)))
+        lines.append(",".join(cells))
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def write_parquet(table: pa.Table, path, float32: bool = False) -> None:
+    """Parquet with native timestamp type (tz-aware) and, optionally, float32 numbers."""
+    cols = {}
+    for n in table.column_names:
+        col = table[n]
+        if n == "measured_at":
+            col = pa.array([dt.datetime.fromisoformat(s) for s in col.to_pylist()], pa.timestamp("us", tz="UTC"))
+        elif float32 and pa.types.is_floating(col.type):
+            col = col.cast(pa.float32())
+        cols[n] = col
+    pq.write_table(pa.table(cols), path)
+
+
+__all__ = ["ForeignMachine", "straightness_run", "diagonal_path_run", "concat", "write_csv", "write_parquet",
+           "pacsv"]

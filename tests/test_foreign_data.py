@@ -1,0 +1,219 @@
+"""The whole chain on measurement files written by *another* tool (tests/foreign_tool.py).
+
+Nothing here comes from ``simulator/``: other target plans (evenly spaced, jittered, 6 to 81
+targets), other run habits (one run per component, forward passes only, two measured axes
+only, no diagonals or four body diagonals only), other file habits (column order, fixed
+decimals, float32 Parquet with native UTC timestamps, blank optional cells) and analytic truth.
+
+The truth the model can see: a component is defined modulo its line (ISO 230-1), so the line
+part of a component shape belongs to the plane's squareness
+(:meth:`ForeignMachine.effective_squareness_urad`).
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import json
+
+import numpy as np
+import pytest
+
+from cli.main import main
+from foreign_tool import ForeignMachine, concat, diagonal_path_run, straightness_run, write_csv, write_parquet
+
+T0 = dt.datetime(2026, 3, 2, 7, 30, tzinfo=dt.timezone(dt.timedelta(hours=-5)))
+
+#: Reversal put into the gantry's XY component, um (issue 4: "reversal from 4 um").
+GANTRY_REVERSAL_UM = 5.0
+GANTRY_NOISE_UM = 0.4
+
+
+def _gantry(rng) -> tuple[ForeignMachine, list[dict]]:
+    """Two measured axes, 16 / 11 evenly spaced targets, two bidirectional runs per component,
+    no diagonals; an undeclared 5 um reversal on XY."""
+    g = ForeignMachine(
+        "GANTRY-7", {"X": (0, 3000), "Y": (0, 1500), "Z": (0, 0)},
+        {"XY": lambda p: 8 * np.sin(p / 3000 * np.pi * 2.3) + 3e-6 * (p - 1500) ** 2,
+         "XZ": lambda p: 5 * np.cos(p / 700), "YX": lambda p: 4 * np.sin(p / 400),
+         "YZ": lambda p: 2e-5 * (p - 750) ** 2},
+        noise_um=GANTRY_NOISE_UM, reversal_um={"XY": GANTRY_REVERSAL_UM})
+    runs, k = [], 0
+    for _ in range(2):
+        for ax, d, n, fixed in (("X", "Y", 16, {"Y": 750, "Z": 0}), ("X", "Z", 16, {"Y": 750, "Z": 0}),
+                                ("Y", "X", 11, {"X": 1500, "Z": 0}), ("Y", "Z", 11, {"X": 1500, "Z": 0})):
+            k += 1
+            runs.append(straightness_run(g, rng, f"G{k:02d}", ax, d, np.linspace(*g.travel_mm[ax], n), fixed,
+                                         T0 + dt.timedelta(hours=k)))
+    return g, runs
+
+
+def _vmc(rng, n_diagonals: int = 4, squareness=None) -> tuple[ForeignMachine, list[dict]]:
+    """All six components, 81/61/41 targets, two runs each, ``n_diagonals`` body diagonals."""
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    amp = rng.uniform(1, 4, 6)
+    wav = rng.uniform(100, 300, 6)
+    m = ForeignMachine("VMC.12", {"X": (-400, 400), "Y": (0, 600), "Z": (-500, -100)},
+                       {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in zip(comps, amp, wav)},
+                       noise_um=0.2, squareness_urad=squareness or {"XY": 30.0})
+    targets = {"X": np.linspace(-400, 400, 81), "Y": np.linspace(0, 600, 61), "Z": np.linspace(-500, -100, 41)}
+    mid = {"X": 0.0, "Y": 300.0, "Z": -300.0}
+    runs, k = [], 0
+    for _ in range(2):
+        for c in comps:
+            k += 1
+            runs.append(straightness_run(m, rng, f"S{k}", c[0], c[1], targets[c[0]],
+                                         {a: mid[a] for a in "XYZ" if a != c[0]},
+                                         T0 + dt.timedelta(days=1, minutes=20 * k), temperature_c=20.3))
+    lo, hi = np.array([-400, 0, -500.0]), np.array([400, 600, -100.0])
+    corners = [((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]
+    for j, (a, b) in enumerate(corners[:n_diagonals]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b),
+                                      41, T0 + dt.timedelta(days=1, hours=6, minutes=30 * j), "XYZ"))
+    return m, runs
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def gantry_home(tmp_path_factory):
+    root = tmp_path_factory.mktemp("foreign-gantry")
+    g, runs = _gantry(np.random.default_rng(5))
+    path = root / "gantry.csv"
+    # a spreadsheet's habits: its own column order, four decimals, no optional columns
+    write_csv(concat(runs), path, column_order=["run_id", "machine_id", "axis", "test", "direction", "travel",
+                                                "x_mm", "y_mm", "z_mm", "error_um", "measured_at"])
+    home = str(root / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", "GANTRY-7"]) == 0
+    return home, root
+
+
+def test_gantry_undeclared_reversal_found_applied_predicted_and_exported(gantry_home, capsys):
+    home, root = gantry_home
+    code, out, err = _run(capsys, "--home", home, "sql", "--csv",
+                          "SELECT count(*) AS n, count(DISTINCT run_id) AS r FROM points WHERE machine_id = 'GANTRY-7'")
+    assert code == 0, err
+    assert out.splitlines()[1] == f"{2 * 2 * (16 + 16 + 11 + 11)},8"
+
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "GANTRY-7", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", "XY")]
+    assert rep["effects"][0]["parameters"]["um"] == pytest.approx(GANTRY_REVERSAL_UM, rel=0.1)
+    # held-out error after: the noise (0.4 um), within the scatter of a CV estimate over 8 runs
+    assert rep["error_after_um"]["rms"] < 1.5 * GANTRY_NOISE_UM < rep["error_before_um"]["rms"]
+    assert rep["method"]["runs_not_cross_validated"] == []
+
+    assert main(["--home", home, "diagnose", "--machine", "GANTRY-7", "--apply"]) == 0
+    capsys.readouterr()
+    pts = root / "points.csv"
+    # blank optional cells mean "not given" (contracts §3): 20 °C, no_load, mean of both travels
+    pts.write_text("x_mm,y_mm,z_mm,temperature_c,travel,note\n1000,750,0,,forward,a\n1000,750,0,,reverse,b\n"
+                   "1000,750,0,21.5,,c\n")
+    code, out, err = _run(capsys, "--home", home, "predict", "--machine", "GANTRY-7", "--points", str(pts))
+    assert code == 0, err
+    rows = list(csv.DictReader(out.splitlines()))
+    dy = [float(r["dy_um"]) for r in rows]
+    assert dy[0] - dy[1] == pytest.approx(GANTRY_REVERSAL_UM, rel=0.1)  # forward minus reverse
+    assert dy[2] == pytest.approx(0.5 * (dy[0] + dy[1]), abs=1e-3)  # no travel: the mean
+    assert [r["note"] for r in rows] == ["a", "b", "c"]
+
+    code, out, err = _run(capsys, "--home", home, "export", "--machine", "GANTRY-7", "--format", "csv",
+                          "--out", str(root / "export"))
+    assert code == 0, err
+    assert "reversal XY: held at the reference state" in out
+    manifest = json.loads(next((root / "export").glob("GANTRY-7_v*_csv/export.json")).read_text())
+    (term,) = manifest["terms"]
+    assert term["term"] == "reversal" and term["state_dependent"] and manifest["state_dependent_terms"] == ["reversal"]
+    assert term["state_change_max_um"] == pytest.approx(GANTRY_REVERSAL_UM / 2, rel=0.1)
+    assert term["outside_tables_max_um"] < 1e-9
+    assert {(t["input_axis"], t["output_axis"]) for t in manifest["tables"]} == {("X", "Y"), ("X", "Z"), ("Y", "X"),
+                                                                                 ("Y", "Z")}
+
+
+def test_vmc_parquet_float32_body_diagonals_squareness(tmp_path, capsys):
+    m, runs = _vmc(np.random.default_rng(6))
+    path = tmp_path / "vmc.parquet"
+    write_parquet(concat(runs), path, float32=True)
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", "VMC.12"]) == 0
+    capsys.readouterr()
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "VMC.12", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    truth = {p: m.effective_squareness_urad(p) for p in ("XY", "YZ", "ZX")}
+    found = {e["plane"]: e["parameters"]["urad"] for e in rep["effects"] if e["effect"] == "squareness"}
+    assert {e["effect"] for e in rep["effects"]} == {"squareness"}
+    # every plane above 5 urad is found (5 urad x 800 mm = 4 um on a diagonal, 20 sigma of
+    # noise), none below 1 urad is reported, and each within 1 urad or 3 % of the truth
+    assert {p for p, v in truth.items() if abs(v) > 5.0} <= set(found)
+    assert not {p for p, v in truth.items() if abs(v) < 1.0} & set(found)
+    for p, v in found.items():
+        assert v == pytest.approx(truth[p], abs=max(1.0, 0.03 * abs(truth[p]))), (p, v, truth[p])
+    assert rep["error_after_um"]["rms"] < 2.0 * m.noise_um
+
+
+def test_three_body_diagonals_three_squareness_not_dropped_by_unpredictable_folds(tmp_path):
+    """Three body diagonals determine three squareness angles only together: leaving one out
+    (a CV fold) leaves the angles undetermined. Such folds give no out-of-sample error (NaN,
+    ``runs_not_cross_validated``) instead of an arbitrary one, so the effects are kept on their
+    BIC evidence and estimated right (to 1 urad), and every reported error is finite."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    m, runs = _vmc(np.random.default_rng(7), n_diagonals=3, squareness={"XY": 40.0, "YZ": -25.0, "ZX": 30.0})
+    write_csv(concat(runs), tmp_path / "vmc3.csv")
+    d = diagnose(table_columns(read_v1(tmp_path / "vmc3.csv").table))
+    rep = d.to_report("VMC.12", 1)
+    found = {e["plane"]: e["parameters"]["urad"] for e in rep["effects"] if e["effect"] == "squareness"}
+    truth = {p: m.effective_squareness_urad(p) for p in ("XY", "YZ", "ZX")}
+    assert set(found) == {"XY", "YZ", "ZX"}, (found, truth, d.selection_log)
+    for p in found:
+        assert found[p] == pytest.approx(truth[p], abs=1.0)
+    assert set(rep["method"]["runs_not_cross_validated"]) == {"D0", "D1", "D2"}
+    # squareness is seen by the diagonals only, none of which can be validated: its held-out
+    # error is not measured (null), never replaced by a fitted residual; the report stays JSON
+    for e in rep["effects"]:
+        assert e["error_before_um"] == {"rms": None, "max": None} == e["error_after_um"]
+        assert e["evidence"]["n_points_cross_validated"] == 0
+    json.loads(json.dumps(rep, allow_nan=False))
+    # the straightness runs are validated: the overall errors are measured on them
+    assert rep["error_after_um"]["rms"] < 2.0 * m.noise_um
+    from reports.diagnosis import report_text
+
+    assert "not measurable out of sample" in report_text(rep) and "D0, D1, D2" in report_text(rep)
+
+
+def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
+    """Positions 0.3 mm off their targets (every point distinct), a 60 mm axis with 6 targets,
+    one run with a forward pass only: every fitting method fits, and the diagnosis finds nothing
+    on a machine with no effect."""
+    rng = np.random.default_rng(8)
+    s = ForeignMachine("JIG1", {"X": (0, 500), "Y": (0, 400), "Z": (0, 60)},
+                       {"XY": lambda p: 2 * np.sin(p / 80), "ZX": lambda p: 0.01 * p, "ZY": lambda p: 1e-3 * (p - 30) ** 2},
+                       noise_um=0.15)
+    runs = [straightness_run(s, rng, f"J{k}", c[0], c[1], tg, {"X": 250, "Y": 200, "Z": 30},
+                             T0 + dt.timedelta(days=3, minutes=30 * k), jitter_mm=0.3, bidirectional=(k != 3))
+            for k, (c, tg) in enumerate([("XY", np.linspace(0, 500, 26)), ("ZX", np.linspace(0, 60, 6)),
+                                         ("ZY", np.linspace(0, 60, 6)), ("XY", np.linspace(0, 500, 26))])]
+    path = tmp_path / "jig.csv"
+    write_csv(concat(runs), path)
+    home = str(tmp_path / "home")
+    code, out, err = _run(capsys, "--home", home, "ingest", str(path))
+    assert code == 0, err
+    assert "only a forward pass" in out + err
+    for method in ("lsq", "bspline", "linear", "poly7"):  # poly7: the jittered passes give 12 positions
+        code, out, err = _run(capsys, "--home", home, "fit", "--machine", "JIG1", "--method", method)
+        assert code == 0, (method, err)
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "JIG1", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    assert rep["effects"] == []
+    assert rep["error_after_um"]["rms"] < 2.0 * s.noise_um
