@@ -299,6 +299,15 @@ def ablate(state: FitState, accepted: list, drop: list, shapes, lam: dict):
 #: sqrt(1 + 1/9) - 1 = 5.4 % to those runs' RMS error when left out, less than the scatter of a
 #: CV error estimate over a few runs: no compensation built on it could be verified.
 MIN_CV_GAIN_SIGMA = 1.0 / 3.0
+#: Least share of an effect's in-sample evidence (the RSS it removes) that must lie in runs the
+#: cross-validation can predict for :data:`MIN_CV_GAIN_SIGMA` to judge it: half, so that the
+#: CV gain is measured where most of the effect is seen.
+CV_EVIDENCE_FRAC = 0.5
+#: A fold predicts the runs it holds out as a test of an effect only if its training runs keep at
+#: least this share of the data's information about the effect
+#: (:meth:`diagnosis.joint.FitState.information_kept_in_folds`): half, i.e. the effect's
+#: standard error grows by at most sqrt(2) without the held-out runs.
+CV_INFORMATION_FRAC = 0.5
 #: Share of a component's straightness rows that must be untouched by every accepted effect (and
 #: span its travel) for its smoothing to be chosen on those runs alone (:func:`gcv_lam`):
 #: half keeps the GCV's residual degrees of freedom within a factor 2 of the full set's.
@@ -585,8 +594,15 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                 abl = state.drop(np.arange(f.cols.start, f.cols.stop))
                 cv_abl = abl.cv_residual()
                 ok = f.rows & _validated(cv_now, cv_abl)
-                if not ok.any():
-                    continue  # no run that sees it can be predicted without it: BIC decides alone
+                kept = state.information_kept_in_folds(np.arange(f.cols.start, f.cols.stop))
+                ok &= (kept >= CV_INFORMATION_FRAC)[state.row_fold]
+                # the CV judges the effect only where its evidence is: the in-sample RSS it
+                # removes must lie mostly (CV_EVIDENCE_FRAC) in runs whose fold keeps most of
+                # the data's information about it. Otherwise (e.g. an Abbe error seen through the
+                # one run at another offset, squareness through three body diagonals) BIC decides.
+                d_rss = abl.residual() ** 2 - state.residual() ** 2
+                if not d_rss[ok].sum() >= CV_EVIDENCE_FRAC * d_rss[f.rows].sum():
+                    continue
                 r_a, r_b = cv_now[ok], cv_abl[ok]
                 gain = float(np.sqrt(max(np.mean(r_b**2) - np.mean(r_a**2), 0.0))) / sig
                 if gain < MIN_CV_GAIN_SIGMA and (worst is None or gain < worst[0]):
@@ -605,6 +621,15 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
     cv_base = state0.cv_residual()
+    # a held-out run tests an effect only if its fold keeps most of the data's information
+    # about it (CV_INFORMATION_FRAC); where it does not (e.g. the one run at another Abbe
+    # offset), its cross-validated residual is an extrapolation of the prior: such rows are
+    # left out of every before / after error
+    untestable = np.zeros(meas.n, dtype=bool)
+    for f in accepted:
+        kept = state.information_kept_in_folds(np.arange(f.cols.start, f.cols.stop))
+        untestable |= f.rows & (kept < CV_INFORMATION_FRAC)[state.row_fold]
+    cv_final = np.where(untestable, np.nan, cv_final)
     cov = state.Ainv * state.sigma2
     for f in accepted:
         th = state.theta[f.cols]

@@ -266,6 +266,35 @@ class FitState:
                         G=self.G[np.ix_(keep, keep)], Gf=Gf, n_base=self.n_base)
 
     # ---------------------------------------------------------------- cross-validation
+    def _effect_information(self, A: np.ndarray, cols: np.ndarray, other: np.ndarray) -> np.ndarray:
+        """Information about the columns ``cols`` in the unpenalised normal matrix ``A``: their
+        Schur complement given every other column (a tiny relative ridge keeps directions no
+        data determine, e.g. a spline segment without points, from breaking the factorisation)."""
+        Aee, Aeo, Aoo = A[np.ix_(cols, cols)], A[np.ix_(cols, other)], A[np.ix_(other, other)]
+        ridge = 1e-10 * max(float(np.diag(Aoo).max()), 1e-300) if other.size else 0.0
+        c = sla.cho_factor(Aoo + ridge * np.eye(other.size), lower=True, check_finite=False)
+        S = Aee - Aeo @ sla.cho_solve(c, Aeo.T, check_finite=False)
+        return 0.5 * (S + S.T)
+
+    def information_kept_in_folds(self, cols: np.ndarray) -> np.ndarray:
+        """(K,) share of the data's information about the columns ``cols`` that each fold's
+        training runs keep: mean generalised eigenvalue of (fold, all runs) unpenalised Schur
+        complements, in [0, 1]. A fold that holds the runs carrying most of an effect (the one
+        run at another offset of an Abbe term) keeps little: a penalised fit still returns an
+        estimate there, but it extrapolates the roughness prior, so that run's held-out error
+        does not test the effect."""
+        cols = np.asarray(cols)
+        other = np.setdiff1d(np.arange(self.p), cols)
+        full = self._effect_information(self.G, cols, other)
+        e, V = np.linalg.eigh(full)
+        keep = e > RCOND_SINGULAR * max(float(e.max()), 1e-300)
+        W = V[:, keep] / np.sqrt(e[keep])  # full^(-1/2) on its range
+        out = np.empty(self.K)
+        for f in range(self.K):
+            Sf = self._effect_information(self.G - self.Gf[f], cols, other)
+            out[f] = float(np.clip(np.trace(W.T @ Sf @ W) / max(int(keep.sum()), 1), 0.0, 1.0))
+        return out
+
     def cv_residual(self) -> np.ndarray:
         """(n,) residual of every row predicted by the model fitted without its run's fold.
 

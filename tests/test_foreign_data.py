@@ -217,3 +217,52 @@ def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
     rep = json.loads(out)
     assert rep["effects"] == []
     assert rep["error_after_um"]["rms"] < 2.0 * s.noise_um
+
+
+def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honestly(tmp_path):
+    """δz(x) changes with the Z position (an Abbe error, 20 urad), but only one run of XZ was
+    taken away from mid-Z. Holding that run out leaves the training runs at one offset, where
+    only the roughness prior splits the effect from the shape, so its held-out error does not
+    test the effect (``information_kept_in_folds``): the effect is kept on its BIC evidence
+    (a practical-size rule on that fold dropped it before), that run is named as not
+    cross-validated, and the reported errors are measured on the others."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(9)
+    tr = {"X": (0.0, 4000.0), "Y": (0.0, 900.0), "Z": (0.0, 500.0)}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
+              zip(comps, rng.uniform(3, 10, 6), [700, 500, 200, 150, 90, 120])}
+    u = np.linspace(0.0, 4000.0, 2001)
+    eps = lambda p: 20.0 * np.cos(2 * np.pi * p / 4000.0)  # noqa: E731  (line-free over the travel to 1e-3)
+    m = ForeignMachine("ABB1", tr, shapes, noise_um=0.4, abbe={("XZ", "Z"): eps})
+    assert abs(np.polyfit(u, eps(u), 1)[0]) * 4000 < 0.05
+    mid = {"X": 2000.0, "Y": 450.0, "Z": 250.0}
+    runs, k = [], 0
+    for c in comps:
+        fixes = [dict(mid)] * (4 if c == "XZ" else 2)
+        if c == "XZ":
+            fixes = fixes + [{**mid, "Z": 50.0}]
+        for fx in fixes:
+            k += 1
+            n = {"X": 33, "Y": 19, "Z": 11}[c[0]]
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
+                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 900.0, 500.0])
+    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 40,
+                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
+    write_csv(concat(runs), tmp_path / "abb.csv")
+    d = diagnose(table_columns(read_v1(tmp_path / "abb.csv").table))
+    rep = d.to_report("ABB1", 1)
+    (e,) = [e for e in rep["effects"] if e["effect"] == "abbe"]
+    assert (e["component"], e["offset_axis"]) == ("XZ", "Z")
+    assert e["parameters"]["urad"] == pytest.approx(20.0, rel=0.2)
+    assert runs[6]["run_id"][0] == "S07" and runs[6]["z_mm"][0] == 50.0  # XZ's run away from mid-Z
+    assert "S07" in rep["method"]["runs_not_cross_validated"]
+    # measured on the runs that can test it: not worse with the effect than without
+    assert e["error_after_um"]["rms"] <= e["error_before_um"]["rms"] + 1e-9
+    assert rep["error_after_um"]["rms"] <= rep["error_before_um"]["rms"] + 1e-9
+    assert rep["error_after_um"]["rms"] < 2.0 * m.noise_um
