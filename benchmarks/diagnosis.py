@@ -9,8 +9,11 @@ timing. Each diagnosis is timed once, after one untimed warm-up machine (imports
 Baseline, measured in the same run on the same machines: ``fitting.fit_machine`` (default method)
 on the machine's straightness rows, the straightness-only model the diagnosis starts from.
 
-BLAS threads: left as the environment sets them unless ``--threads N`` is given (then
-``OMP_NUM_THREADS`` / ``OPENBLAS_NUM_THREADS`` / ``MKL_NUM_THREADS`` = N before numpy loads).
+BLAS threads: one by default, as the ``truerail`` command and the Dagster code location pin them
+(cli/__init__.py: the many small solves only contend with more; measured 0.66 s mean vs 2.8 s with
+the machine's default threads on 2 cores); ``--threads N`` sets ``OMP_NUM_THREADS`` /
+``OPENBLAS_NUM_THREADS`` / ``MKL_NUM_THREADS`` = N before numpy loads, ``--threads 0`` leaves the
+environment alone.
 
     uv run python -m benchmarks.diagnosis [--machines 10] [--seed 1] [--threads N]
 """
@@ -30,7 +33,9 @@ def _parse(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--machines", type=int, default=10)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--threads", type=int, default=None, help="BLAS threads (default: environment)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="BLAS threads (default 1, as the truerail command and the Dagster code location run; "
+                             "0: leave the environment alone)")
     return parser.parse_args(argv)
 
 
@@ -53,7 +58,7 @@ def simulate(n: int, seed: int) -> list[tuple[str, dict, list]]:
 
 def main(argv=None) -> int:
     args = _parse(argv)
-    if args.threads is not None:
+    if args.threads:
         if "numpy" in sys.modules:
             raise SystemExit("--threads must be set before numpy is imported")
         for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
