@@ -188,5 +188,44 @@ def write_parquet(table: pa.Table, path, float32: bool = False) -> None:
     pq.write_table(pa.table(cols), path)
 
 
+def uneven_targets(rng, lo: float, hi: float, n: int) -> np.ndarray:
+    """n targets over [lo, hi], inner ones moved by up to +-20 % of the spacing (ISO 230-2's
+    advice against periodic aliasing), rounded to 0.1 mm as an operator would type them."""
+    t = np.linspace(lo, hi, n)
+    t[1:-1] += rng.uniform(-0.2, 0.2, n - 2) * (hi - lo) / (n - 1)
+    return np.round(t, 1)
+
+
+def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime) -> list[dict]:
+    """This tool's campaign (not the simulator's): per component two runs at mid-travel of the
+    other axes, one each at 20 % of either other axis, two more at mid (24.5 °C and 16.8 °C), all
+    bidirectional; two ``cutting`` runs of the X components; four body diagonals at 20.1 °C."""
+    tr = mach.travel_mm
+    T = {a: uneven_targets(rng, *tr[a], n_targets[a]) for a in AXES}
+    mid = {a: 0.5 * sum(tr[a]) for a in AXES}
+    runs, k = [], 0
+    for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY"):
+        others = [a for a in AXES if a != c[0]]
+        low = {a: tr[a][0] + 0.2 * (tr[a][1] - tr[a][0]) for a in others}
+        fixes = [mid, mid, {**mid, others[0]: low[others[0]]}, {**mid, others[1]: low[others[1]]}, mid, mid]
+        temps = [20.2, 20.1, 19.9, 20.3, 24.5, 16.8]
+        for fx, temp in zip(fixes, temps):
+            k += 1
+            runs.append(straightness_run(mach, rng, f"S{k:03d}", c[0], c[1], T[c[0]], {a: fx[a] for a in others},
+                                         t0 + dt.timedelta(minutes=25 * k), temperature_c=temp + rng.normal(0, 0.1)))
+        if c[0] == "X":
+            for _ in range(2):
+                k += 1
+                runs.append(straightness_run(mach, rng, f"C{k:03d}", c[0], c[1], T[c[0]], {a: mid[a] for a in others},
+                                             t0 + dt.timedelta(days=2, minutes=25 * k), temperature_c=20.4,
+                                             condition="cutting"))
+    lo, hi = np.array([tr[a][0] for a in AXES]), np.array([tr[a][1] for a in AXES])
+    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)),
+                                ((0, 0, 1), (1, 1, 0))]):
+        runs.append(diagonal_path_run(mach, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b),
+                                      40, t0 + dt.timedelta(days=3, minutes=30 * j), "XYZ", temperature_c=20.1))
+    return runs
+
+
 __all__ = ["ForeignMachine", "straightness_run", "diagonal_path_run", "concat", "write_csv", "write_parquet",
-           "pacsv"]
+           "uneven_targets", "full_plan", "pacsv"]

@@ -106,9 +106,10 @@ def gen_periodic(spec, rng):
     from simulator import n_targets_for
 
     h = (hi - lo) / (n_targets_for(hi - lo) - 1)  # mean target spacing
-    # >= 3 mean target spacings (the issue) and >= 6 cycles over the travel (what one campaign can
-    # tell from form error, diagnosis.effects.periodic.MAX_PERIOD_TRAVEL_FRAC)
-    period = float(min(rng.uniform(3.0, 4.0) * h, (hi - lo) / 6.0))
+    # >= 3 mean target spacings (the issue) and >= 5 cycles over the travel (what one campaign can
+    # tell from form error, diagnosis.effects.periodic.MAX_PERIOD_TRAVEL_FRAC; with the plans'
+    # >= 25 targets per axis, 4 spacings is L/6 and the bound never binds)
+    period = float(min(rng.uniform(3.0, 4.0) * h, (hi - lo) / 5.0))
     return [Periodic(c, period, float(rng.uniform(2.0, 4.0)), float(rng.uniform(0, 2 * np.pi)))]
 
 
@@ -429,9 +430,11 @@ def _fresh_checks(spec, seed, d, rep) -> list[tuple[str, float, float]]:
 
 #: Cases that do not meet issue 4's criteria yet (kept running, so that a fix shows as XPASS).
 KNOWN_GAPS = {
-    "periodic": "18/20 found: waves of 4-7 target spacings (at the L/6 search limit, seeds 4004, 4006) are "
-                "carried by the straightness spline (86-95 % of their amplitude), joint BIC gain below the "
-                "look-elsewhere threshold",
+    "periodic": "18/20 found. Seeds 4004 and 4006 (2.6 and 2.2 um at 3.5-4 target spacings) are missed: "
+                "there the simulated form error itself holds a sinusoid-equivalent 4.1 um within +-30 % of "
+                "the period (Gaussian bumps one target spacing wide), more than the periodic error, and the "
+                "straightness spline carries both (86-95 % of the sinusoid); BIC and marginal likelihood "
+                "both favour the shape alone (also with locally adaptive or higher-order roughness priors)",
 }
 CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair"]
 

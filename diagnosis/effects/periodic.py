@@ -44,16 +44,17 @@ from .base import Candidate, Context, axis_index, columns_of
 
 #: Shortest period searched, in mean target spacings (see module docstring).
 MIN_PERIOD_SPACINGS = 2.5
-#: Longest period searched, as a fraction of the travel: at least 6 cycles over the travel.
+#: Longest period searched, as a fraction of the travel: at least 5 cycles over the travel.
 #: Waves of fewer cycles are form error of the guideway as far as one campaign can tell (its runs
 #: share their targets, ISO 230-2): the straightness spline carries them (it passes ~90 % of
-#: their amplitude, :data:`MAX_SHAPE_GAIN`), and on simulated clean machines a free sinusoid
-#: of 3-5 cycles re-describes the shape's own bows and waves with fewer degrees of freedom, which
-#: BIC then rewards (~7 % of clean machines at a L/2 bound). 6 cycles keep periods of 3-4 mean
-#: target spacings on the shortest axes (25 targets: 3 spacings = L/8) and of 3-10 spacings on
-#: axes with 60 targets; drive and scale periodic errors (screw pitch, rack, pinion) have many
+#: their amplitude, :data:`MAX_SHAPE_GAIN`), and a free sinusoid of 3-4 cycles re-describes the
+#: shape's own bows and waves with fewer degrees of freedom (~7 % of simulated clean machines at
+#: a L/2 bound; at L/4, 2 of 10 clean machines whose form carries a 2.5-4 cycle wave, written by
+#: tests/foreign_tool.py). 5 cycles keep periods of 3-4 mean target spacings on axes with 21
+#: targets or more (4 spacings = L/5), with no false periodic error on 20 simulated and 20
+#: foreign clean machines; drive and scale periodic errors (screw pitch, rack, pinion) have many
 #: cycles over the travel.
-MAX_PERIOD_TRAVEL_FRAC = 1.0 / 6.0
+MAX_PERIOD_TRAVEL_FRAC = 1.0 / 5.0
 #: Screen: a frequency is a periodic-error candidate only where the component's penalised
 #: straightness spline (at the smoothing that is BIC-best with the sinusoid in the model) passes
 #: at most this fraction of a sinusoid's amplitude. Where it passes more, the residual a sinusoid
