@@ -68,3 +68,43 @@ def test_recalibration_view_schedules_by_drift(tmp_path):
     assert component in {"XY", "XZ", "YX", "YZ", "ZX", "ZY"} and rate > 0
     assert days == min(RECALIBRATION_MAX_INTERVAL_DAYS, int(RECALIBRATION_TOLERANCE_UM / rate * 365.25))
     assert days < RECALIBRATION_MAX_INTERVAL_DAYS
+
+
+def test_fleet_recalibration_asset_reports_the_schedule(tmp_path):
+    """The Dagster asset over the view: one machine drifting fast (due within months) and one
+    measured once (due a year after its campaign); numeric metadata for the UI."""
+    import datetime as dt
+
+    import dagster as dg
+
+    from pipelines.fleet.assets import recalibration_schedule
+    from pipelines.resources import WarehouseResource
+    from service.fleet import recalibration_schedule as schedule
+    from warehouse.db import RECALIBRATION_MAX_INTERVAL_DAYS
+
+    wh = Warehouse(tmp_path / "home")
+    fast = random_machine("F1", np.random.default_rng(8), drift_um_per_year=60.0)
+    table, _ = simulate_machine(fast, campaigns=2, days_between=120, seed=4)
+    for k in ("C1-", "C2-"):
+        wh.ingest([write_v1(table.filter(pc.starts_with(table["run_id"], k)), tmp_path / f"f{k}.csv")])
+        fit_and_register(wh, "F1")
+    once, _ = simulate_machine(random_machine("S1", np.random.default_rng(9)), seed=5)
+    wh.ingest([write_v1(once, tmp_path / "s.csv")])
+    fit_and_register(wh, "S1")
+
+    _, rows = wh.sql("SELECT machine_id, date_diff('day', last_campaign_at, due_at) FROM recalibration ORDER BY 1")
+    days = dict(rows)
+    assert days["S1"] == RECALIBRATION_MAX_INTERVAL_DAYS and days["F1"] < RECALIBRATION_MAX_INTERVAL_DAYS
+    s = schedule(wh)
+    assert sorted(r["machine_id"] for r in s.rows) == ["F1", "S1"]
+    assert [r["due_at"] for r in s.rows] == sorted(r["due_at"] for r in s.rows)  # soonest first
+
+    result = dg.materialize([recalibration_schedule], resources={"warehouse": WarehouseResource(home=str(wh.home))})
+    assert result.success
+    meta = result.asset_materializations_for_node("recalibration_schedule")[0].metadata
+    assert meta["n_machines"].value == 2
+    f1 = next(r for r in s.rows if r["machine_id"] == "F1")
+    assert meta["max_drift_um_per_year"].value == pytest.approx(f1["drift_um_per_year"]) and f1["drift_um_per_year"] > 0
+    today = dt.datetime.now(dt.timezone.utc).date()
+    assert meta["days_to_next_due"].value == min((r["due_at"].date() - today).days for r in s.rows)
+    assert "| F1 |" in meta["schedule"].value and "| S1 |" in meta["schedule"].value

@@ -31,7 +31,7 @@ def _landing_home(tmp_path, small_fleet):
 def test_definitions_load():
     dg.Definitions.validate_loadable(defs)
     keys = {a.key.to_user_string() for a in ASSETS}
-    assert keys == {"measurements", "unattributed_files", "error_model", "machine_diagnosis"}
+    assert keys == {"measurements", "unattributed_files", "error_model", "machine_diagnosis", "recalibration_schedule"}
     repo = defs.get_repository_def()
     assert repo.has_sensor_def("landing_sensor")
     assert repo.has_schedule_def("nightly_refit")

@@ -29,3 +29,23 @@ def nightly_refit(context: dg.ScheduleEvaluationContext):
         return dg.SkipReason("no machine has landed yet")
     night = context.scheduled_execution_time.strftime("%Y-%m-%d")
     return [dg.RunRequest(run_key=f"{key}:{night}", partition_key=key) for key in sorted(keys)]
+
+
+#: 06:00: after the nightly refits, before the morning shift plans the day's calibration visits.
+FLEET_SCHEDULE_CRON = "0 6 * * *"
+
+fleet_schedule_job = dg.define_asset_job(
+    "fleet_recalibration",
+    selection=[dg.AssetKey("recalibration_schedule")],
+    description="Refresh the fleet's recalibration schedule from the model history.",
+)
+
+
+@dg.schedule(
+    cron_schedule=FLEET_SCHEDULE_CRON,
+    job=fleet_schedule_job,
+    default_status=dg.DefaultScheduleStatus.RUNNING,
+    description="Every morning, the fleet's recalibration schedule after the nightly refits.",
+)
+def morning_fleet_schedule(context: dg.ScheduleEvaluationContext):
+    return dg.RunRequest(run_key=context.scheduled_execution_time.strftime("%Y-%m-%d"))

@@ -1,0 +1,1 @@
+"""Fleet-wide assets: the recalibration schedule over every machine's model history."""
