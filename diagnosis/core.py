@@ -105,8 +105,10 @@ class Diagnosis:
     unexplained : list[dict]
         Run kinds whose final residual still has structure (see module docstring).
     not_cross_validated : list[str]
-        Runs no cross-validation fold could predict (the others do not determine the model
-        without them); the before / after errors leave them out.
+        Runs whose held-out error does not test the model: no fold can predict them (the other
+        runs do not determine the model without them), or their fold keeps under half of the
+        data's information about an effect they see (:data:`CV_INFORMATION_FRAC`). The before /
+        after errors leave them out.
     """
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
@@ -587,6 +589,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                 worst = (loss, f, abl)
         if worst is None:
             cv_now = state.cv_residual()
+            r_now = state.residual()
             sig = float(np.sqrt(state.sigma2))
             for f in accepted:
                 if f.candidate.lam_update:
@@ -600,7 +603,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                 # removes must lie mostly (CV_EVIDENCE_FRAC) in runs whose fold keeps most of
                 # the data's information about it. Otherwise (e.g. an Abbe error seen through the
                 # one run at another offset, squareness through three body diagonals) BIC decides.
-                d_rss = abl.residual() ** 2 - state.residual() ** 2
+                d_rss = abl.residual() ** 2 - r_now**2
                 if not d_rss[ok].sum() >= CV_EVIDENCE_FRAC * d_rss[f.rows].sum():
                     continue
                 r_a, r_b = cv_now[ok], cv_abl[ok]

@@ -271,9 +271,15 @@ class FitState:
         Schur complement given every other column (a tiny relative ridge keeps directions no
         data determine, e.g. a spline segment without points, from breaking the factorisation)."""
         Aee, Aeo, Aoo = A[np.ix_(cols, cols)], A[np.ix_(cols, other)], A[np.ix_(other, other)]
-        ridge = 1e-10 * max(float(np.diag(Aoo).max()), 1e-300) if other.size else 0.0
-        c = sla.cho_factor(Aoo + ridge * np.eye(other.size), lower=True, check_finite=False)
-        S = Aee - Aeo @ sla.cho_solve(c, Aeo.T, check_finite=False)
+        if not other.size:
+            return Aee
+        ridge = 1e-10 * max(float(np.diag(Aoo).max()), 1e-300)
+        try:
+            c = sla.cho_factor(Aoo + ridge * np.eye(other.size), lower=True, check_finite=False)
+            Z = sla.cho_solve(c, Aeo.T, check_finite=False)
+        except np.linalg.LinAlgError:
+            Z = _pinv_spd(Aoo) @ Aeo.T
+        S = Aee - Aeo @ Z
         return 0.5 * (S + S.T)
 
     def information_kept_in_folds(self, cols: np.ndarray) -> np.ndarray:
@@ -323,8 +329,8 @@ class FitState:
                 out[r] = self.yp[r] - self.Xp[r] @ th
                 continue
             e, V = np.linalg.eigh(0.5 * (A + A.T))
-            Vk = V[:, e > RCOND_SINGULAR * max(float(e.max()), 0.0)]
-            ek = e[e > RCOND_SINGULAR * max(float(e.max()), 0.0)]
+            keep = e > RCOND_SINGULAR * max(float(e.max()), 0.0)
+            Vk, ek = V[:, keep], e[keep]
             th = Vk @ ((Vk.T @ rhs) / ek)  # minimum-norm solution
             Xr = self.Xp[r]
             off = np.linalg.norm(Xr - (Xr @ Vk) @ Vk.T, axis=1)  # part outside the row space

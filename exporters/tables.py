@@ -245,21 +245,22 @@ def term_summaries(model, n_points: int = 2000) -> list[dict]:
     pts = np.stack([rng.uniform(*travel[a], n_points) if a in travel else np.full(n_points, ref[i])
                     for i, a in enumerate(AXES)], axis=1)
     x, y, z = pts.T
+    ref_state = _reference_state(n_points)  # travel None per row: the mean of both directions
+    base_state = _reference_state(1)
     out = []
     for t in model.terms:
-        at_ref = np.stack(t.predict(x, y, z, {**_reference_state(n_points), "travel": None}), axis=1)
+        at_ref = np.stack(t.predict(x, y, z, ref_state), axis=1)
         changed = 0.0
         for st in _PROBE_STATES:
-            state = {**_reference_state(n_points), "travel": None, **st}
-            other = np.stack(t.predict(x, y, z, state), axis=1)
+            other = np.stack(t.predict(x, y, z, {**ref_state, **st}), axis=1)
             changed = max(changed, float(np.max(np.abs(other - at_ref))))
         # separable part: sum over axes of the term along each axis from the reference corner
+        base = np.stack(t.predict(*ref[:, None], base_state), axis=1)[0]
         sep = np.zeros_like(at_ref)
-        base = np.stack(t.predict(*ref[:, None], {**_reference_state(1), "travel": None}), axis=1)[0]
         for i in range(3):
             q = np.repeat(ref[None, :], n_points, axis=0)
             q[:, i] = pts[:, i]
-            sep += np.stack(t.predict(*q.T, {**_reference_state(n_points), "travel": None}), axis=1) - base
+            sep += np.stack(t.predict(*q.T, ref_state), axis=1) - base
         rest = at_ref - base - sep
         out.append({"term": getattr(t, "term_name", type(t).__name__), **t.to_dict(),
                     "state_dependent": bool(changed > 1e-9), "state_change_max_um": changed,
