@@ -282,18 +282,18 @@ def _smooth(rng, lo, hi, size):
 
 #: Seeds of the foreign periodic test.
 N_FOREIGN_PERIODIC = 20
-#: Misses allowed there. The issue asks for 1 in 20; this campaign meets it only on machines whose
-#: YZ form error is small (under ~10 um): the misses are machines with 20-25 um of form whose
-#: 2.5-4 cycle waves make the straightness spline rough enough to carry 80-90 % of a 5-7 cycle
-#: sinusoid (BIC and marginal likelihood then favour the shape; the gap is stated in the issue's
-#: closing note). Searching up to 6 cycles only (the bound before) missed 10 of the 20.
-FOREIGN_PERIODIC_MISSES_MAX = 4
+#: Misses allowed there: the issue's 95 % (1 in 20). With the curvature prior alone the test missed
+#: 4 machines, those with 20-25 um of form whose 2.5-4 cycle waves let the straightness spline carry
+#: 80-90 % of a 5-7 cycle sinusoid; the joint test's stiffer prior
+#: (diagnosis.effects.periodic.ROUGHNESS_KAPPAS) finds all 20. Searching up to 6 cycles only (the
+#: bound before) missed 10 of the 20.
+FOREIGN_PERIODIC_MISSES_MAX = 1
 
 
 def test_foreign_campaign_periodic_error_of_under_six_cycles(tmp_path):
     """This tool's campaign, 22 uneven targets on Y, a periodic error of 2-4 um at 3-4 target
     spacings on YZ (5.2-7 cycles over the travel), form errors of 3-30 um: found with its period
-    (2 %) and amplitude (20 %) and nothing else reported, in at least 16 of 20 machines."""
+    (2 %) and amplitude (20 %) and nothing else reported, in at least 19 of 20 machines."""
     from diagnosis import diagnose
     from schemas import read_v1
     from service.modeling import table_columns

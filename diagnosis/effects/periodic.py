@@ -29,6 +29,10 @@ candidate is accepted only if both favour the sinusoid: on simulated clean compo
 sinusoid re-describing a few of the shape's local bumps (e.g. 1773 mm on a 13 m axis) passes the
 BIC test by ~1 unit and loses the marginal one by ~16, while true periodic errors win both.
 
+Both tests are also run with a stiffer roughness prior (:data:`ROUGHNESS_KAPPAS`) for both models:
+the curvature penalty alone lets a shape with large long waves follow a sinusoid a few cycles
+shorter almost for free.
+
 Uncertainty: amplitude from the joint model's covariance of (a, b); period from the standard
 least-squares frequency error sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue
 1999), sigma_P = P^2 sigma_f.
@@ -69,6 +73,14 @@ JOINT_TESTS = 3
 #: component. BIC's optimum lies above GCV's (its log n per edf exceeds GCV's ~2): on simulated
 #: machines 0.5-3 decades above, with and without a sinusoid; half-decade steps, with margin.
 JOINT_LAM_LOG10_OFFSETS = np.arange(-1.0, 4.01, 0.5)
+#: Roughness priors of the joint test: penalty ``Omega_2 + kappa Omega_3`` (curvature plus third
+#: differences, :func:`_third_difference_penalty`) for each kappa here, each model at its own best
+#: (kappa, lam). kappa = 0 is the straightness model's own prior (spectrum ~ f^-4); at 30 the
+#: prior falls like f^-6 above ~0.2 of the knot frequency, so a form made of long waves (tens of
+#: um at 2-4 cycles) no longer lends a 5-7 cycle sinusoid the prior room to hide in: on another
+#: tool's campaign (tests/foreign_tool.py) 20 of 20 such periodic errors found instead of 16, no
+#: false one on 20 + 20 clean machines; 10 and 100 do as well, 1000 too stiff (17 of 20).
+ROUGHNESS_KAPPAS = (0.0, 30.0)
 #: Frequency grid oversampling relative to the natural resolution 1/L (VanderPlas 2018 uses 5-10).
 OVERSAMPLE = 5
 #: Smoothing parameters tried with each sinusoid: log10 offsets from the current lam.
@@ -163,6 +175,16 @@ def _penalised_rss(s_l, E, idx) -> tuple[float, float]:
     return max(q0, 1e-300), max(q1, 1e-300)
 
 
+def _third_difference_penalty(sb) -> np.ndarray:
+    """(k, k) third-difference penalty of the component's B-spline coefficients in its line-free
+    basis (P-spline of order 3, Eilers & Marx 1996), scaled to the trace of its curvature
+    penalty so that the same smoothing grid serves both."""
+    T = sb.spline.T
+    D3 = np.diff(np.eye(T.shape[0]), n=3, axis=0) @ T
+    O3 = D3.T @ D3
+    return O3 * (np.trace(sb.omega) / np.trace(O3))
+
+
 def _joint_test(ctx: Context, cand: Candidate) -> None:
     """Replace the screen's BIC gain of ``cand`` by the joint model's: every run (diagonals see
     the component at positions between its straightness targets, where a spline through the
@@ -183,20 +205,30 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     best0 = best1 = np.inf
     ml0 = ml1 = np.inf
     lam_best = None
-    for off in JOINT_LAM_LOG10_OFFSETS:
-        lam = ctx.lam[comp] * 10.0**off
-        pen = penalty_matrix(ctx.shapes, st.p, {**ctx.lam, comp: lam})
-        s_l = st.at_penalty(pen)
-        ext = s_l.extend(E, idx)
-        best0 = min(best0, s_l.bic)
-        b1 = ext.bic + log_n * cand.extra_params
-        if b1 < best1:
-            best1, lam_best = b1, lam
-        # marginal likelihood of the shapes as Gaussian random effects (see _marginal_terms)
-        q0, q1 = _penalised_rss(s_l, E, idx)
-        ld = np.linalg.slogdet(st.G[:nb, :nb] + pen[:nb, :nb])[1] - k_c * np.log(lam)
-        ml0 = min(ml0, n * np.log(q0 / n) + ld)
-        ml1 = min(ml1, n * np.log(q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
+    sb0 = ctx.shape_of(comp)
+    O3 = _third_difference_penalty(sb0)
+    base_pen = penalty_matrix(ctx.shapes, st.p, ctx.lam)
+    for kappa in ROUGHNESS_KAPPAS:
+        O = sb0.omega + kappa * O3
+        ldO = np.linalg.slogdet(O)[1]
+        for off in JOINT_LAM_LOG10_OFFSETS:
+            lam = ctx.lam[comp] * 10.0**off
+            pen = base_pen.copy()
+            pen[sb0.cols, sb0.cols] = lam * O
+            s_l = st.at_penalty(pen)
+            ext = s_l.extend(E, idx)
+            best0 = min(best0, s_l.bic)
+            b1 = ext.bic + log_n * cand.extra_params
+            if b1 < best1:
+                best1 = b1
+            if kappa == 0.0 and (lam_best is None or b1 < lam_best[0]):
+                lam_best = (b1, lam)
+            # marginal likelihood of the shapes as Gaussian random effects (see _marginal_terms)
+            q0, q1 = _penalised_rss(s_l, E, idx)
+            ld = np.linalg.slogdet(st.G[:nb, :nb] + pen[:nb, :nb])[1] - k_c * np.log(lam) - ldO
+            ml0 = min(ml0, n * np.log(q0 / n) + ld)
+            ml1 = min(ml1, n * np.log(q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
+    lam_best = lam_best[1]
     cand.fixed_delta_bic = float(best0 - best1)
     cand.evidence["marginal_delta_bic"] = float(ml0 - ml1)
     if ml0 - ml1 <= 0.0:
