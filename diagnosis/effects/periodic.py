@@ -201,20 +201,20 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     n = st.n_eff
     log_n = np.log(n)
     nb = st.n_base
-    k_c = ctx.shape_of(comp).spline.k
+    sb = ctx.shape_of(comp)
+    k_c = sb.spline.k
     best0 = best1 = np.inf
     ml0 = ml1 = np.inf
     lam_best = None
-    sb0 = ctx.shape_of(comp)
-    O3 = _third_difference_penalty(sb0)
+    O3 = _third_difference_penalty(sb)
     base_pen = penalty_matrix(ctx.shapes, st.p, ctx.lam)
     for kappa in ROUGHNESS_KAPPAS:
-        O = sb0.omega + kappa * O3
+        O = sb.omega + kappa * O3
         ldO = np.linalg.slogdet(O)[1]
         for off in JOINT_LAM_LOG10_OFFSETS:
             lam = ctx.lam[comp] * 10.0**off
             pen = base_pen.copy()
-            pen[sb0.cols, sb0.cols] = lam * O
+            pen[sb.cols, sb.cols] = lam * O
             s_l = st.at_penalty(pen)
             ext = s_l.extend(E, idx)
             best0 = min(best0, s_l.bic)
@@ -235,7 +235,6 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
         cand.fixed_delta_bic = -np.inf
     cand.lam_update = {comp: float(lam_best)}
     # the shape's own gain at the sinusoid's frequency with the smoothing chosen with it
-    sb = ctx.shape_of(comp)
     w = sb.dr.mu / (sb.dr.mu + lam_best)
     design = _design(ctx, sb, ctx.meas.pos_mm[sb.rows, axis_index(comp[0])], np.array([1.0 / cand.evidence["period_mm"]]))
     _, XtX, C, _ = design
