@@ -108,6 +108,10 @@ def cmd_diagnose(home: str, args: argparse.Namespace) -> int:
     from service.diagnose import diagnose_machine
 
     outcome = diagnose_machine(_warehouse(home), args.machine, apply=args.apply, report_dir=args.report)
+    if args.apply:
+        for e in outcome.report.get("not_applied") or []:
+            place = " ".join(str(e[k]) for k in ("plane", "component", "offset_axis") if k in e)
+            print(f"not applied: {e['effect']} {place}: {e['reason']}", file=sys.stderr)
     if args.json:
         print(json.dumps(outcome.report, indent=2, sort_keys=False))
         return 0
@@ -116,8 +120,10 @@ def cmd_diagnose(home: str, args: argparse.Namespace) -> int:
     print(report_text(outcome.report), end="")
     if outcome.applied_version is not None:
         print(f"\nregistered as model version {outcome.applied_version} (parent {outcome.report['model_version']})")
-    elif args.apply and outcome.report["effects"]:
+    elif args.apply and len(outcome.report.get("not_applied") or []) < len(outcome.report["effects"]):
         print(f"\nnothing new to apply: model version {outcome.report['model_version']} already includes these effects")
+    elif args.apply and outcome.report["effects"]:
+        print("\nnothing to apply: no effect found is identifiable")
     elif args.apply:
         print("\nnothing to apply: no effect found")
     for path in outcome.files:

@@ -112,8 +112,10 @@ class Diagnosis:
     """
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
-                 base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=()):
+                 base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=(),
+                 validated_rows=None):
         self._columns = columns
+        self._validated_rows = validated_rows
         self.not_cross_validated = list(not_cross_validated)
         self.shapes = shapes
         self._Xs = X_shapes
@@ -202,6 +204,20 @@ class Diagnosis:
         if not without:
             self._ext = model
         return model
+
+    def not_identifiable(self) -> list[str]:
+        """Keys of accepted effects that another candidate explains as well (evidence
+        ``aliases``, :data:`ALIAS_DELTA_BIC`): the runs do not say which of them it is."""
+        return [f.candidate.key for f in self.effects if not f.evidence.get("identifiable", True)]
+
+    def error_after_without(self, without: Sequence[str]) -> dict:
+        """``{"rms", "max"}`` um: cross-validated error of the final joint model refitted without
+        the effects ``without`` (keys), on the rows of the report's overall errors."""
+        drop = [f for f in self.effects if f.candidate.key in set(without)]
+        st = ablate(self.final_state, self.effects, drop, self.shapes, self.lam)[0]
+        cv = st.cv_residual()
+        rows = np.isfinite(cv) if self._validated_rows is None else self._validated_rows & np.isfinite(cv)
+        return _err_stats(cv[rows])
 
     @property
     def lam_base(self) -> dict:
@@ -314,6 +330,12 @@ CV_INFORMATION_FRAC = 0.5
 #: span its travel) for its smoothing to be chosen on those runs alone (:func:`gcv_lam`):
 #: half keeps the GCV's residual degrees of freedom within a factor 2 of the full set's.
 CLEAN_RUNS_FRAC = 0.5
+#: An accepted effect is *not identifiable* when another candidate, swapped in for it, explains
+#: the data within this many BIC units: the runs then cannot tell the two apart (e.g. two body
+#: diagonals see squareness XY and ZX through one combination), and the reported plane or
+#: component is one resolution of their combination, not a finding. 2 units is the edge of
+#: "not worth more than a bare mention" on Kass & Raftery's (1995) scale of BIC differences.
+ALIAS_DELTA_BIC = 2.0
 #: Rounds of :func:`_refine` (smoothing, then shape resolutions) after each accepted effect; the
 #: second round settles the resolution chosen under the first round's smoothing.
 REFINE_ROUNDS = 2
@@ -363,6 +385,56 @@ def _refine(state: FitState, accepted: list, shapes, lam: dict, meas: Measuremen
         if not changed:
             break
     return state, lam
+
+
+def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, Xsp: np.ndarray) -> dict:
+    """Other explanations of each accepted effect that the data cannot tell from it.
+
+    For every accepted effect f and every candidate c at another place seen on some of f's runs:
+    the BIC of the final model with f swapped for c, minus the final model's. Swaps within
+    :data:`ALIAS_DELTA_BIC` are aliases of f. Also reported: the correlation of the two
+    estimates given every other column (largest canonical correlation of their joint penalised
+    information, 1.0 when the runs see only their combination).
+
+    Returns ``{f.candidate.key: [{"effect", place..., "delta_bic", "correlation"}]}`` (every
+    accepted key; empty lists for identifiable effects).
+    """
+    log_n = np.log(state.n_eff)
+    keys = {f.candidate.key for f in accepted}
+    out = {}
+    for f in accepted:
+        out[f.candidate.key] = []
+        others = [c for c in cands if c.key not in keys and c.key != f.candidate.key]
+        f_runs = np.unique(meas.run[f.rows])
+        others = [c for c in others if np.isin(meas.run[c.projected(meas)[0]], f_runs).any()]
+        if not others:
+            continue
+        cols_f = np.arange(f.cols.start, f.cols.stop)
+        abl = state.drop(cols_f)
+        Ef = state.Xp[:, cols_f]
+        idx_f = np.flatnonzero(np.any(Ef != 0.0, axis=1))
+        k_f = cols_f.size
+        for c in others:
+            idx, E = c.projected(meas)
+            ext = abl.extend(E, idx, c.cross_base(meas, Xsp))
+            d_bic = ext.bic + log_n * c.extra_params - (state.bic + log_n * f.candidate.extra_params)
+            if d_bic > ALIAS_DELTA_BIC:
+                continue
+            rows = np.union1d(idx_f, idx)
+            Ec = np.zeros((meas.n, E.shape[1]))
+            Ec[idx] = E
+            J = abl.information(np.hstack([Ef[rows], Ec[rows]]), rows)
+            Jff, Jfc, Jcc = J[:k_f, :k_f], J[:k_f, k_f:], J[k_f:, k_f:]
+            ev_f, V_f = np.linalg.eigh(Jff)
+            ev_c, V_c = np.linalg.eigh(Jcc)
+            ok_f = ev_f > 1e-12 * max(float(ev_f.max()), 1e-300)
+            ok_c = ev_c > 1e-12 * max(float(ev_c.max()), 1e-300)
+            Wf, Wc = V_f[:, ok_f] / np.sqrt(ev_f[ok_f]), V_c[:, ok_c] / np.sqrt(ev_c[ok_c])
+            rho = float(np.clip(np.linalg.svd(Wf.T @ Jfc @ Wc, compute_uv=False).max(initial=0.0), 0.0, 1.0))
+            out[f.candidate.key].append({"effect": c.effect, **c.place, "delta_bic": float(d_bic),
+                                         "correlation": rho})
+        out[f.candidate.key].sort(key=lambda a: a["delta_bic"])
+    return out
 
 
 def _periodic_comps(effects) -> set:
@@ -517,10 +589,12 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     taken: set = set()
     log = []
     log_n = np.log(state0.n_eff)
+    last_cands: list = []
     cache: dict = {}  # candidate columns and projections, kept across steps
     for _ in range(max_effects):
         ctx = Context(meas, state, shapes, taken, dict(lam), cache)
         cands = [c for name in names for c in EFFECTS[name].candidates(ctx) if c.key not in taken]
+        last_cands = cands
         if not cands:
             break
         M = float(sum(c.n_tests for c in cands))
@@ -634,6 +708,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
         untestable |= f.rows & (kept < CV_INFORMATION_FRAC)[state.row_fold]
     cv_final = np.where(untestable, np.nan, cv_final)
     cov = state.Ainv * state.sigma2
+    aliases = _aliases(state, accepted, last_cands, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]
         params, unc, extra = f.candidate.summarize(th, cov[f.cols, f.cols])
@@ -648,14 +723,16 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                       "f_statistic": f.f_stat, "p_value": f.p_value,
                       "z_score": float(params_z(params, unc)), "variant": f.candidate.variant,
                       "n_points": int(f.rows.sum()), "n_points_cross_validated": int(ok.sum()),
-                      "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra}
+                      "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra,
+                      "identifiable": not aliases[f.candidate.key], "aliases": aliases[f.candidate.key]}
     structure = _runs_test(meas, state.residual(), sigma)
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
     ok = _validated(cv_base, cv_final)
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok]), _err_stats(cv_final[ok]),
                      unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
-                     not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}))
+                     not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
+                     validated_rows=ok)
 
 
 def params_z(params: dict, unc: dict) -> float:

@@ -217,6 +217,15 @@ class FitState:
         edf = (self.p + E.shape[1]) - (trAP + float(np.sum(Sinv * ZPZ)))
         return Extension(rss, edf, th_e, Sinv, bic(rss, edf, self.n_eff))
 
+    def information(self, E: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """(k, k) penalised information about extra columns given every column of the state: the
+        Schur complement ``E'E - C' A^-1 C`` (C = Xp[rows]' E). ``E`` (m, k): the projected
+        columns on the rows ``rows`` (m,) int, zero elsewhere. Its inverse times sigma^2 is the
+        columns' covariance in the extended model."""
+        C = self.Xp[rows].T @ E
+        S = E.T @ E - C.T @ (self.Ainv @ C)
+        return 0.5 * (S + S.T)
+
     def add(self, Ep: np.ndarray) -> "FitState":
         """A new state with the projected columns Ep (n, k) appended (unpenalised)."""
         C = self.Xp.T @ Ep

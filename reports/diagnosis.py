@@ -117,6 +117,25 @@ def _fmt_err(e: Mapping) -> str:
     return f"RMS {e['rms']:.2f} um, max {e['max']:.2f} um"
 
 
+#: What separates aliased effects, per effect: the runs that see one and not the other.
+_SEPARATE = {
+    "squareness": "measure the face diagonals of each plane, or all four body diagonals (ISO 230-6)",
+    "abbe": "measure the component at two or more positions of each offset axis",
+    "thermal": "repeat runs at another temperature with the other conditions unchanged",
+    "load": "measure cutting and no-load runs at the same temperature",
+}
+
+
+def _alias_lines(effect: dict, aliases: list) -> list[str]:
+    alt = "; ".join(f"{a['effect']} {a.get('plane') or a.get('component')}"
+                    + (f" (offset {a['offset_axis']})" if a.get("offset_axis") else "")
+                    + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f})" for a in aliases)
+    hint = _SEPARATE.get(effect["effect"], "measure runs that see one and not the other")
+    return [f"   NOT IDENTIFIABLE: these runs explain the data as well with {alt}. The value is one "
+            "resolution of their combination, not a finding about this place; it is not applied to the "
+            f"model. To separate them, {hint}."]
+
+
 def report_text(report: dict) -> str:
     """The diagnosis report (contracts §3 JSON) as text."""
     lines = [
@@ -153,6 +172,9 @@ def report_text(report: dict) -> str:
     for i, e in enumerate(effects, 1):
         lines.append(f"{i}. {e['effect']} ({_place(e)}): {_fmt_params(e)}")
         lines.append(f"   error before {_fmt_err(e['error_before_um'])} -> after {_fmt_err(e['error_after_um'])}")
+        aliases = (e.get("evidence") or {}).get("aliases") or []
+        if aliases:
+            lines += _alias_lines(e, aliases)
         evidence = {k: v for k, v in (e.get("evidence") or {}).items() if isinstance(v, (int, float, str))}
         if evidence:
             lines.append("   evidence: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"

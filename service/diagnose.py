@@ -40,12 +40,24 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
     # are found again: say so, and do not register the same extension twice.
     in_model = {_place_key(e) for e in record.get("effects") or []}
     report["effects_in_current_model"] = sorted(" ".join(k) for k in in_model)
-    found = {_place_key(e) for e in report["effects"]}
     applied = None
-    if apply and result.effects and not (found <= in_model and record["method"].endswith("+effects")):
-        extended = result.extended_model()
+    # An effect the runs cannot tell from another (evidence "aliases") is one resolution of their
+    # combination: compensating it would correct the measured runs and add its error everywhere
+    # else in the volume. It is reported, never applied.
+    held_back = result.not_identifiable()
+    report["not_applied"] = [
+        {"effect": e["effect"], **{k: e[k] for k in ("plane", "component", "offset_axis") if k in e},
+         "reason": "not identifiable: the runs cannot tell it from "
+                   + ", ".join(" ".join(str(a[k]) for k in ("effect", "plane", "component", "offset_axis") if k in a)
+                               for a in e["evidence"]["aliases"])}
+        for e in report["effects"] if not e["evidence"].get("identifiable", True)]
+    applicable = [e for e in report["effects"] if e["evidence"].get("identifiable", True)]
+    found = {_place_key(e) for e in applicable}
+    if apply and applicable and not (found <= in_model and record["method"].endswith("+effects")):
+        extended = result.extended_model(without=held_back)
+        after = result.error_after_without(held_back) if held_back else report["error_after_um"]
         effects = [{k: v for k, v in e.items() if k in ("effect", "plane", "component", "offset_axis", "parameters")}
-                   for e in report["effects"]]
+                   for e in applicable]
         applied = wh.register_model(
             machine_id,
             f"{base_method}+effects",
@@ -54,7 +66,7 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
             noise_um=float(result.noise_um),
             stats={
                 "cv_before_rms_um": report["error_before_um"]["rms"],
-                "cv_after_rms_um": report["error_after_um"]["rms"],
+                "cv_after_rms_um": after["rms"],
                 "n_effects": float(len(effects)),
             },
             parent_version=int(record["version"]),

@@ -192,6 +192,47 @@ def test_three_body_diagonals_three_squareness_not_dropped_by_unpredictable_fold
     assert "not measurable out of sample" in report_text(rep) and "D0, D1, D2" in report_text(rep)
 
 
+def test_two_body_diagonals_squareness_planes_not_identifiable_reported_and_not_applied(tmp_path, capsys):
+    """Two body diagonals, (+,+,+) and (-,+,+), see the three squareness angles through two
+    combinations only: YZ (their sum) and XY + ZX weighted by the axis lengths (their difference).
+    The report finds YZ right and one of XY / ZX with the other named as an equally good
+    explanation (aliases, correlation 1), says it is not identifiable, and --apply registers the
+    model without it."""
+    from warehouse import Warehouse
+
+    m, runs = _vmc(np.random.default_rng(7), n_diagonals=2, squareness={"XY": 30.0})
+    path = tmp_path / "vmc2.csv"
+    write_csv(concat(runs), path)
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", "VMC.12"]) == 0
+    capsys.readouterr()
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "VMC.12", "--json", "--apply")
+    assert code == 0, err
+    rep = json.loads(out)
+    truth = {p: m.effective_squareness_urad(p) for p in ("XY", "YZ", "ZX")}
+    by_plane = {e["plane"]: e for e in rep["effects"] if e["effect"] == "squareness"}
+    assert {e["effect"] for e in rep["effects"]} == {"squareness"}
+    yz = by_plane.pop("YZ")
+    assert yz["evidence"]["identifiable"] and yz["evidence"]["aliases"] == []
+    assert yz["parameters"]["urad"] == pytest.approx(truth["YZ"], abs=1.0)
+    (plane, e), = by_plane.items()
+    assert plane in ("XY", "ZX") and not e["evidence"]["identifiable"]
+    (alias,) = e["evidence"]["aliases"]
+    assert {plane, alias["plane"]} == {"XY", "ZX"}
+    assert abs(alias["delta_bic"]) < 1e-6 and alias["correlation"] == pytest.approx(1.0, abs=1e-6)
+    assert rep["not_applied"] == [{"effect": "squareness", "plane": plane,
+                                   "reason": f"not identifiable: the runs cannot tell it from squareness {alias['plane']}"}]
+    rec = Warehouse(home).load_model("VMC.12")
+    assert rec["version"] == rep["applied_version"]
+    assert [(x["effect"], x["plane"]) for x in rec["effects"]] == [("squareness", "YZ")]
+    assert "not applied: squareness " + plane in err
+    from reports.diagnosis import report_text
+
+    text = report_text(rep)
+    assert "NOT IDENTIFIABLE" in text and "four body diagonals" in text
+
+
 def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
     """Positions 0.3 mm off their targets (every point distinct), a 60 mm axis with 6 targets,
     one run with a forward pass only: every fitting method fits, and the diagnosis finds nothing

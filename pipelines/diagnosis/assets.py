@@ -47,6 +47,9 @@ def machine_diagnosis(
         "error_after_max_um": dg.MetadataValue.float(_num(report["error_after_um"]["max"])),
         "noise_um": dg.MetadataValue.float(float(report.get("noise_um", float("nan")))),
         "n_unexplained": dg.MetadataValue.int(len(report.get("unexplained") or [])),
+        "n_not_identifiable": dg.MetadataValue.int(
+            sum(not e["evidence"].get("identifiable", True) for e in report["effects"])
+        ),
         "report": dg.MetadataValue.json(report),
     }
     if outcome.applied_version is not None:
