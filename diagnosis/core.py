@@ -336,6 +336,13 @@ CLEAN_RUNS_FRAC = 0.5
 #: component is one resolution of their combination, not a finding. 2 units is the edge of
 #: "not worth more than a bare mention" on Kass & Raftery's (1995) scale of BIC differences.
 ALIAS_DELTA_BIC = 2.0
+#: Swaps are tried only for candidates whose estimate correlates with the effect's at least this
+#: much (given the rest of the model): a swap costs about (1 - rho^2) of the effect's own
+#: chi-square, which is at least its acceptance threshold 2 ln M plus log n (>= ~4.6 on any
+#: campaign), so a swap within ALIAS_DELTA_BIC needs rho^2 >= 1 - 2 / 4.6, rho >= 0.75.
+ALIAS_SCREEN_CORRELATION = 0.7
+#: Relative eigenvalue below which a direction of an effect's information counts as not seen.
+RCOND_ALIAS = 1e-12
 #: Rounds of :func:`_refine` (smoothing, then shape resolutions) after each accepted effect; the
 #: second round settles the resolution chosen under the first round's smoothing.
 REFINE_ROUNDS = 2
@@ -387,14 +394,29 @@ def _refine(state: FitState, accepted: list, shapes, lam: dict, meas: Measuremen
     return state, lam
 
 
+def _canonical_correlation(J: np.ndarray, k_f: int) -> float:
+    """Largest canonical correlation between the first ``k_f`` parameters and the rest, from their
+    joint information matrix J (k, k): 1.0 when the data see only a combination of the two sets."""
+    Jff, Jfc, Jcc = J[:k_f, :k_f], J[:k_f, k_f:], J[k_f:, k_f:]
+    W = []
+    for B in (Jff, Jcc):
+        ev, V = np.linalg.eigh(B)
+        ok = ev > RCOND_ALIAS * max(float(ev.max()), 1e-300)
+        W.append(V[:, ok] / np.sqrt(ev[ok]))
+    if not (W[0].size and W[1].size):
+        return 0.0
+    return float(np.clip(np.linalg.svd(W[0].T @ Jfc @ W[1], compute_uv=False).max(), 0.0, 1.0))
+
+
 def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, Xsp: np.ndarray) -> dict:
     """Other explanations of each accepted effect that the data cannot tell from it.
 
     For every accepted effect f and every candidate c at another place seen on some of f's runs:
-    the BIC of the final model with f swapped for c, minus the final model's. Swaps within
-    :data:`ALIAS_DELTA_BIC` are aliases of f. Also reported: the correlation of the two
-    estimates given every other column (largest canonical correlation of their joint penalised
-    information, 1.0 when the runs see only their combination).
+    the correlation of the two estimates given every other column (largest canonical
+    correlation of their joint penalised information, 1.0 when the runs see only their
+    combination); where it reaches :data:`ALIAS_SCREEN_CORRELATION`, the BIC of the final model
+    with f swapped for c (each of c's resolutions), minus the final model's. Swaps within
+    :data:`ALIAS_DELTA_BIC` make c an alias of f.
 
     Returns ``{f.candidate.key: [{"effect", place..., "delta_bic", "correlation"}]}`` (every
     accepted key; empty lists for identifiable effects).
@@ -404,35 +426,36 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
     out = {}
     for f in accepted:
         out[f.candidate.key] = []
-        others = [c for c in cands if c.key not in keys and c.key != f.candidate.key]
         f_runs = np.unique(meas.run[f.rows])
-        others = [c for c in others if np.isin(meas.run[c.projected(meas)[0]], f_runs).any()]
+        others = [c for c in cands if c.key not in keys
+                  and np.isin(meas.run[c.projected(meas)[0]], f_runs).any()]
         if not others:
             continue
         cols_f = np.arange(f.cols.start, f.cols.stop)
         abl = state.drop(cols_f)
         Ef = state.Xp[:, cols_f]
         idx_f = np.flatnonzero(np.any(Ef != 0.0, axis=1))
-        k_f = cols_f.size
-        for c in others:
+        bic_f = state.bic + log_n * f.candidate.extra_params
+
+        def correlation(c):
             idx, E = c.projected(meas)
-            ext = abl.extend(E, idx, c.cross_base(meas, Xsp))
-            d_bic = ext.bic + log_n * c.extra_params - (state.bic + log_n * f.candidate.extra_params)
-            if d_bic > ALIAS_DELTA_BIC:
-                continue
             rows = np.union1d(idx_f, idx)
             Ec = np.zeros((meas.n, E.shape[1]))
             Ec[idx] = E
-            J = abl.information(np.hstack([Ef[rows], Ec[rows]]), rows)
-            Jff, Jfc, Jcc = J[:k_f, :k_f], J[:k_f, k_f:], J[k_f:, k_f:]
-            ev_f, V_f = np.linalg.eigh(Jff)
-            ev_c, V_c = np.linalg.eigh(Jcc)
-            ok_f = ev_f > 1e-12 * max(float(ev_f.max()), 1e-300)
-            ok_c = ev_c > 1e-12 * max(float(ev_c.max()), 1e-300)
-            Wf, Wc = V_f[:, ok_f] / np.sqrt(ev_f[ok_f]), V_c[:, ok_c] / np.sqrt(ev_c[ok_c])
-            rho = float(np.clip(np.linalg.svd(Wf.T @ Jfc @ Wc, compute_uv=False).max(initial=0.0), 0.0, 1.0))
-            out[f.candidate.key].append({"effect": c.effect, **c.place, "delta_bic": float(d_bic),
-                                         "correlation": rho})
+            return _canonical_correlation(abl.information(np.hstack([Ef[rows], Ec[rows]]), rows), cols_f.size)
+
+        for c in others:
+            if correlation(c) < ALIAS_SCREEN_CORRELATION:
+                continue
+            best = None
+            for r in [c] + (list(c.alternatives()) if c.alternatives is not None else []):
+                idx, E = r.projected(meas)
+                d_bic = abl.extend(E, idx, r.cross_base(meas, Xsp)).bic + log_n * r.extra_params - bic_f
+                if best is None or d_bic < best[0]:
+                    best = (d_bic, r)
+            if best[0] <= ALIAS_DELTA_BIC:
+                out[f.candidate.key].append({"effect": c.effect, **c.place, "delta_bic": float(best[0]),
+                                             "correlation": correlation(best[1])})
         out[f.candidate.key].sort(key=lambda a: a["delta_bic"])
     return out
 

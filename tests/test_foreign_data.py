@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from cli.main import main
-from foreign_tool import (ForeignMachine, concat, diagonal_path_run, full_plan, straightness_run, write_csv,
-                          write_parquet)
+from foreign_tool import (ForeignMachine, concat, diagonal_path_run, full_plan, straightness_run, uneven_targets,
+                          write_csv, write_parquet)
 
 T0 = dt.datetime(2026, 3, 2, 7, 30, tzinfo=dt.timezone(dt.timedelta(hours=-5)))
 
@@ -231,6 +231,50 @@ def test_two_body_diagonals_squareness_planes_not_identifiable_reported_and_not_
 
     text = report_text(rep)
     assert "NOT IDENTIFIABLE" in text and "four body diagonals" in text
+
+
+def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, list[dict]]:
+    """An 8 um load bow on XY; two no-load runs per component near 20 °C, two cutting runs of
+    each X component at ``cutting_temperature_c``."""
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1200.0), "Z": (0.0, 800.0)}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
+              zip(comps, rng.uniform(3, 10, 6), [500, 400, 200, 150, 120, 100])}
+    m = ForeignMachine("CONF", tr, shapes, noise_um=0.4, load={"XY": lambda p: 8.0 * (1 - ((p - 1500) / 1500) ** 2)})
+    mid = {"X": 1500.0, "Y": 600.0, "Z": 400.0}
+    runs, k = [], 0
+    for c in comps:
+        T = uneven_targets(rng, *tr[c[0]], {"X": 31, "Y": 21, "Z": 17}[c[0]])
+        fixed = {a: mid[a] for a in "XYZ" if a != c[0]}
+        plan = [(20.0, "no_load")] * 2 + ([(cutting_temperature_c, "cutting")] * 2 if c[0] == "X" else [])
+        for temp, cond in plan:
+            k += 1
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], T, fixed, T0 + dt.timedelta(minutes=25 * k),
+                                         temperature_c=temp + rng.normal(0, 0.05), condition=cond))
+    return m, runs
+
+
+@pytest.mark.parametrize("cutting_temperature_c", [20.0, 23.5])
+def test_load_and_thermal_confounded_when_every_cutting_run_is_warm(tmp_path, cutting_temperature_c):
+    """Cutting runs 3.5 °C warmer than every no-load run: a shape change on them is load or
+    thermal, and the runs cannot say which. The report names the other as an alias (correlation
+    ~1) and marks the effect not identifiable; with the cutting runs at 20 °C it is load, alone."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    m, runs = _load_campaign(np.random.default_rng(1), cutting_temperature_c)
+    write_csv(concat(runs), tmp_path / "conf.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "conf.csv").table)).to_report("CONF", 1)
+    (e,) = rep["effects"]
+    assert e["component"] == "XY"
+    if cutting_temperature_c == 20.0:
+        assert e["effect"] == "load" and e["evidence"]["identifiable"] and e["evidence"]["aliases"] == []
+        return
+    assert e["effect"] in ("load", "thermal") and not e["evidence"]["identifiable"]
+    (alias,) = e["evidence"]["aliases"]
+    assert {e["effect"], alias["effect"]} == {"load", "thermal"} and alias["component"] == "XY"
+    assert alias["delta_bic"] <= 2.0 and alias["correlation"] > 0.999
 
 
 def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
