@@ -104,11 +104,16 @@ def test_failing_blocking_check_stops_the_fit(tmp_path, small_fleet, monkeypatch
 
 
 def test_nightly_schedule_requests_one_refit_per_machine():
+    # The contexts are closed before the instance: a schedule context opens its own instance from
+    # the ref on first use and, left to the garbage collector, would close it after the test's,
+    # restoring the process-wide defs-state storage to the disposed one (dagster then fails
+    # "undefined DagsterInstance weakref" in a later test that loads definitions in-process).
     with dg.instance_for_test() as instance:
-        context = dg.build_schedule_context(instance=instance, scheduled_execution_time=NIGHT)
-        assert isinstance(nightly_refit(context), dg.SkipReason)
+        with dg.build_schedule_context(instance=instance, scheduled_execution_time=NIGHT) as context:
+            assert isinstance(nightly_refit(context), dg.SkipReason)
         instance.add_dynamic_partitions(machines.name, ["M02", "M01"])
-        requests = nightly_refit(dg.build_schedule_context(instance=instance, scheduled_execution_time=NIGHT))
+        with dg.build_schedule_context(instance=instance, scheduled_execution_time=NIGHT) as context:
+            requests = nightly_refit(context)
         assert [r.partition_key for r in requests] == ["M01", "M02"]
         assert [r.run_key for r in requests] == ["M01:2026-12-14", "M02:2026-12-14"]
 

@@ -39,7 +39,9 @@ def machine_diagnosis(
         "model_version": dg.MetadataValue.int(int(report["model_version"])),
         "n_effects": dg.MetadataValue.int(len(report["effects"])),
         "effects": dg.MetadataValue.text(
-            ", ".join(f"{e['effect']} {e.get('plane') or e.get('component')}" for e in report["effects"]) or "none"
+            ", ".join(f"{e['effect']} {e.get('plane') or e.get('component')}"
+                      + ("" if e["evidence"].get("identifiable", True) else " (not identifiable)")
+                      for e in report["effects"]) or "none"
         ),
         "error_before_rms_um": dg.MetadataValue.float(_num(report["error_before_um"]["rms"])),
         "error_after_rms_um": dg.MetadataValue.float(_num(report["error_after_um"]["rms"])),
