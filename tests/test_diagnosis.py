@@ -131,8 +131,20 @@ def gen_none(spec, rng):
     return []
 
 
+#: Kinds the 'mixed' case pairs at random. Periodic is tested alone (its case's known gap is a
+#: property of the form error at the period, not of a second effect).
+MIXED_KINDS = ("squareness", "thermal", "reversal", "load", "abbe")
+
+
+def gen_mixed(spec, rng):
+    """Two effects of distinct kinds drawn from :data:`MIXED_KINDS`, each at its case's sizes."""
+    kinds = rng.choice(len(MIXED_KINDS), size=2, replace=False)
+    return [e for k in kinds for e in GENERATORS[MIXED_KINDS[int(k)]](spec, rng)]
+
+
 GENERATORS = {"squareness": gen_squareness, "thermal": gen_thermal, "reversal": gen_reversal,
-              "periodic": gen_periodic, "load": gen_load, "abbe": gen_abbe, "pair": gen_pair, "none": gen_none}
+              "periodic": gen_periodic, "load": gen_load, "abbe": gen_abbe, "pair": gen_pair, "none": gen_none,
+              "mixed": gen_mixed}
 
 
 def _check(seed, gen):
@@ -295,6 +307,9 @@ CASE_STATES = {
                  dict(temperature_c=20.0, motion="mixed")),
     "pair": (dict(temperature_c=20.0, travel="forward"), dict(temperature_c=20.0, travel="reverse"),
              dict(temperature_c=20.0, motion="mixed")),
+    "mixed": (dict(temperature_c=18.0), dict(temperature_c=23.0), dict(temperature_c=20.0, condition="cutting"),
+              dict(temperature_c=20.0, travel="forward"), dict(temperature_c=20.0, travel="reverse"),
+              dict(temperature_c=20.0, motion="mixed")),
 }
 #: Seed of the mixed-approach state's per-point, per-axis directions of motion (+1 / -1).
 MIXED_MOTION_SEED = 4
@@ -436,7 +451,7 @@ KNOWN_GAPS = {
                 "straightness spline carries both (86-95 % of the sinusoid); BIC and marginal likelihood "
                 "both favour the shape alone (also with locally adaptive or higher-order roughness priors)",
 }
-CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair"]
+CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair", "mixed"]
 
 
 @pytest.mark.parametrize(
@@ -447,7 +462,8 @@ CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe"
 def test_many_machines_detection_volumetric_and_reported_errors(case):
     """20 random machines per case (realistic sizes: squareness 20-60 urad, thermal 1.5-3 um/°C,
     reversal 4-10 um, periodic 2-4 um with a period of 3-4 mean target spacings, load 6-12 um,
-    abbe 10-25 urad; 'pair' = squareness + reversal; 'none' = clean)."""
+    abbe 10-25 urad; 'pair' = squareness + reversal; 'mixed' = two distinct kinds at random,
+    :data:`MIXED_KINDS`; 'none' = clean)."""
     hits, errs, vols, vol_bad, fresh_bad = 0, [], [], [], []
     for s in range(N_SEEDS):
         seed = _seed(case, s)
