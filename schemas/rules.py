@@ -428,7 +428,8 @@ def _check_runs(
             path, i + 1, col,
             f"{label(run)}: duplicate point, same travel ({v1.TRAVELS[trav[i]]}) and position "
             f"({P[i, 0]:g}, {P[i, 1]:g}, {P[i, 2]:g}) mm as row {prev + 1}"
-            f"{_more(int(same.sum()), 'rows')}",
+            f"{_more(int(same.sum()), 'rows')}; a run holds one forward and one reverse pass "
+            "(contracts §1): give repeated passes (ISO 230-2 repeats) their own run_id",
             float(P[i, a]), rule="duplicate_point",
         )
 

@@ -230,6 +230,8 @@ def test_format_error_pickles():
     assert str(e) == str(info.value)
     assert (e.path, e.row, e.column, e.value, e.rule, e.line) == (
         info.value.path, 5, "x_mm", 600.0, "duplicate_point", 6)
+    # a second pass in the same run is the usual cause: the message says what to do
+    assert "give repeated passes (ISO 230-2 repeats) their own run_id" in str(e)
 
 
 def test_csv_line_differs_from_row_after_blank_line(tmp_path):
