@@ -113,8 +113,9 @@ class Diagnosis:
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
                  base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=(),
-                 validated_rows=None):
+                 validated_rows=None, rejected=()):
         self._columns = columns
+        self.rejected = list(rejected)
         self._validated_rows = validated_rows
         self.not_cross_validated = list(not_cross_validated)
         self.shapes = shapes
@@ -280,7 +281,7 @@ class Diagnosis:
             effects.append(d)
         return {"machine_id": machine_id, "model_version": model_version, "effects": effects,
                 "error_before_um": self.error_before_um, "error_after_um": self.error_after_um,
-                "noise_um": self.noise_um, "unexplained": self.unexplained,
+                "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
                            "runs_not_cross_validated": self.not_cross_validated}}
@@ -392,6 +393,26 @@ def _refine(state: FitState, accepted: list, shapes, lam: dict, meas: Measuremen
         if not changed:
             break
     return state, lam
+
+
+def _strongest_rejected(gains: list, threshold: float, accepted: set) -> list[dict]:
+    """The best candidate of each effect in the last selection step, none of them accepted:
+    ``[{"effect", place..., "variant", "delta_bic", "threshold_bic"}]``, strongest first. What the
+    data came closest to showing (e.g. a periodic error at the right period that the straightness
+    shape explains as well), so that a reader sees how far each effect was from acceptance."""
+    best: dict = {}
+    for d_bic, c in gains:
+        if not np.isfinite(d_bic):  # vetoed by its own second test (periodic: marginal likelihood)
+            d_bic = c.evidence.get("bic_delta_before_marginal", -np.inf)
+        if c.key in accepted or not np.isfinite(d_bic):
+            continue
+        if c.effect not in best or d_bic > best[c.effect][0]:
+            best[c.effect] = (float(d_bic), c)
+    out = [{"effect": c.effect, **c.place, "variant": c.variant, "delta_bic": d, "threshold_bic": float(threshold),
+            **({"marginal_delta_bic": float(c.evidence["marginal_delta_bic"])} if "marginal_delta_bic" in c.evidence
+               else {})}
+           for d, c in best.values()]
+    return sorted(out, key=lambda r: -r["delta_bic"])
 
 
 def _canonical_correlation(J: np.ndarray, k_f: int) -> float:
@@ -613,6 +634,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     log = []
     log_n = np.log(state0.n_eff)
     last_cands: list = []
+    last_step: tuple = ([], 0.0)
     cache: dict = {}  # candidate columns and projections, kept across steps
     for _ in range(max_effects):
         ctx = Context(meas, state, shapes, taken, dict(lam), cache)
@@ -623,16 +645,20 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
         M = float(sum(c.n_tests for c in cands))
         thr = 2.0 * np.log(max(M, 1.0))
         best = None
+        step_gains = []
         for c in cands:
             if c.fixed_delta_bic is not None:  # decided by its own search; joint fit only if chosen
+                step_gains.append((c.fixed_delta_bic, c))
                 if best is None or c.fixed_delta_bic > best[0]:
                     best = (c.fixed_delta_bic, c, None, None)
                 continue
             idx, E = c.projected(meas)
             ext = state.extend(E, idx, c.cross_base(meas, Xsp))
             d_bic = state.bic - (ext.bic + log_n * c.extra_params)
+            step_gains.append((d_bic, c))
             if best is None or d_bic > best[0]:
                 best = (d_bic, c, state, ext)
+        last_step = (step_gains, thr)
         family = None
         if best is not None and best[1].alternatives is not None:
             family = [best[1]] + list(best[1].alternatives())
@@ -748,6 +774,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                       "n_points": int(f.rows.sum()), "n_points_cross_validated": int(ok.sum()),
                       "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra,
                       "identifiable": not aliases[f.candidate.key], "aliases": aliases[f.candidate.key]}
+    rejected = _strongest_rejected(*last_step, {f.candidate.key for f in accepted})
     structure = _runs_test(meas, state.residual(), sigma)
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
@@ -755,7 +782,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok]), _err_stats(cv_final[ok]),
                      unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
-                     validated_rows=ok)
+                     validated_rows=ok, rejected=rejected)
 
 
 def params_z(params: dict, unc: dict) -> float:

@@ -126,6 +126,10 @@ _SEPARATE = {
 }
 
 
+#: Rejected candidates listed in the text report (the JSON has one per effect).
+REJECTED_SHOWN = 3
+
+
 def _alias_lines(effect: dict, aliases: list) -> list[str]:
     alt = "; ".join(f"{a['effect']} {a.get('plane') or a.get('component')}"
                     + (f" (offset {a['offset_axis']})" if a.get("offset_axis") else "")
@@ -179,6 +183,19 @@ def report_text(report: dict) -> str:
         if evidence:
             lines.append("   evidence: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
                                                    for k, v in list(evidence.items())[:8]))
+    rejected = report.get("strongest_rejected") or []
+    if rejected:
+        lines.append("")
+        lines.append("Closest to acceptance, not accepted (BIC gain against the step's threshold):")
+        for r in rejected[:REJECTED_SHOWN]:
+            where = r.get("plane") or r.get("component")
+            if r.get("offset_axis"):
+                where += f", offset {r['offset_axis']}"
+            line = (f"  - {r['effect']} ({where}{', ' + r['variant'] if r.get('variant') else ''}): "
+                    f"{r['delta_bic']:+.1f} (needs > {r['threshold_bic']:.1f})")
+            if "marginal_delta_bic" in r:
+                line += f", marginal likelihood {r['marginal_delta_bic']:+.1f} (needs > 0)"
+            lines.append(line)
     unexplained = report.get("unexplained") or []
     lines.append("")
     if unexplained:

@@ -184,6 +184,31 @@ def test_report_contract_shape_and_json():
     assert rep["error_after_um"]["rms"] < rep["error_before_um"]["rms"]
 
 
+def test_strongest_rejected_shows_how_close_the_missed_periodic_error_came():
+    """Seed 4006 is one of the periodic case's known misses (KNOWN_GAPS): the report still shows
+    the engineer the candidate at the right place and period (611 vs 589 mm: 4 %, a quarter of
+    the 1/6 Rayleigh resolution of a 6-cycle record), its BIC gain above the threshold and the
+    marginal likelihood that
+    vetoed it; every listed candidate failed one of the two tests, one per effect, strongest
+    first."""
+    from reports.diagnosis import report_text
+
+    ok, _, rep, spec, _ = _check(_seed("periodic", 6), gen_periodic)
+    (truth,) = spec.effects
+    assert not ok and rep["effects"] == []
+    rej = rep["strongest_rejected"]
+    assert len({r["effect"] for r in rej}) == len(rej) == 6
+    assert [r["delta_bic"] for r in rej] == sorted((r["delta_bic"] for r in rej), reverse=True)
+    for r in rej:
+        assert r["delta_bic"] <= r["threshold_bic"] or r["marginal_delta_bic"] <= 0.0, r
+    top = rej[0]
+    assert (top["effect"], top["component"]) == ("periodic", truth.component)
+    period = float(top["variant"].split()[1])
+    assert period == pytest.approx(truth.period_mm, rel=0.04)
+    assert top["delta_bic"] > top["threshold_bic"] and top["marginal_delta_bic"] < 0.0
+    assert f"periodic ({truth.component}, period {period:.1f} mm)" in report_text(rep)
+
+
 def test_extended_model_predicts_effects_and_round_trips():
     spec = _machine(22, lambda s, r: [Squareness("XY", 40.0), Thermal("XZ", 2.5), Reversal("YZ", 6.0)])
     d = diagnose(_columns(spec, 22))
@@ -448,8 +473,12 @@ KNOWN_GAPS = {
     "periodic": "18/20 found. Seeds 4004 and 4006 (2.6 and 2.2 um at 3.5-4 target spacings) are missed: "
                 "there the simulated form error itself holds a sinusoid-equivalent 4.1 um within +-30 % of "
                 "the period (Gaussian bumps one target spacing wide), more than the periodic error, and the "
-                "straightness spline carries both (86-95 % of the sinusoid); BIC and marginal likelihood "
-                "both favour the shape alone (also with locally adaptive or higher-order roughness priors)",
+                "straightness spline carries both (86-95 % of the sinusoid). 4004: BIC and marginal likelihood "
+                "both favour the shape alone (also with locally adaptive or higher-order roughness priors). "
+                "4006: BIC passes (+12.0 against 9.9) and the marginal likelihood vetoes it (-3.4); a looser "
+                "veto would pass false candidates of clean components, which reach BIC +9.0 with a marginal "
+                "-2.6 (squareness seed 1005, XY at 1650 mm). The report lists the miss under "
+                "strongest_rejected",
 }
 CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair", "mixed"]
 

@@ -230,6 +230,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
             ml1 = min(ml1, n * np.log(q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
     lam_best = lam_best[1]
     cand.fixed_delta_bic = float(best0 - best1)
+    cand.evidence["bic_delta_before_marginal"] = cand.fixed_delta_bic
     cand.evidence["marginal_delta_bic"] = float(ml0 - ml1)
     if ml0 - ml1 <= 0.0:
         cand.fixed_delta_bic = -np.inf
