@@ -168,8 +168,23 @@ def _truth_effects(truth_dir: Path, machine_id: str) -> str | None:
         truth = load_truth(truth_dir, machine_id)
     except (FileNotFoundError, KeyError, ValueError):
         return None
-    keys = [effect_key(e).replace(":", " ", 1).replace(":", " offset ") for e in truth.effects]
+    keys = [effect_key(e).replace(":", " ", 1).replace(":", " offset ") + f" ({_truth_size(e)})"
+            for e in truth.effects]
     return ", ".join(keys) if keys else "none"
+
+
+#: Each simulated effect's size as the diagnosis reports it: (field, unit).
+_SIZE_FIELDS = {"Squareness": ("urad", "urad"), "Thermal": ("um_per_c", "um/degC"), "Reversal": ("um", "um"),
+                "Periodic": ("amplitude_um", "um"), "Load": ("um", "um"), "Abbe": ("urad", "urad")}
+
+
+def _truth_size(effect) -> str:
+    """``"2.3 um at 612 mm"`` style size of a simulated effect, to set a miss against its size."""
+    field, unit = _SIZE_FIELDS[type(effect).__name__]
+    text = f"{getattr(effect, field):.3g} {unit}"
+    if hasattr(effect, "period_mm"):
+        text += f", period {effect.period_mm:.0f} mm"
+    return text
 
 
 def _latest_diagnoses(home: str, machine_ids) -> dict[str, dict]:

@@ -23,6 +23,14 @@ def test_demo_end_to_end_and_rerun_is_a_noop(tmp_path):
         assert "diagnosis" in figures
     assert len(summary["rejections"]) == 1 and "no UTC offset" in summary["rejections"][0]["reason"]
     assert summary["drift"] and "largest drift" in printed
+    # the simulator's truth is printed with each effect's size, so that a miss can be set against it
+    import re
+
+    truth_lines = [ln for ln in printed.splitlines() if "simulator truth, for comparison:" in ln]
+    assert len(truth_lines) == 2 and any(not ln.endswith(": none") for ln in truth_lines)
+    for ln in truth_lines:
+        listed = ln.split(":", 1)[1].strip()
+        assert listed == "none" or all(re.search(r"\([-0-9.e]+ (urad|um|um/degC)", part) for part in listed.split("), "))
     assert sorted(r[0] for r in summary["recalibration"]) == ["M001", "M002"]
 
     wh = Warehouse(home)
