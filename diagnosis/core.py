@@ -11,8 +11,9 @@
    The nested F-test p-value is reported as evidence. After every accepted effect the model is
    backfitted (:func:`_refine`): straightness smoothing re-chosen by GCV with the effects in the
    model, accepted shape effects' resolutions re-chosen by BIC. Repeat until nothing passes.
-   Then a backward check: effects no longer worth their threshold, or explaining out of sample
-   less than ``MIN_CV_GAIN_SIGMA`` noise sigmas on their runs, are dropped one at a time.
+   Then a backward check: effects no longer worth their threshold, explaining out of sample
+   less than ``MIN_CV_GAIN_SIGMA`` noise sigmas on their runs, or predicting the runs the CV can
+   test *worse* by more than that (an effect of the wrong form), are dropped one at a time.
 3. Errors before and after are measured by K-fold cross-validation over runs (stratified by run
    kind, :func:`diagnosis.joint.make_folds`): every run is predicted by the model fitted without
    its fold, its set-up line (or laser zero) refitted, as a held-out run must be (contracts §3).
@@ -24,7 +25,8 @@
    fitting ``ComponentFit`` / ``PiecewisePoly`` components plus the effect terms.
 4. Residual structure no effect explains is reported in ``unexplained`` (Wald-Wolfowitz runs test
    of the final residual's signs along each pass, pooled per run kind, Bonferroni over kinds),
-   not forced into an effect.
+   not forced into an effect; an accepted effect seen on such runs names them in its evidence
+   (``unexplained_on_its_runs``): it may stand in for part of an effect outside the vocabulary.
 """
 
 from __future__ import annotations
@@ -539,9 +541,14 @@ def _touched_rows(meas: Measurements, Ep: np.ndarray) -> np.ndarray:
     return runs[meas.run]
 
 
+def _run_kinds(meas: Measurements) -> np.ndarray:
+    """(R,) kind of every run, e.g. ``"straightness X Y"`` or ``"diagonal XYZ path"``."""
+    return np.char.add(np.char.add(np.char.add(meas.run_test, " "), meas.run_axis), np.char.add(" ", meas.run_direction))
+
+
 def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
     """Residual structure per run kind: pooled Wald-Wolfowitz runs test of signs along each pass."""
-    kind = np.char.add(np.char.add(np.char.add(meas.run_test, " "), meas.run_axis), np.char.add(" ", meas.run_direction))
+    kind = _run_kinds(meas)
     kind_r = kind[meas.run]
     fwd = meas.travel == "forward"
     pass_id = meas.run * 2 + fwd
@@ -726,11 +733,23 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                 # removes must lie mostly (CV_EVIDENCE_FRAC) in runs whose fold keeps most of
                 # the data's information about it. Otherwise (e.g. an Abbe error seen through the
                 # one run at another offset, squareness through three body diagonals) BIC decides.
+                if not ok.any():
+                    continue
+                r_a, r_b = cv_now[ok], cv_abl[ok]
+                d_ms = float(np.mean(r_b**2) - np.mean(r_a**2))  # > 0: the effect predicts better
+                # Wherever the CV can test an effect, it must not predict worse with it than
+                # without, by more than the practical size: an effect of the wrong form (a linear
+                # thermal term for a change that is not linear in temperature) fits the runs that
+                # carry it and mispredicts the held-out ones, whatever BIC says.
+                harm = float(np.sqrt(max(-d_ms, 0.0))) / sig
+                if harm > MIN_CV_GAIN_SIGMA:
+                    if worst is None or -harm < worst[0]:
+                        worst = (-harm, f, abl)
+                    continue
                 d_rss = abl.residual() ** 2 - r_now**2
                 if not d_rss[ok].sum() >= CV_EVIDENCE_FRAC * d_rss[f.rows].sum():
                     continue
-                r_a, r_b = cv_now[ok], cv_abl[ok]
-                gain = float(np.sqrt(max(np.mean(r_b**2) - np.mean(r_a**2), 0.0))) / sig
+                gain = float(np.sqrt(max(d_ms, 0.0))) / sig
                 if gain < MIN_CV_GAIN_SIGMA and (worst is None or gain < worst[0]):
                     worst = (gain, f, abl)
             if worst is None:
@@ -778,6 +797,13 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     structure = _runs_test(meas, state.residual(), sigma)
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
+    # an effect seen on runs that still carry structure may stand in for part of an effect outside
+    # the vocabulary (e.g. a load or Abbe shape taking up a thermal change that is not linear in
+    # temperature): say so beside it
+    left = {str(u["runs"]) for u in unexplained}
+    kinds = _run_kinds(meas)
+    for f in accepted:
+        f.evidence["unexplained_on_its_runs"] = sorted(left & {str(x) for x in kinds[np.unique(meas.run[f.rows])]})
     ok = _validated(cv_base, cv_final)
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok]), _err_stats(cv_final[ok]),
                      unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,

@@ -179,6 +179,10 @@ def report_text(report: dict) -> str:
         aliases = (e.get("evidence") or {}).get("aliases") or []
         if aliases:
             lines += _alias_lines(e, aliases)
+        left = (e.get("evidence") or {}).get("unexplained_on_its_runs") or []
+        if left:
+            lines.append(f"   caution: its runs still carry structure that no effect explains ({', '.join(left)}); "
+                         "part of this effect may stand in for an effect outside the known set.")
         evidence = {k: v for k, v in (e.get("evidence") or {}).items() if isinstance(v, (int, float, str))}
         if evidence:
             lines.append("   evidence: " + ", ".join(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"

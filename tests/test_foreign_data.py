@@ -277,6 +277,61 @@ def test_load_and_thermal_confounded_when_every_cutting_run_is_warm(tmp_path, cu
     assert alias["delta_bic"] <= 2.0 and alias["correlation"] > 0.999
 
 
+class _OutsideVocabulary(ForeignMachine):
+    """A machine with an effect outside contracts §2 on XY (δy(x)), as another tool simulates it.
+
+    ``hysteresis``: forward and reverse passes differ by a *shape*, 4 sin(2π x / L) um, with no
+    constant part (a reversal is a constant). ``quadratic_thermal``: the shape changes with
+    0.4 (T - 20)^2 sin(π x / L) um, not in proportion to the temperature."""
+
+    kind: str = "hysteresis"
+
+    def field_um(self, pos_mm, motion, temperature_c=20.0, cutting=False):
+        out = super().field_um(pos_mm, motion, temperature_c, cutting)
+        L = self.travel_mm["X"][1]
+        if self.kind == "hysteresis":
+            out[:, 1] += 0.5 * 4.0 * np.sin(2 * np.pi * pos_mm[:, 0] / L) * motion[:, 0]
+        else:
+            dT = np.asarray(temperature_c, float) - 20.0
+            out[:, 1] += 0.4 * dT**2 * np.sin(np.pi * pos_mm[:, 0] / L)
+        return out
+
+
+@pytest.mark.parametrize("kind", ["hysteresis", "quadratic_thermal"])
+def test_effect_outside_the_vocabulary_is_reported_as_unexplained_not_forced(tmp_path, kind):
+    """Neither effect is in the vocabulary: the XY straightness runs are reported as structure no
+    effect explains, the nearest known effect (reversal; thermal) is not reported for XY, and
+    any effect reported on those runs carries the caution that it may stand in for part of it.
+    For the quadratic change a linear thermal term fits the warm and cold runs in sample (BIC
+    takes it) and predicts them worse held out (CV), so it is dropped."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+    from reports.diagnosis import report_text
+
+    rng = np.random.default_rng(0)
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
+              zip(comps, rng.uniform(3, 10, 6), rng.uniform(150, 600, 6))}
+    m = _OutsideVocabulary("OOV", tr, shapes, noise_um=0.4)
+    m.kind = kind
+    runs = full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0)
+    write_csv(concat(runs), tmp_path / "oov.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "oov.csv").table)).to_report("OOV", 1)
+    assert "straightness X Y" in [u["runs"] for u in rep["unexplained"]]
+    nearest = {"hysteresis": "reversal", "quadratic_thermal": "thermal"}[kind]
+    assert not [e for e in rep["effects"] if e["effect"] == nearest and e["component"] == "XY"]
+    on_xy = [e for e in rep["effects"] if e.get("component") == "XY"]
+    assert all("straightness X Y" in e["evidence"]["unexplained_on_its_runs"] for e in on_xy)
+    if on_xy:
+        assert "may stand in for an effect outside the known set" in report_text(rep)
+    # the squareness found is the shapes' own (their line is squareness, module docstring)
+    for e in rep["effects"]:
+        if e["effect"] == "squareness":
+            assert e["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad(e["plane"]), abs=1.0)
+
+
 def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
     """Positions 0.3 mm off their targets (every point distinct), a 60 mm axis with 6 targets,
     one run with a forward pass only: every fitting method fits, and the diagnosis finds nothing
