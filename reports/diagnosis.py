@@ -197,7 +197,7 @@ def report_text(report: dict) -> str:
                 where += f", offset {r['offset_axis']}"
             line = (f"  - {r['effect']} ({where}{', ' + r['variant'] if r.get('variant') else ''}): "
                     f"{r['delta_bic']:+.1f} (needs > {r['threshold_bic']:.1f})")
-            if "marginal_delta_bic" in r:
+            if r.get("marginal_delta_bic") is not None:  # null in JSON when not finite
                 line += f", marginal likelihood {r['marginal_delta_bic']:+.1f} (needs > 0)"
             lines.append(line)
     unexplained = report.get("unexplained") or []
