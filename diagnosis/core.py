@@ -39,7 +39,7 @@ from scipy import stats as sst
 
 from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
-from .joint import FitState, make_folds
+from .joint import FitState, make_folds, whitener
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
 __all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA", "ablate"]
@@ -344,8 +344,6 @@ ALIAS_DELTA_BIC = 2.0
 #: chi-square, which is at least its acceptance threshold 2 ln M plus log n (>= ~4.6 on any
 #: campaign), so a swap within ALIAS_DELTA_BIC needs rho^2 >= 1 - 2 / 4.6, rho >= 0.75.
 ALIAS_SCREEN_CORRELATION = 0.7
-#: Relative eigenvalue below which a direction of an effect's information counts as not seen.
-RCOND_ALIAS = 1e-12
 #: Rounds of :func:`_refine` (smoothing, then shape resolutions) after each accepted effect; the
 #: second round settles the resolution chosen under the first round's smoothing.
 REFINE_ROUNDS = 2
@@ -420,15 +418,10 @@ def _strongest_rejected(gains: list, threshold: float, accepted: set) -> list[di
 def _canonical_correlation(J: np.ndarray, k_f: int) -> float:
     """Largest canonical correlation between the first ``k_f`` parameters and the rest, from their
     joint information matrix J (k, k): 1.0 when the data see only a combination of the two sets."""
-    Jff, Jfc, Jcc = J[:k_f, :k_f], J[:k_f, k_f:], J[k_f:, k_f:]
-    W = []
-    for B in (Jff, Jcc):
-        ev, V = np.linalg.eigh(B)
-        ok = ev > RCOND_ALIAS * max(float(ev.max()), 1e-300)
-        W.append(V[:, ok] / np.sqrt(ev[ok]))
-    if not (W[0].size and W[1].size):
+    Wf, Wc = whitener(J[:k_f, :k_f]), whitener(J[k_f:, k_f:])
+    if not (Wf.size and Wc.size):
         return 0.0
-    return float(np.clip(np.linalg.svd(W[0].T @ Jfc @ W[1], compute_uv=False).max(), 0.0, 1.0))
+    return float(np.clip(np.linalg.svd(Wf.T @ J[:k_f, k_f:] @ Wc, compute_uv=False).max(), 0.0, 1.0))
 
 
 def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, Xsp: np.ndarray) -> dict:

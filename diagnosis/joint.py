@@ -26,7 +26,7 @@ import scipy.linalg as sla
 
 from .data import Measurements
 
-__all__ = ["FitState", "Extension", "bic", "make_folds"]
+__all__ = ["FitState", "Extension", "bic", "make_folds", "whitener"]
 
 
 def bic(rss: float, edf: float, n_eff: int) -> float:
@@ -65,9 +65,16 @@ def _cholesky_ok(A: np.ndarray):
 def _pinv_spd(A: np.ndarray) -> np.ndarray:
     """Pseudo-inverse of a symmetric positive semidefinite matrix, eigenvalues below
     RCOND_SINGULAR x the largest treated as zero."""
+    W = whitener(A)
+    return W @ W.T
+
+
+def whitener(A: np.ndarray) -> np.ndarray:
+    """(k, r) W with ``W' A W = I_r`` on the range of the symmetric positive semidefinite A
+    (k, k), eigenvalues below RCOND_SINGULAR x the largest treated as zero (r may be 0)."""
     e, V = np.linalg.eigh(0.5 * (A + A.T))
-    keep = e > RCOND_SINGULAR * max(float(e.max()), 0.0)
-    return (V[:, keep] / e[keep]) @ V[:, keep].T
+    keep = e > RCOND_SINGULAR * max(float(e.max()), 1e-300)
+    return V[:, keep] / np.sqrt(e[keep])
 
 
 def _inv_spd(A: np.ndarray) -> np.ndarray:
@@ -300,14 +307,11 @@ class FitState:
         does not test the effect."""
         cols = np.asarray(cols)
         other = np.setdiff1d(np.arange(self.p), cols)
-        full = self._effect_information(self.G, cols, other)
-        e, V = np.linalg.eigh(full)
-        keep = e > RCOND_SINGULAR * max(float(e.max()), 1e-300)
-        W = V[:, keep] / np.sqrt(e[keep])  # full^(-1/2) on its range
+        W = whitener(self._effect_information(self.G, cols, other))  # full^(-1/2) on its range
         out = np.empty(self.K)
         for f in range(self.K):
             Sf = self._effect_information(self.G - self.Gf[f], cols, other)
-            out[f] = float(np.clip(np.trace(W.T @ Sf @ W) / max(int(keep.sum()), 1), 0.0, 1.0))
+            out[f] = float(np.clip(np.trace(W.T @ Sf @ W) / max(W.shape[1], 1), 0.0, 1.0))
         return out
 
     def cv_residual(self) -> np.ndarray:

@@ -45,13 +45,15 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
     # combination: compensating it would correct the measured runs and add its error everywhere
     # else in the volume. It is reported, never applied.
     held_back = result.not_identifiable()
-    report["not_applied"] = [
-        {"effect": e["effect"], **{k: e[k] for k in ("plane", "component", "offset_axis") if k in e},
-         "reason": "not identifiable: the runs cannot tell it from "
-                   + ", ".join(" ".join(str(a[k]) for k in ("effect", "plane", "component", "offset_axis") if k in a)
-                               for a in e["evidence"]["aliases"])}
-        for e in report["effects"] if not e["evidence"].get("identifiable", True)]
-    applicable = [e for e in report["effects"] if e["evidence"].get("identifiable", True)]
+    applicable, report["not_applied"] = [], []
+    for e in report["effects"]:
+        if e["evidence"].get("identifiable", True):
+            applicable.append(e)
+            continue
+        report["not_applied"].append(
+            {"effect": e["effect"], **{k: e[k] for k in ("plane", "component", "offset_axis") if k in e},
+             "reason": "not identifiable: the runs cannot tell it from "
+                       + ", ".join(" ".join(_place_key(a)) for a in e["evidence"]["aliases"])})
     found = {_place_key(e) for e in applicable}
     if apply and applicable and not (found <= in_model and record["method"].endswith("+effects")):
         extended = result.extended_model(without=held_back)
