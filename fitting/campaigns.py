@@ -4,8 +4,10 @@ A machine is re-measured every few months and changes slowly in between (drift),
 describes the machine as one campaign found it: fitting the runs of several campaigns together
 would average states months apart, and a diagnosis could mistake the drift between them for an
 effect (e.g. a thermal one, when the campaigns ran at different temperatures). The model is
-therefore fitted on the latest campaign; the earlier ones stay in the warehouse, and their models
-are the versions registered when they were current.
+therefore fitted on the latest campaign, per kind of run: a component (or diagonal) that a later
+visit did not re-measure keeps the runs of its own latest campaign (:func:`latest_campaign`).
+The earlier campaigns stay in the warehouse, and their models are the versions registered when
+they were current.
 """
 
 from __future__ import annotations
@@ -54,22 +56,38 @@ def campaign_of_rows(measured_at_us: np.ndarray, run: np.ndarray) -> np.ndarray:
 
 
 def latest_campaign(columns: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-    """The rows of the latest campaign of one machine's v1 columns.
+    """The rows of one machine's v1 columns that describe it now: for every kind of run (test,
+    axis, direction: a straightness component, a diagonal), the runs of the latest campaign
+    that measured that kind.
 
-    ``measured_at`` must be microseconds since the epoch (as ``service.modeling.table_columns``
-    gives it). Returns the filtered columns and ``{"n_campaigns", "campaign_first_at_us",
-    "campaign_last_at_us", "n_rows_earlier_campaigns"}``.
+    Usually that is the latest campaign whole. A later visit that re-measured only some kinds
+    (one axis re-checked after a repair) replaces those kinds and leaves the others to their own
+    latest campaign: taking the latest campaign alone would drop every component it did not
+    measure from the model. ``measured_at`` must be microseconds since the epoch (as
+    ``service.modeling.table_columns`` gives it).
+
+    Returns the filtered columns and ``{"n_campaigns", "campaign_first_at_us",
+    "campaign_last_at_us", "n_rows_earlier_campaigns", "n_kinds_from_earlier_campaigns"}``: the
+    time span of the rows kept, the rows left out, and the kinds of run taken from a campaign
+    before the latest.
     """
     t = np.asarray(columns["measured_at"], dtype=np.int64)
     keys = np.char.add(np.char.add(np.asarray(columns["machine_id"]).astype(str), "\x1f"),
                        np.asarray(columns["run_id"]).astype(str))
     _, run = np.unique(keys, return_inverse=True)
     label = campaign_of_rows(t, run.ravel())
-    last = label == label.max()
+    kind = np.char.add(np.char.add(np.asarray(columns["test"]).astype(str), "\x1f"),
+                       np.char.add(np.char.add(np.asarray(columns["axis"]).astype(str), "\x1f"),
+                                   np.asarray(columns["direction"]).astype(str)))
+    kinds, k = np.unique(kind, return_inverse=True)
+    newest = np.full(kinds.size, -1)
+    np.maximum.at(newest, k, label)
+    keep = label == newest[k]
     info = {
         "n_campaigns": float(label.max() + 1),
-        "campaign_first_at_us": float(t[last].min()),
-        "campaign_last_at_us": float(t[last].max()),
-        "n_rows_earlier_campaigns": float((~last).sum()),
+        "campaign_first_at_us": float(t[keep].min()),
+        "campaign_last_at_us": float(t[keep].max()),
+        "n_rows_earlier_campaigns": float((~keep).sum()),
+        "n_kinds_from_earlier_campaigns": float(np.sum(newest < label.max())),
     }
-    return {k: np.asarray(v)[last] for k, v in columns.items()}, info
+    return {name: np.asarray(v)[keep] for name, v in columns.items()}, info

@@ -33,7 +33,7 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
 
     record = wh.load_model(machine_id)
     base_method = record["method"].split("+")[0]
-    columns, _ = machine_columns(wh, machine_id)  # the latest campaign, as the fit uses
+    columns, _ = machine_columns(wh, machine_id)  # the latest campaign per kind of run, as the fit uses
     result = diagnose(columns, base_method=base_method)
     report = jsonable(result.to_report(machine_id, int(record["version"])))
     # The diagnosis starts from the straightness-only model, so effects a previous --apply added

@@ -33,7 +33,8 @@ def table_columns(table: pa.Table) -> dict[str, np.ndarray]:
 
 
 def machine_columns(wh, machine_id: str) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-    """The latest campaign of ``machine_id`` as numpy columns, and the campaign figures."""
+    """The latest campaign of ``machine_id`` per kind of run (``fitting.campaigns.latest_campaign``)
+    as numpy columns, and the campaign figures."""
     from fitting.campaigns import latest_campaign
 
     return latest_campaign(table_columns(wh.points(machine_id)))
@@ -55,8 +56,8 @@ class PendingFit:
 def fit_model(wh, machine_id: str, method: str | None = None) -> PendingFit:
     """Fit ``machine_id`` from the straightness runs of its latest campaign; writes nothing.
 
-    Only the latest measurement campaign is used (``fitting.campaigns``: the model describes the
-    machine as it is now, not an average over months of drift). The diagonal runs are not used
+    Only the latest measurement campaign of each kind of run is used (``fitting.campaigns``: the
+    model describes the machine as it is now, not an average over months of drift). The diagonal runs are not used
     by the fit: they measure the error before and after the model's correction (``holdout_*``
     figures, stored with the version's statistics).
     """

@@ -1,4 +1,4 @@
-"""Campaigns: the model is fitted on the latest calibration visit; drift shows in SQL."""
+"""Campaigns: the model is fitted on the latest calibration visit (per kind of run); drift shows in SQL."""
 
 from __future__ import annotations
 
@@ -50,6 +50,32 @@ def test_refit_after_a_new_campaign_uses_it_alone_and_drift_is_queryable(tmp_pat
     # The rate is the change over the 120 days between the campaigns, per year.
     for _, change, rate in rows:
         assert rate == pytest.approx(change * 365.25 / 120, rel=0.1)
+
+
+def test_a_later_recheck_of_one_component_replaces_it_and_keeps_the_others(tmp_path):
+    """After a repair only XZ is re-measured, 120 days later. The refit takes XZ from that visit
+    and every other component (and the diagonals) from the campaign before: the latest visit
+    alone would have left a one-component model."""
+    spec = random_machine("D3", np.random.default_rng(6), drift_um_per_year=40.0)
+    table, _ = simulate_machine(spec, campaigns=2, days_between=120, seed=2)
+    first = table.filter(pc.starts_with(table["run_id"], "C1-"))
+    second = table.filter(pc.starts_with(table["run_id"], "C2-"))
+    xz = pc.and_(pc.equal(second["test"], "straightness"),
+                 pc.and_(pc.equal(second["axis"], "X"), pc.equal(second["direction"], "Z")))
+    recheck = second.filter(xz)
+    wh = Warehouse(tmp_path / "home")
+    wh.ingest([write_v1(first, tmp_path / "c1.csv"), write_v1(recheck, tmp_path / "c2-xz.csv")])
+    fit = fit_and_register(wh, "D3")
+    runs = lambda t: set(t.filter(pc.equal(t["test"], "straightness"))["run_id"].to_pylist())  # noqa: E731
+    first_not_xz = first.filter(pc.invert(pc.and_(pc.equal(first["axis"], "X"), pc.equal(first["direction"], "Z"))))
+    assert fit.n_runs == len(runs(recheck)) + len(runs(first_not_xz))
+    assert fit.figures["n_campaigns"] == 2 and fit.figures["n_kinds_from_earlier_campaigns"] == 5 + len(
+        set(zip(*(first.filter(pc.equal(first["test"], "diagonal"))[c].to_pylist() for c in ("axis", "direction")))))
+    # the rows left out are exactly the first campaign's XZ runs
+    assert fit.figures["n_rows_earlier_campaigns"] == first.num_rows - first_not_xz.num_rows
+    model = wh.load_model("D3")
+    assert set(model["model"]["components"]) == {"XY", "XZ", "YX", "YZ", "ZX", "ZY"}
+    assert set(model["run_ids"]) >= runs(recheck) and not set(model["run_ids"]) & (runs(first) - runs(first_not_xz))
 
 
 def test_recalibration_view_schedules_by_drift(tmp_path):
