@@ -68,10 +68,21 @@ def fit_model(wh, machine_id: str, method: str | None = None) -> PendingFit:
     fit = fit_machine(columns, method=method or DEFAULT_METHOD)
     figures = {k: float(v) for k, v in fit.stats.items() if isinstance(v, (int, float, np.floating, np.integer))}
     figures.update(campaign)
+    figures.update(_component_measured_until(columns))
     holdout = diagonal_holdout(columns, fit.model.predict)
     if holdout:
         figures.update(holdout)
     return PendingFit(machine_id, fit.method, fit.model.to_dict(), list(fit.run_ids), float(fit.noise_um), figures)
+
+
+def _component_measured_until(columns) -> dict[str, float]:
+    """``{"<PQ>.measured_until_us": last measured_at of component PQ's straightness runs}``: with
+    components from different campaigns (``latest_campaign``), each one's drift rate and
+    recalibration date follow its own measurement, not the version's latest run."""
+    straight = np.asarray(columns["test"]) == "straightness"
+    comp = np.char.add(np.asarray(columns["axis"]).astype(str), np.asarray(columns["direction"]).astype(str))[straight]
+    t = np.asarray(columns["measured_at"], dtype=np.int64)[straight]
+    return {f"{c}.measured_until_us": float(t[comp == c].max()) for c in np.unique(comp)}
 
 
 def register(wh, pending: PendingFit) -> FitOutcome:

@@ -76,6 +76,18 @@ def test_a_later_recheck_of_one_component_replaces_it_and_keeps_the_others(tmp_p
     model = wh.load_model("D3")
     assert set(model["model"]["components"]) == {"XY", "XZ", "YX", "YZ", "ZX", "ZY"}
     assert set(model["run_ids"]) >= runs(recheck) and not set(model["run_ids"]) & (runs(first) - runs(first_not_xz))
+    # each component keeps the date of its own measurement: the re-check of XZ does not make the
+    # machine's other components look recent in the recalibration schedule
+    from warehouse.db import RECALIBRATION_MAX_INTERVAL_DAYS
+
+    _, rows = wh.sql("SELECT component, measured_until FROM component_history WHERE machine_id = 'D3'")
+    when = dict(rows)
+    assert (when["XZ"] - max(v for c, v in when.items() if c != "XZ")).days >= 100
+    _, ((last, due, due_component),) = wh.sql(
+        "SELECT last_campaign_at, due_at, due_component FROM recalibration WHERE machine_id = 'D3'")
+    assert last == when["XZ"]
+    oldest = min(when.values())
+    assert (due - oldest).days <= RECALIBRATION_MAX_INTERVAL_DAYS and due_component != "XZ"
 
 
 def test_recalibration_view_schedules_by_drift(tmp_path):

@@ -37,7 +37,7 @@ from .layout import Layout
 
 #: Version of the DuckDB table layout below; bump together with a migration step in
 #: ``ensure_schema``.
-SCHEMA_VERSION = 3  # 2: component_history view; 3: recalibration view
+SCHEMA_VERSION = 4  # 2: component_history view; 3: recalibration view; 4: per-component dates
 
 #: Recalibration scheduling (view ``recalibration``). A machine is due again when the drift of its
 #: fastest-changing component, extrapolated from its last campaign, reaches this change of
@@ -396,7 +396,11 @@ def refresh_views(con: duckdb.DuckDBPyConnection, layout: Layout) -> None:
             SELECT machine_id, version, created_at, method, noise_um,
                    split_part(stat, '.', 1) AS component,
                    CAST(stats ->> ('$."' || stat || '"') AS DOUBLE) AS straightness_um,
-                   to_timestamp(CAST(stats ->> '$.campaign_last_at_us' AS DOUBLE) / 1e6) AS measured_until
+                   -- the component's own last run (components may come from different campaigns),
+                   -- else the version's campaign
+                   to_timestamp(coalesce(
+                       CAST(stats ->> ('$."' || split_part(stat, '.', 1) || '.measured_until_us"') AS DOUBLE),
+                       CAST(stats ->> '$.campaign_last_at_us' AS DOUBLE)) / 1e6) AS measured_until
             FROM keyed WHERE stat LIKE '%.straightness_um')
         SELECT machine_id, version, created_at, measured_until, method, component,
                straightness_um, noise_um,
@@ -407,7 +411,9 @@ def refresh_views(con: duckdb.DuckDBPyConnection, layout: Layout) -> None:
         FROM comp
         WINDOW w AS (PARTITION BY machine_id, component ORDER BY version)""")
     # Fleet recalibration schedule: per machine, its last campaign, its fastest significant drift
-    # and the date when that drift reaches the tolerance (or the maximum interval, if sooner).
+    # and the date when the first component is due: its own last measurement plus the time its
+    # drift takes to reach the tolerance (or the maximum interval, if sooner). Per component, so
+    # that a re-check of one axis does not move the others' dates.
     con.execute(f"""
         CREATE OR REPLACE VIEW recalibration AS
         WITH latest AS (
@@ -418,18 +424,17 @@ def refresh_views(con: duckdb.DuckDBPyConnection, layout: Layout) -> None:
                    CASE WHEN abs(change_um) > {DRIFT_SIGNIFICANCE_NOISE} * noise_um
                         THEN abs(change_um_per_year) ELSE 0 END AS drift_um_per_year
             FROM latest),
-        per_machine AS (
-            SELECT machine_id, max(measured_until) AS last_campaign_at,
-                   max(drift_um_per_year) AS drift_um_per_year,
-                   arg_max(component, drift_um_per_year) FILTER (WHERE drift_um_per_year > 0)
-                       AS fastest_component
-            FROM drift GROUP BY machine_id)
-        SELECT machine_id, last_campaign_at, fastest_component, drift_um_per_year,
-               last_campaign_at + to_days(CAST(least({RECALIBRATION_MAX_INTERVAL_DAYS},
-                   CASE WHEN drift_um_per_year > 0
-                        THEN floor({RECALIBRATION_TOLERANCE_UM} / drift_um_per_year * 365.25)
-                        ELSE {RECALIBRATION_MAX_INTERVAL_DAYS} END) AS INTEGER)) AS due_at
-        FROM per_machine""")
+        due AS (
+            SELECT *, measured_until + to_days(CAST(least({RECALIBRATION_MAX_INTERVAL_DAYS},
+                       CASE WHEN drift_um_per_year > 0
+                            THEN floor({RECALIBRATION_TOLERANCE_UM} / drift_um_per_year * 365.25)
+                            ELSE {RECALIBRATION_MAX_INTERVAL_DAYS} END) AS INTEGER)) AS due_at
+            FROM drift)
+        SELECT machine_id, max(measured_until) AS last_campaign_at,
+               arg_max(component, drift_um_per_year) FILTER (WHERE drift_um_per_year > 0) AS fastest_component,
+               max(drift_um_per_year) AS drift_um_per_year,
+               arg_min(component, due_at) AS due_component, min(due_at) AS due_at
+        FROM due GROUP BY machine_id""")
 
 
 def current_home_ok(layout: Layout, timeout_s: float = DEFAULT_TIMEOUT_S) -> bool:
