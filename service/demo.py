@@ -133,14 +133,14 @@ def run_demo(home: str, *, n_machines: int = 4, seed: int = 2015, out: TextIO = 
             print(f"    {machine_id} {component}: {pv:7.2f} um at v{version}, {change:+.2f} um ({rate_text})", file=out)
         summary["drift"] = [list(r) for r in drift]
     _, due = wh.sql(
-        "SELECT machine_id, strftime(due_at, '%Y-%m-%d'), fastest_component, drift_um_per_year"
+        "SELECT machine_id, strftime(due_at, '%Y-%m-%d'), due_component, due_component_drift_um_per_year"
         " FROM recalibration ORDER BY due_at, machine_id"
     )
     if due:
         print("", file=out)
         print("  recalibration schedule (view recalibration):", file=out)
         for machine_id, due_at, component, rate in due:
-            why = f"drift of {component} {rate:.1f} um/year" if component else "yearly interval"
+            why = f"drift of {component} {rate:.1f} um/year" if rate else f"{component}: yearly interval"
             print(f"    {machine_id} due {due_at} ({why})", file=out)
         summary["recalibration"] = [list(r) for r in due]
     _, rejections = wh.sql("SELECT path, reason FROM rejections ORDER BY rejected_at")

@@ -146,3 +146,7 @@ def test_fleet_recalibration_asset_reports_the_schedule(tmp_path):
     today = dt.datetime.now(dt.timezone.utc).date()
     assert meta["days_to_next_due"].value == min((r["due_at"].date() - today).days for r in s.rows)
     assert "| F1 |" in meta["schedule"].value and "| S1 |" in meta["schedule"].value
+    # the component that falls due: F1's fastest-drifting one; S1's are all on the yearly interval
+    assert f1["due_component"] == f1["fastest_component"]
+    assert next(r for r in s.rows if r["machine_id"] == "S1")["due_component"] in {"XY", "XZ", "YX", "YZ", "ZX", "ZY"}
+    assert f"| {f1['due_component']} | {f1['fastest_component']} |" in meta["schedule"].value

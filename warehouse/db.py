@@ -433,7 +433,8 @@ def refresh_views(con: duckdb.DuckDBPyConnection, layout: Layout) -> None:
         SELECT machine_id, max(measured_until) AS last_campaign_at,
                arg_max(component, drift_um_per_year) FILTER (WHERE drift_um_per_year > 0) AS fastest_component,
                max(drift_um_per_year) AS drift_um_per_year,
-               arg_min(component, due_at) AS due_component, min(due_at) AS due_at
+               arg_min(component, due_at) AS due_component,
+               arg_min(drift_um_per_year, due_at) AS due_component_drift_um_per_year, min(due_at) AS due_at
         FROM due GROUP BY machine_id""")
 
 
