@@ -216,7 +216,8 @@ class Diagnosis:
     def error_after_without(self, without: Sequence[str]) -> dict:
         """``{"rms", "max"}`` um: cross-validated error of the final joint model refitted without
         the effects ``without`` (keys), on the rows of the report's overall errors."""
-        drop = [f for f in self.effects if f.candidate.key in set(without)]
+        without = set(without)
+        drop = [f for f in self.effects if f.candidate.key in without]
         st = ablate(self.final_state, self.effects, drop, self.shapes, self.lam)[0]
         cv = st.cv_residual()
         rows = np.isfinite(cv) if self._validated_rows is None else self._validated_rows & np.isfinite(cv)

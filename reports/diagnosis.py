@@ -130,9 +130,14 @@ _SEPARATE = {
 REJECTED_SHOWN = 3
 
 
+def _short_place(d: dict) -> str:
+    """``"XY"``, ``"XZ, offset Z"``: the place of an alias or rejected candidate."""
+    where = str(d.get("plane") or d.get("component"))
+    return where + (f", offset {d['offset_axis']}" if d.get("offset_axis") else "")
+
+
 def _alias_lines(effect: dict, aliases: list) -> list[str]:
-    alt = "; ".join(f"{a['effect']} {a.get('plane') or a.get('component')}"
-                    + (f" (offset {a['offset_axis']})" if a.get("offset_axis") else "")
+    alt = "; ".join(f"{a['effect']} {_short_place(a)}"
                     + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f})" for a in aliases)
     hint = _SEPARATE.get(effect["effect"], "measure runs that see one and not the other")
     return [f"   NOT IDENTIFIABLE: these runs explain the data as well with {alt}. The value is one "
@@ -192,10 +197,7 @@ def report_text(report: dict) -> str:
         lines.append("")
         lines.append("Closest to acceptance, not accepted (BIC gain against the step's threshold):")
         for r in rejected[:REJECTED_SHOWN]:
-            where = r.get("plane") or r.get("component")
-            if r.get("offset_axis"):
-                where += f", offset {r['offset_axis']}"
-            line = (f"  - {r['effect']} ({where}{', ' + r['variant'] if r.get('variant') else ''}): "
+            line = (f"  - {r['effect']} ({_short_place(r)}{', ' + r['variant'] if r.get('variant') else ''}): "
                     f"{r['delta_bic']:+.1f} (needs > {r['threshold_bic']:.1f})")
             if r.get("marginal_delta_bic") is not None:  # null in JSON when not finite
                 line += f", marginal likelihood {r['marginal_delta_bic']:+.1f} (needs > 0)"

@@ -179,7 +179,7 @@ _SIZE_FIELDS = {"Squareness": ("urad", "urad"), "Thermal": ("um_per_c", "um/degC
 
 
 def _truth_size(effect) -> str:
-    """``"2.3 um at 612 mm"`` style size of a simulated effect, to set a miss against its size."""
+    """``"2.76 um, period 244 mm"`` style size of a simulated effect, to set a miss against it."""
     field, unit = _SIZE_FIELDS[type(effect).__name__]
     text = f"{getattr(effect, field):.3g} {unit}"
     if hasattr(effect, "period_mm"):

@@ -39,12 +39,12 @@ from .layout import Layout
 #: ``ensure_schema``.
 SCHEMA_VERSION = 4  # 2: component_history view; 3: recalibration view; 4: per-component dates
 
-#: Recalibration scheduling (view ``recalibration``). A machine is due again when the drift of its
-#: fastest-changing component, extrapolated from its last campaign, reaches this change of
+#: Recalibration scheduling (view ``recalibration``). A machine is due again when the drift of one
+#: of its components, extrapolated from that component's last measurement, reaches this change of
 #: straightness, µm: a few times a laser straightness measurement's noise (0.5-1 µm), i.e. the
 #: smallest change a new campaign can confirm.
 RECALIBRATION_TOLERANCE_UM = 5.0
-#: ... and at the latest this long after its last campaign, days (ISO 230-1 leaves the interval to
+#: ... and at the latest this long after the component's last measurement, days (ISO 230-1 leaves the interval to
 #: the user; yearly re-verification is the common practice).
 RECALIBRATION_MAX_INTERVAL_DAYS = 365
 #: A component's change between two versions counts as drift only beyond this many times the
