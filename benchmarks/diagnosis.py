@@ -6,6 +6,13 @@ machine. Machines are random (:func:`simulator.random_machine`) with the fleet's
 effects (:func:`simulator.random_effects`: 30 % clean, else 1-3 effects), simulated before any
 timing. Each diagnosis is timed once, after one untimed warm-up machine (imports, caches).
 
+Memory: the peak of Python and numpy allocations (``tracemalloc``) of one diagnosis and of its
+baseline fit, on the first machine, in an untimed pass. Target: under
+:data:`MEMORY_TARGET_GIB` per diagnosis, so that the Dagster run queue's 4 concurrent runs
+(dagster.yaml) fit in this machine's 24 GiB with room for the webserver and the warehouse.
+``--targets N`` measures a dense campaign instead (every axis N targets: e.g. 1 000 over a 6-14 m
+axis is 6-14 mm spacing, 40 000-150 000 points); the time target is for the default campaign.
+
 Baseline, measured in the same run on the same machines: ``fitting.fit_machine`` (default method)
 on the machine's straightness rows, the straightness-only model the diagnosis starts from.
 
@@ -15,7 +22,7 @@ the machine's default threads on 2 cores); ``--threads N`` sets ``OMP_NUM_THREAD
 ``OPENBLAS_NUM_THREADS`` / ``MKL_NUM_THREADS`` = N before numpy loads, ``--threads 0`` leaves the
 environment alone.
 
-    uv run python -m benchmarks.diagnosis [--machines 10] [--seed 1] [--threads N]
+    uv run python -m benchmarks.diagnosis [--machines 10] [--seed 1] [--threads N] [--targets N]
 """
 
 from __future__ import annotations
@@ -27,6 +34,8 @@ import time
 
 #: Issue target: seconds per machine for one diagnosis.
 TARGET_S = 2.0
+#: Peak memory per diagnosis, GiB (module docstring).
+MEMORY_TARGET_GIB = 4.0
 
 
 def _parse(argv):
@@ -36,11 +45,14 @@ def _parse(argv):
     parser.add_argument("--threads", type=int, default=1,
                         help="BLAS threads (default 1, as the truerail command and the Dagster code location run; "
                              "0: leave the environment alone)")
+    parser.add_argument("--targets", type=int, default=None,
+                        help="straightness targets per axis (a dense campaign); default: the simulator's plan")
     return parser.parse_args(argv)
 
 
-def simulate(n: int, seed: int) -> list[tuple[str, dict, list]]:
-    """(machine_id, v1 columns, effect names) of n random machines, one default campaign each."""
+def simulate(n: int, seed: int, targets: int | None = None) -> list[tuple[str, dict, list]]:
+    """(machine_id, v1 columns, effect names) of n random machines, one default campaign each
+    (``targets`` straightness targets per axis if given)."""
     import numpy as np
 
     from simulator import default_plan, measure, random_effects, random_machine
@@ -50,7 +62,7 @@ def simulate(n: int, seed: int) -> list[tuple[str, dict, list]]:
     for i in range(n):
         spec = random_machine(f"D{i:03d}", rng)
         spec = spec.with_effects(random_effects(spec, rng))
-        t = measure(spec, default_plan(spec), np.random.default_rng([seed, i]))
+        t = measure(spec, default_plan(spec, targets_per_axis=targets), np.random.default_rng([seed, i]))
         cols = {k: t.column(k).to_numpy(zero_copy_only=False) for k in t.column_names}
         out.append((spec.machine_id, cols, [type(e).__name__.lower() for e in spec.effects]))
     return out
@@ -69,15 +81,16 @@ def main(argv=None) -> int:
     from fitting import fit_machine
 
     threads = os.environ.get("OMP_NUM_THREADS", "default")
-    pool = simulate(args.machines + 1, args.seed)
+    pool = simulate(args.machines + 1, args.seed, args.targets)
     warm_id, warm_cols, _ = pool[0]
     diagnose(warm_cols)
-    fit_machine({k: v[warm_cols["test"] == "straightness"] for k, v in warm_cols.items()})
+    fit_machine(_straightness(warm_cols))
+    mem_fit, mem_diag = _peak_bytes(fit_machine, _straightness(pool[1][1])), _peak_bytes(diagnose, pool[1][1])
     print(f"diagnosis benchmark: {args.machines} machines, BLAS threads {threads}, {os.cpu_count()} cpus")
     print(f"{'machine':8s} {'points':>6s} {'fit s':>7s} {'diagnose s':>10s} {'ratio':>6s}  effects true -> found")
     t_fit, t_diag = [], []
     for mid, cols, truth in pool[1:]:
-        straight = {k: v[cols["test"] == "straightness"] for k, v in cols.items()}
+        straight = _straightness(cols)
         t0 = time.perf_counter()
         fit_machine(straight)
         t1 = time.perf_counter()
@@ -92,9 +105,34 @@ def main(argv=None) -> int:
     print(f"fit_machine (straightness-only, baseline): mean {f.mean():.3f} s/machine")
     print(f"diagnose (closed loop)                  : mean {g.mean():.3f} s/machine, max {g.max():.3f} s, "
           f"ratio to baseline {g.mean() / f.mean():.1f}")
-    met = g.max() < TARGET_S
-    print(f"target: < {TARGET_S:g} s per machine (every machine): {'met' if met else 'NOT met'}")
+    if args.targets is None:
+        met = g.max() < TARGET_S
+        print(f"target: < {TARGET_S:g} s per machine (every machine): {'met' if met else 'NOT met'}")
+    else:
+        print(f"time target: < {TARGET_S:g} s per machine, for the default campaign (not this dense one)")
+    gib = 2.0**30
+    print(f"peak memory, {pool[1][0]} ({pool[1][1]['error_um'].size} points): fit {mem_fit / gib:.2f} GiB, "
+          f"diagnose {mem_diag / gib:.2f} GiB, ratio {mem_diag / max(mem_fit, 1):.1f}")
+    print(f"memory target: < {MEMORY_TARGET_GIB:g} GiB per diagnosis: "
+          f"{'met' if mem_diag < MEMORY_TARGET_GIB * gib else 'NOT met'}")
     return 0
+
+
+def _straightness(cols: dict) -> dict:
+    """The straightness rows of v1 columns: the data of the straightness-only fit."""
+    return {k: v[cols["test"] == "straightness"] for k, v in cols.items()}
+
+
+def _peak_bytes(fn, cols: dict) -> int:
+    """Peak bytes allocated through Python and numpy (tracemalloc) while ``fn(cols)`` runs."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        fn(cols)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
 
 
 if __name__ == "__main__":

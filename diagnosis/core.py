@@ -451,15 +451,18 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
         cols_f = np.arange(f.cols.start, f.cols.stop)
         abl = state.drop(cols_f)
         Ef = state.Xp[:, cols_f]
-        idx_f = np.flatnonzero(np.any(Ef != 0.0, axis=1))
+        keep = np.setdiff1d(np.arange(state.p), cols_f)  # abl's columns
+        C_f, D_f = state.G[np.ix_(keep, cols_f)], state.G[np.ix_(cols_f, cols_f)]
         bic_f = state.bic + log_n * f.candidate.extra_params
 
         def correlation(c):
+            # joint information of (f, c) given abl's columns, from cross products: c's with the
+            # base columns are cached (cross_base), the rest are on c's rows only
             idx, E = c.projected(meas)
-            rows = np.union1d(idx_f, idx)
-            Ec = np.zeros((meas.n, E.shape[1]))
-            Ec[idx] = E
-            return _canonical_correlation(abl.information(np.hstack([Ef[rows], Ec[rows]]), rows), cols_f.size)
+            C_c = np.vstack([c.cross_base(meas, Xsp), abl.Xp[idx, abl.n_base:].T @ E])
+            D_fc = Ef[idx].T @ E
+            D = np.block([[D_f, D_fc], [D_fc.T, E.T @ E]])
+            return _canonical_correlation(abl.schur(np.hstack([C_f, C_c]), D), cols_f.size)
 
         for c in others:
             if correlation(c) < ALIAS_SCREEN_CORRELATION:

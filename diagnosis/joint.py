@@ -192,18 +192,22 @@ class FitState:
         return self.yp - self.Xp @ self.theta
 
     # ---------------------------------------------------------------- candidates
-    def extend(self, Ep: np.ndarray, rows: np.ndarray | None = None, C0: np.ndarray | None = None) -> Extension:
+    def extend(self, Ep: np.ndarray, rows: np.ndarray | None = None, C0: np.ndarray | None = None,
+               C: np.ndarray | None = None) -> Extension:
         """Test projected columns, unpenalised, by the Schur complement.
 
         ``Ep`` (n, k) on every row, or (m, k) on the rows ``rows`` (m,) int (zero elsewhere).
-        ``C0`` (n_base, k): ``Xp[:, :n_base]' Ep`` if known (it does not change between states).
+        ``C0`` (n_base, k): ``Xp[:, :n_base]' Ep`` if known (it does not change between states);
+        ``C`` (p, k): the whole ``Xp' Ep`` if known (it does not change with the penalty).
         """
         if rows is None:
             rows = np.flatnonzero(np.any(Ep != 0.0, axis=1))
             E = Ep[rows]
         else:
             E = Ep
-        if C0 is None:
+        if C is not None:
+            pass
+        elif C0 is None:
             C = self.Xp[rows].T @ E  # (p, k)
         else:  # cached cross products with the base columns, only the effect columns here
             C = np.vstack([C0, self.Xp[rows, self.n_base:].T @ E])
@@ -224,13 +228,11 @@ class FitState:
         edf = (self.p + E.shape[1]) - (trAP + float(np.sum(Sinv * ZPZ)))
         return Extension(rss, edf, th_e, Sinv, bic(rss, edf, self.n_eff))
 
-    def information(self, E: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """(k, k) penalised information about extra columns given every column of the state: the
-        Schur complement ``E'E - C' A^-1 C`` (C = Xp[rows]' E). ``E`` (m, k): the projected
-        columns on the rows ``rows`` (m,) int, zero elsewhere. Its inverse times sigma^2 is the
-        columns' covariance in the extended model."""
-        C = self.Xp[rows].T @ E
-        S = E.T @ E - C.T @ (self.Ainv @ C)
+    def schur(self, C: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """(k, k) penalised information about extra columns E given every column of the state:
+        the Schur complement ``E'E - C' A^-1 C``, from ``C`` (p, k) = ``Xp' E`` and ``D`` (k, k)
+        = ``E' E``. Its inverse times sigma^2 is the columns' covariance in the extended model."""
+        S = D - C.T @ (self.Ainv @ C)
         return 0.5 * (S + S.T)
 
     def add(self, Ep: np.ndarray) -> "FitState":

@@ -246,8 +246,12 @@ def default_plan(
     cutting_components: Sequence[str] = DEFAULT_CUTTING_COMPONENTS,
     temperatures_c: Sequence[float] = PLAN_TEMPERATURES_C,
     start_at: datetime | None = None,
+    targets_per_axis: int | None = None,
 ) -> Plan:
     """The full calibration campaign of a machine (about 70 runs, 4 000-6 000 points).
+
+    ``targets_per_axis``: straightness targets of every axis (None: about one per
+    :data:`NOMINAL_SPACING_MM` within :data:`TARGETS_PER_AXIS`); e.g. 1 000 for a dense campaign.
 
     Per component PQ (third axis R), all bidirectional, targets shared per axis (ISO 230-2 uneven):
       - at ``temperatures_c[0]``: R at 10/50/90 % of travel (Q mid); Q at 10/90 % (R mid); a repeat
@@ -271,10 +275,11 @@ def default_plan(
     def temp(nominal: float) -> float:
         return round(nominal + float(rng.normal(0.0, RUN_TEMPERATURE_SIGMA_C)), 2)
 
-    axis_targets = {a: iso_targets(n_targets_for(spec.length_mm(a)), rng) for a in AXES}
-    cut_targets = {
-        a: iso_targets(n_targets_for(spec.length_mm(a) * CUTTING_COVER_FRAC), rng) for a in AXES
-    }
+    def n_targets(length_mm: float) -> int:
+        return n_targets_for(length_mm) if targets_per_axis is None else int(targets_per_axis)
+
+    axis_targets = {a: iso_targets(n_targets(spec.length_mm(a)), rng) for a in AXES}
+    cut_targets = {a: iso_targets(n_targets(spec.length_mm(a) * CUTTING_COVER_FRAC), rng) for a in AXES}
     edge = (1.0 - CUTTING_COVER_FRAC) / 2.0
     ref_runs, other_runs, cut_runs = [], [], []
     for c in COMPONENTS:

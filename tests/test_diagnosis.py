@@ -274,7 +274,7 @@ def test_periodic_marginal_evidence_penalised_rss():
     rng = np.random.default_rng(0)
     idx = np.arange(0, st.meas.n, 3)
     E = rng.normal(size=(idx.size, 2))
-    q0, q1 = _penalised_rss(st, E, idx)
+    q0, q1 = _penalised_rss(st, E, idx, st.Xp[idx].T @ E)
     Ef = np.zeros((st.meas.n, 2))
     Ef[idx] = E
     for X, pen, q in ((st.Xp, st.pen, q0), (np.hstack([st.Xp, Ef]), np.pad(st.pen, ((0, 2), (0, 2))), q1)):
@@ -282,6 +282,38 @@ def test_periodic_marginal_evidence_penalised_rss():
         direct = float(np.sum((st.yp - X @ th) ** 2) + th @ pen @ th)
         assert q == pytest.approx(direct, rel=1e-9)
     assert q1 < q0
+
+
+def test_periodic_scan_cross_products_without_the_rows_by_frequencies_array():
+    """The scan's S' y (sin | cos columns at every frequency) by complex products over blocks of
+    an evenly spaced grid equals the direct sums to 1e-9 of their scale, on a 14.3 m axis (phases
+    up to ~4 000 rad) and a grid that is not a square number long; an uneven grid is refused."""
+    from diagnosis.effects.periodic import _cross
+
+    rng = np.random.default_rng(3)
+    p = np.sort(rng.uniform(0.0, 14300.0, 900))
+    y = rng.normal(size=p.size)
+    freqs = 1.0 / 2860.0 + np.arange(37) / (5 * 14300.0)
+    w = 2 * np.pi * np.outer(p, freqs)
+    direct = np.stack([y @ np.sin(w), y @ np.cos(w)], axis=1)
+    assert np.max(np.abs(_cross(p, freqs, y) - direct)) < 1e-9 * np.sqrt(p.size)
+    with pytest.raises(ValueError, match="evenly spaced"):
+        _cross(p, np.array([1e-3, 2e-3, 4e-3]), y)
+
+
+def test_periodic_design_in_frequency_blocks_gives_the_same_diagnosis(monkeypatch):
+    """Building the periodic design a few frequencies at a time (memory bound on dense data)
+    changes nothing: the same effect, period and amplitude to 1e-9 relative."""
+    import diagnosis.effects.periodic as periodic
+
+    spec = _machine(_seed("periodic", 0), GENERATORS["periodic"])
+    cols = _columns(spec, _seed("periodic", 0))
+    whole = diagnose(cols).to_report("M", 1)["effects"]
+    monkeypatch.setattr(periodic, "DESIGN_BLOCK_ELEMENTS", 2_000)  # ~1-3 frequencies per block
+    blocked = diagnose(cols).to_report("M", 1)["effects"]
+    assert [e["effect"] for e in blocked] == [e["effect"] for e in whole] == ["periodic"]
+    for key in ("period_mm", "amplitude_um"):
+        assert blocked[0]["parameters"][key] == pytest.approx(whole[0]["parameters"][key], rel=1e-9)
 
 
 def test_bad_input_names_row_and_column():

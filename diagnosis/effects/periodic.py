@@ -100,32 +100,71 @@ def targets_per_pass(meas, rows: np.ndarray, axis: int) -> int:
     return int(np.bincount(key).max()) if idx.size else 0
 
 
-def _design(ctx: Context, sb, p_mm, freqs):
-    """State-independent part of the scan: projected sin/cos columns of every frequency on the
-    component's rows and their products with the shape's Demmler-Reinsch basis.
+#: Rows x frequencies of one block of the design's sin/cos columns. The (rows, frequencies) arrays
+#: are built a block of frequencies at a time: on dense data (a 14.3 m axis at 10 mm spacing,
+#: ~10 000 rows of a component x ~2 900 frequencies) a whole array is 0.5 GB complex, several at
+#: once, per component, and they were kept across the selection steps (6.2 GB peak for 53 000
+#: points; 1.4 GB in blocks). Blocks of 3e6 elements keep each array under 50 MB.
+DESIGN_BLOCK_ELEMENTS = 3_000_000
 
-    Returns ``(X (r, F, 2), XtX (F, 2, 2), C (K, F, 2), CC (K, F, 2, 2))``.
+
+def _phasor_step(p_mm: np.ndarray, freqs: np.ndarray, width: int) -> np.ndarray:
+    """(r, width) exp(2πi p k df), k < width, for the rows ``p_mm`` (r,) and the step df of the
+    evenly spaced grid ``freqs`` (the scan's): exp(2πi p f_(j+k)) = exp(2πi p f_j) times this, a
+    complex product per element instead of a sine and a cosine."""
+    df = float(freqs[1] - freqs[0]) if freqs.size > 1 else 0.0
+    if freqs.size > 2 and not np.allclose(np.diff(freqs), df, rtol=1e-9, atol=0.0):
+        raise ValueError("the periodic scan's frequencies must be evenly spaced")
+    return np.exp(2j * np.pi * np.outer(p_mm, df * np.arange(width)))
+
+
+def _design(ctx: Context, sb, p_mm, freqs):
+    """State-independent part of the scan: Gram blocks of the projected sin/cos columns of every
+    frequency on the component's rows and their products with the shape's Demmler-Reinsch basis.
+    The columns themselves are not kept (see :func:`_cross`).
+
+    ``p_mm`` (r,) positions of the component's rows, ``freqs`` (F,) evenly spaced, 1/mm.
+    Returns ``(XtX (F, 2, 2), C (K, F, 2), CC (K, F, 2, 2))``.
     """
     m = ctx.meas
     F = freqs.size
     idx = np.flatnonzero(sb.rows)  # whole runs (straightness runs of the component)
-    w_arg = 2.0 * np.pi * np.outer(p_mm, freqs)  # (r, F)
-    Xp = m.project_rows(np.hstack([np.sin(w_arg), np.cos(w_arg)]), idx)
-    X = np.stack([Xp[:, :F], Xp[:, F:]], axis=2)  # (r, F, 2)
-    XtX = np.einsum("rfi,rfj->fij", X, X)
-    C = (sb.dr.Atil.T @ Xp).reshape(-1, 2, F).transpose(0, 2, 1)  # (K, F, 2)
+    K = sb.dr.Atil.shape[1]
+    XtX = np.empty((F, 2, 2))
+    C = np.empty((K, F, 2))
+    width = max(1, min(F, DESIGN_BLOCK_ELEMENTS // max(idx.size, 1)))
+    step = _phasor_step(p_mm, freqs, width)
+    for a in range(0, F, width):
+        f = min(width, F - a)
+        Z = np.exp(2j * np.pi * p_mm * freqs[a])[:, None] * step[:, :f]  # (r, f) exp(2πi p f)
+        Xp = m.project_rows(np.hstack([Z.imag, Z.real]), idx)  # sin | cos
+        X = np.stack([Xp[:, :f], Xp[:, f:]], axis=2)  # (r, f, 2)
+        XtX[a:a + f] = np.einsum("rfi,rfj->fij", X, X)
+        C[:, a:a + f] = (sb.dr.Atil.T @ Xp).reshape(-1, 2, f).transpose(0, 2, 1)
     CC = C[:, :, :, None] * C[:, :, None, :]
-    return X, XtX, C, CC
+    return XtX, C, CC
+
+
+def _cross(p_mm, freqs, y_c) -> np.ndarray:
+    """(F, 2) products of the projected sin/cos columns with ``y_c`` (r,). ``y_c`` is itself
+    projected (run means and set-up lines removed) and the projection is orthogonal, so
+    ``(P S)' y_c = S' P y_c = S' y_c``: the raw columns serve. Computed as one complex product
+    ``(y_c exp(2πi p f_j))' exp(2πi p k df)`` over ~sqrt(F) blocks j of ~sqrt(F) frequencies k,
+    so no (rows, frequencies) array is formed."""
+    F = freqs.size
+    width = int(np.ceil(np.sqrt(F)))
+    head = np.exp(2j * np.pi * np.outer(p_mm, freqs[::width])) * y_c[:, None]  # (r, blocks)
+    z = (head.T @ _phasor_step(p_mm, freqs, width)).ravel()[:F]  # (F,) sum_r y exp(2πi p f)
+    return np.stack([z.imag, z.real], axis=1)
 
 
 def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
     """BIC, RSS, edf and chosen lam for every frequency (vectorised)."""
     dr = sb.dr
     n_eff = dr.n_eff
-    X, XtX, C, CC = design if design is not None else _design(ctx, sb, p_mm, freqs)
-    r, F, _ = X.shape
-    K = C.shape[0]
-    Xty = np.einsum("rfi,r->fi", X, y_c)
+    XtX, C, CC = design if design is not None else _design(ctx, sb, p_mm, freqs)
+    K, F, _ = C.shape
+    Xty = _cross(p_mm, freqs, y_c)
     ay = dr.Atil.T @ y_c
     yy = float(y_c @ y_c)
     lam = lam0 * 10.0 ** LAM_LOG10_OFFSETS
@@ -163,11 +202,11 @@ def _bic0(dr, lam0) -> float:
     return float(np.min(dr.n_eff * np.log(rss / dr.n_eff) + np.log(dr.n_eff) * edf))
 
 
-def _penalised_rss(s_l, E, idx) -> tuple[float, float]:
+def _penalised_rss(s_l, E, idx, C) -> tuple[float, float]:
     """Penalised residual sums of squares ``y'y - b'A^-1 b`` of the state ``s_l`` without and
-    with the projected columns ``E`` (m, k) on rows ``idx`` (unpenalised, Schur complement)."""
+    with the projected columns ``E`` (m, k) on rows ``idx`` (unpenalised, Schur complement);
+    ``C`` (p, k) = ``Xp[idx]' E``."""
     q0 = float(s_l.yy - s_l.b @ s_l.theta)
-    C = s_l.Xp[idx].T @ E
     Z = s_l.Ainv @ C
     S = E.T @ E - C.T @ Z
     r = E.T @ s_l.yp[idx] - Z.T @ s_l.b
@@ -208,6 +247,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     lam_best = None
     O3 = _third_difference_penalty(sb)
     base_pen = penalty_matrix(ctx.shapes, st.p, ctx.lam)
+    C = st.Xp[idx].T @ E  # (p, k): the same at every penalty
     for kappa in ROUGHNESS_KAPPAS:
         O = sb.omega + kappa * O3
         ldO = np.linalg.slogdet(O)[1]
@@ -216,7 +256,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
             pen = base_pen.copy()
             pen[sb.cols, sb.cols] = lam * O
             s_l = st.at_penalty(pen)
-            ext = s_l.extend(E, idx)
+            ext = s_l.extend(E, idx, C=C)
             best0 = min(best0, s_l.bic)
             b1 = ext.bic + log_n * cand.extra_params
             if b1 < best1:
@@ -224,7 +264,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
             if kappa == 0.0 and (lam_best is None or b1 < lam_best[0]):
                 lam_best = (b1, lam)
             # marginal likelihood of the shapes as Gaussian random effects (see _marginal_terms)
-            q0, q1 = _penalised_rss(s_l, E, idx)
+            q0, q1 = _penalised_rss(s_l, E, idx, C)
             ld = np.linalg.slogdet(st.G[:nb, :nb] + pen[:nb, :nb])[1] - k_c * np.log(lam) - ldO
             ml0 = min(ml0, n * np.log(q0 / n) + ld)
             ml1 = min(ml1, n * np.log(q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
@@ -238,7 +278,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     # the shape's own gain at the sinusoid's frequency with the smoothing chosen with it
     w = sb.dr.mu / (sb.dr.mu + lam_best)
     design = _design(ctx, sb, ctx.meas.pos_mm[sb.rows, axis_index(comp[0])], np.array([1.0 / cand.evidence["period_mm"]]))
-    _, XtX, C, _ = design
+    XtX, C, _ = design
     gain = float(np.sqrt(np.einsum("k,kfi->", w**2, C**2) / np.trace(XtX[0])))
     cand.evidence["shape_gain"] = gain
     cand.evidence["joint_lam_log10_offset"] = float(np.log10(lam_best / ctx.lam[comp]))
