@@ -111,12 +111,16 @@ class Diagnosis:
         runs do not determine the model without them), or their fold keeps under half of the
         data's information about an effect they see (:data:`CV_INFORMATION_FRAC`). The before /
         after errors leave them out.
+    coverage : dict
+        ``{"tested": {effect: [place, ...]}, "not_testable": {effect: the runs it needs}}``: what
+        these runs could test at all (the report's ``method``).
     """
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
                  base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=(),
-                 validated_rows=None, rejected=()):
+                 validated_rows=None, rejected=(), coverage=None):
         self._columns = columns
+        self.coverage = dict(coverage or {"tested": {}, "not_testable": {}})
         self.rejected = list(rejected)
         self._validated_rows = validated_rows
         self.not_cross_validated = list(not_cross_validated)
@@ -287,7 +291,7 @@ class Diagnosis:
                 "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
-                           "runs_not_cross_validated": self.not_cross_validated}}
+                           "runs_not_cross_validated": self.not_cross_validated, **self.coverage}}
 
 
 def ablate(state: FitState, accepted: list, drop: list, shapes, lam: dict):
@@ -638,12 +642,15 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     log = []
     log_n = np.log(state0.n_eff)
     last_cands: list = []
+    coverage = _coverage(names, [])
     last_step: tuple = ([], 0.0)
     cache: dict = {}  # candidate columns and projections, kept across steps
-    for _ in range(max_effects):
+    for step in range(max_effects):
         ctx = Context(meas, state, shapes, taken, dict(lam), cache)
         cands = [c for name in names for c in EFFECTS[name].candidates(ctx) if c.key not in taken]
         last_cands = cands
+        if step == 0:  # the first step sees every place the runs can test
+            coverage = _coverage(names, cands)
         if not cands:
             break
         M = float(sum(c.n_tests for c in cands))
@@ -805,13 +812,34 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok]), _err_stats(cv_final[ok]),
                      unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
-                     validated_rows=ok, rejected=rejected)
+                     validated_rows=ok, rejected=rejected, coverage=coverage)
+
+
+def _coverage(names: list, cands: list) -> dict:
+    """What the runs could test: ``{"tested": {effect: [place, ...]}, "not_testable": {effect:
+    needs}}`` from the first step's candidates (a place is a candidate's place dict, with the
+    periods searched for a periodic one); an effect with no place names the runs it needs."""
+    tested = {n: [] for n in names}
+    for c in cands:
+        extra = {"period_range_mm": c.evidence["period_range_mm"]} if "period_range_mm" in c.evidence else {}
+        entry = {**c.place, **extra}
+        if entry not in tested[c.effect]:
+            tested[c.effect].append(entry)
+    return {"tested": {n: v for n, v in tested.items() if v},
+            "not_testable": {n: EFFECTS[n].needs for n, v in tested.items() if not v}}
+
+
+#: The parameter that is an effect's size, where it is not the first (periodic: its period and
+#: phase say where, the amplitude how much).
+SIZE_PARAMETERS = ("amplitude_um",)
 
 
 def params_z(params: dict, unc: dict) -> float:
-    """Size of the first parameter in standard errors."""
-    for k, v in params.items():
+    """The effect's size in standard errors: its :data:`SIZE_PARAMETERS` entry, else its first
+    parameter with an uncertainty."""
+    keys = [k for k in SIZE_PARAMETERS if k in params] + list(params)
+    for k in keys:
         s = unc.get(k)
         if s:
-            return abs(v) / s
+            return abs(params[k]) / s
     return float("nan")

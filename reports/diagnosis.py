@@ -145,6 +145,27 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
             f"model. To separate them, {hint}."]
 
 
+def _coverage_lines(method: Mapping) -> list[str]:
+    """What the runs could test (``method.tested`` / ``method.not_testable``): an effect that was
+    not found is only absent where it was tested."""
+    tested, missing = method.get("tested") or {}, method.get("not_testable") or {}
+    if not tested and not missing:
+        return []
+    out = ["", "What these runs could test:"]
+    for effect, places in tested.items():
+        where = []
+        for p in places:
+            w = _short_place(p)
+            if p.get("period_range_mm"):
+                lo, hi = p["period_range_mm"]
+                w += f" ({lo:.0f}-{hi:.0f} mm)"
+            where.append(w)
+        out.append(f"  {effect}: " + "; ".join(where))
+    for effect, needs in missing.items():
+        out.append(f"  {effect}: not testable here; it needs {needs}")
+    return out
+
+
 def report_text(report: dict) -> str:
     """The diagnosis report (contracts §3 JSON) as text."""
     lines = [
@@ -202,6 +223,7 @@ def report_text(report: dict) -> str:
             if r.get("marginal_delta_bic") is not None:  # null in JSON when not finite
                 line += f", marginal likelihood {r['marginal_delta_bic']:+.1f} (needs > 0)"
             lines.append(line)
+    lines += _coverage_lines(method)
     unexplained = report.get("unexplained") or []
     lines.append("")
     if unexplained:

@@ -209,6 +209,43 @@ def test_strongest_rejected_shows_how_close_the_missed_periodic_error_came():
     assert f"periodic ({truth.component}, period {period:.1f} mm)" in report_text(rep)
 
 
+def test_report_says_what_the_runs_could_test_and_what_they_need():
+    """method.tested / method.not_testable: a full campaign tests every effect at every place
+    (periodic from 2.5 target spacings to a fifth of the travel); without diagonals, cutting runs
+    and the other temperatures, squareness, load and thermal are named as not testable with the
+    runs they need (also with no temperature_c column at all), in the JSON and the text."""
+    from reports.diagnosis import report_text
+
+    spec = _machine(31, gen_none)
+    cols = _columns(spec, 31)
+    method = diagnose(cols).to_report("M", 1)["method"]
+    assert method["not_testable"] == {}
+    assert [p["plane"] for p in method["tested"]["squareness"]] == ["XY", "YZ", "ZX"]
+    for eff in ("reversal", "thermal", "periodic"):
+        assert sorted(p["component"] for p in method["tested"][eff]) == ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    assert sorted(p["component"] for p in method["tested"]["load"]) == ["XY", "XZ"]  # default cutting runs
+    assert len(method["tested"]["abbe"]) == 12  # every component, both other axes
+    straight = cols["test"] == "straightness"
+    for p in method["tested"]["periodic"]:
+        rows = straight & (cols["axis"] == p["component"][0])
+        x = cols[f"{p['component'][0].lower()}_mm"][rows]
+        run = cols["run_id"][rows]
+        n_t = max(np.unique(x[run == r]).size for r in np.unique(run))  # one run: both passes, same targets
+        L = float(x.max() - x.min())
+        lo, hi = p["period_range_mm"]
+        assert lo == pytest.approx(2.5 * L / (n_t - 1), rel=1e-9) and hi == pytest.approx(L / 5, rel=1e-9)
+
+    keep = straight & (cols["condition"] == "no_load") & (np.abs(cols["temperature_c"] - 20.0) < 1.0)
+    d = diagnose({k: v[keep] for k, v in cols.items() if k != "temperature_c"})  # optional column left out
+    rep = d.to_report("M", 1)
+    missing = rep["method"]["not_testable"]
+    assert set(missing) == {"squareness", "thermal", "load"}
+    assert "diagonal" in missing["squareness"] and "cutting" in missing["load"] and "°C" in missing["thermal"]
+    assert {"reversal", "periodic", "abbe"} <= set(rep["method"]["tested"])
+    text = report_text(rep)
+    assert "load: not testable here; it needs runs under condition = cutting" in text
+
+
 def test_extended_model_predicts_effects_and_round_trips():
     spec = _machine(22, lambda s, r: [Squareness("XY", 40.0), Thermal("XZ", 2.5), Reversal("YZ", 6.0)])
     d = diagnose(_columns(spec, 22))
@@ -501,25 +538,24 @@ def _fresh_checks(spec, seed, d, rep) -> list[tuple[str, float, float]]:
 
 
 #: Cases that do not meet issue 4's criteria yet (kept running, so that a fix shows as XPASS).
+#: Cases below the issue's rate: (the hits they do reach, asserted so that a regression fails, and
+#: why the rest are missed). The test then reports the shortfall as an expected failure.
 KNOWN_GAPS = {
-    "periodic": "18/20 found. Seeds 4004 and 4006 (2.6 and 2.2 um at 3.5-4 target spacings) are missed: "
+    "periodic": (18, "18/20 found (and 19/20 on seeds 20-39, run outside the suite: 37/40 = 92.5 % at the "
+                "issue's floors). Seeds 4004 and 4006 (2.6 and 2.2 um at 3.5-4 target spacings) are missed: "
                 "there the simulated form error itself holds a sinusoid-equivalent 4.1 um within +-30 % of "
                 "the period (Gaussian bumps one target spacing wide), more than the periodic error, and the "
                 "straightness spline carries both (86-95 % of the sinusoid). 4004: BIC and marginal likelihood "
                 "both favour the shape alone (also with locally adaptive or higher-order roughness priors). "
                 "4006: BIC passes (+12.0 against 9.9) and the marginal likelihood vetoes it (-3.4); a looser "
                 "veto would pass false candidates of clean components, which reach BIC +9.0 with a marginal "
-                "-2.6 (squareness seed 1005, XY at 1650 mm). The report lists the miss under "
-                "strongest_rejected",
+                "-2.6 (squareness seed 1005, XY at 1650 mm). 4028 (XZ, 968 mm, 2.1 um): BIC +9.4 against "
+                "9.9, marginal -5.4. The report lists each miss under strongest_rejected"),
 }
 CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair", "mixed"]
 
 
-@pytest.mark.parametrize(
-    "case",
-    [pytest.param(c, marks=pytest.mark.xfail(reason=KNOWN_GAPS[c], strict=False)) if c in KNOWN_GAPS else c
-     for c in CASES],
-)
+@pytest.mark.parametrize("case", CASES)
 def test_many_machines_detection_volumetric_and_reported_errors(case):
     """20 random machines per case (realistic sizes: squareness 20-60 urad, thermal 1.5-3 um/°C,
     reversal 4-10 um, periodic 2-4 um with a period of 3-4 mean target spacings, load 6-12 um,
@@ -544,6 +580,10 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
                     fresh_bad.append((seed, what, round(got, 3), round(truth, 3)))
     print(case, "volumetric worst v/sigma", max(v[1] for v in vols), "median", float(np.median([v[1] for v in vols])))
     need = int(np.ceil(RATE * N_SEEDS))
-    assert hits >= need, (case, hits, [e for e in errs if e[1] > PARAM_TOL or not np.isfinite(e[1])])
+    reached, gap = KNOWN_GAPS.get(case, (need, None))
+    missed = [e for e in errs if e[1] > PARAM_TOL or not np.isfinite(e[1])]
+    assert hits >= min(need, reached), (case, hits, missed)
     assert not vol_bad, (case, f"volumetric (seed, v/sigma, worst state) above {VOL_TOL_SIGMA}", vol_bad, vols)
     assert not fresh_bad, (case, fresh_bad)
+    if hits < need:
+        pytest.xfail(f"{hits}/{N_SEEDS} < {need}/{N_SEEDS}: {gap}")

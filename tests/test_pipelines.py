@@ -9,6 +9,7 @@ import shutil
 
 import dagster as dg
 import pyarrow as pa
+import pytest
 
 from pipelines.definitions import ASSETS, CHECKS, defs
 from pipelines.ingest import sensors
@@ -101,6 +102,31 @@ def test_failing_blocking_check_stops_the_fit(tmp_path, small_fleet, monkeypatch
     assert any("error_um" in f for f in checks["conforms_to_v1"].metadata["failures"].value)
     assert result.asset_materializations_for_node("error_model") == []
     assert wh.sql("SELECT count(*) FROM model_versions")[1][0][0] == 0
+
+
+def test_diagnosis_asset_metadata_are_the_reports_numbers(tmp_path, small_fleet):
+    """Ingest, fit and diagnose one machine partition: the diagnosis materialisation carries the
+    report's figures as numeric metadata (what the UI plots), equal to the report it also holds."""
+    manifest, home, wh = _landing_home(tmp_path, small_fleet)
+    machine_id = sorted(manifest.machine_ids)[0]
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(machines.name, [machine_id])
+    result = _materialize(home, instance, machine_id, sensors.INGEST_SELECTION)
+    assert result.success
+    (mat,) = result.asset_materializations_for_node("machine_diagnosis")
+    meta = mat.metadata
+    report = meta["report"].value
+    assert report["machine_id"] == machine_id and report["model_version"] == meta["model_version"].value == 1
+    assert meta["n_effects"].value == len(report["effects"])
+    for key in ("rms", "max"):
+        for when in ("before", "after"):
+            assert isinstance(meta[f"error_{when}_{key}_um"], dg.FloatMetadataValue)
+            assert meta[f"error_{when}_{key}_um"].value == pytest.approx(report[f"error_{when}_um"][key])
+    assert 0.0 < report["error_after_um"]["rms"] <= report["error_before_um"]["rms"]
+    assert meta["noise_um"].value == pytest.approx(report["noise_um"]) and 0.1 < meta["noise_um"].value < 2.0
+    assert meta["n_unexplained"].value == len(report["unexplained"])
+    # a full simulated campaign: every effect can be tested
+    assert meta["n_effects_not_testable"].value == 0 and meta["not_testable"].value == "none"
 
 
 def test_nightly_schedule_requests_one_refit_per_machine():

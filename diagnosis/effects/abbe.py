@@ -23,6 +23,7 @@ MIN_OFFSET_SPREAD_MM = 1.0
 
 class AbbeEffect:
     name = "abbe"
+    needs = f"runs of the same component at positions of another axis at least {MIN_OFFSET_SPREAD_MM:g} mm apart"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
         m = ctx.meas

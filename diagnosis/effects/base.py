@@ -80,6 +80,8 @@ class Candidate:
 
 class Effect(Protocol):
     name: str
+    #: The runs the effect needs to be tested at a place (the report names them when no place is).
+    needs: str
 
     def candidates(self, ctx: "Context") -> list[Candidate]: ...
 

@@ -18,6 +18,7 @@ from .base import Candidate, Context, axis_index, shape_candidate
 
 class LoadEffect:
     name = "load"
+    needs = "runs under condition = cutting beside no-load runs of the same component"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
         m = ctx.meas

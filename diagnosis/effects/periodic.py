@@ -59,6 +59,9 @@ MIN_PERIOD_SPACINGS = 2.5
 #: foreign clean machines; drive and scale periodic errors (screw pitch, rack, pinion) have many
 #: cycles over the travel.
 MAX_PERIOD_TRAVEL_FRAC = 1.0 / 5.0
+#: Fewest targets per pass that leave periods to search: 2.5 spacings L / (n - 1) must be shorter
+#: than MAX_PERIOD_TRAVEL_FRAC x L, i.e. n - 1 > 12.5 (14 targets).
+MIN_TARGETS_PER_PASS = int(np.floor(MIN_PERIOD_SPACINGS / MAX_PERIOD_TRAVEL_FRAC)) + 2
 #: Screen: a frequency is a periodic-error candidate only where the component's penalised
 #: straightness spline (at the smoothing that is BIC-best with the sinusoid in the model) passes
 #: at most this fraction of a sinusoid's amplitude. Where it passes more, the residual a sinusoid
@@ -287,6 +290,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
 
 class PeriodicEffect:
     name = "periodic"
+    needs = f"straightness runs with at least {MIN_TARGETS_PER_PASS} targets per pass"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
         m = ctx.meas
@@ -300,7 +304,7 @@ class PeriodicEffect:
             p = m.pos_mm[rows, axis_index(comp[0])]
             L = float(p.max() - p.min())
             n_t = targets_per_pass(m, rows, axis_index(comp[0]))
-            if n_t < 8:
+            if n_t < MIN_TARGETS_PER_PASS:
                 continue
             h = L / (n_t - 1)
             f_lo, f_hi = 1.0 / (MAX_PERIOD_TRAVEL_FRAC * L), 1.0 / (MIN_PERIOD_SPACINGS * h)

@@ -17,6 +17,7 @@ from .base import Candidate, Context, columns_of, visible
 
 class ReversalEffect:
     name = "reversal"
+    needs = "runs measured in both directions of travel (forward and reverse passes)"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
         return ctx.memo((self.name,), lambda: self._candidates(ctx))

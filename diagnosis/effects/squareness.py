@@ -20,6 +20,7 @@ from .base import Candidate, Context, columns_of, visible
 
 class SquarenessEffect:
     name = "squareness"
+    needs = "diagonal runs across the plane (ISO 230-6 face or body diagonals)"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
         return ctx.memo((self.name,), lambda: self._candidates(ctx))

@@ -18,6 +18,7 @@ MIN_TEMPERATURE_SPREAD_C = 0.1
 
 class ThermalEffect:
     name = "thermal"
+    needs = f"runs of the same component at temperatures at least {MIN_TEMPERATURE_SPREAD_C:g} °C apart (temperature_c)"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
         m = ctx.meas

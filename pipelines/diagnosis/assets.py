@@ -52,6 +52,8 @@ def machine_diagnosis(
         "n_not_identifiable": dg.MetadataValue.int(
             sum(not e["evidence"].get("identifiable", True) for e in report["effects"])
         ),
+        "n_effects_not_testable": dg.MetadataValue.int(len(report["method"].get("not_testable") or {})),
+        "not_testable": dg.MetadataValue.text(", ".join(report["method"].get("not_testable") or {}) or "none"),
         "report": dg.MetadataValue.json(report),
     }
     if outcome.applied_version is not None:
