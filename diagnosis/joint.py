@@ -205,11 +205,9 @@ class FitState:
             E = Ep[rows]
         else:
             E = Ep
-        if C is not None:
-            pass
-        elif C0 is None:
+        if C is None and C0 is None:
             C = self.Xp[rows].T @ E  # (p, k)
-        else:  # cached cross products with the base columns, only the effect columns here
+        elif C is None:  # cached cross products with the base columns, only the effect columns here
             C = np.vstack([C0, self.Xp[rows, self.n_base:].T @ E])
         D = E.T @ E
         e = E.T @ self.yp[rows]

@@ -250,7 +250,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     lam_best = None
     O3 = _third_difference_penalty(sb)
     base_pen = penalty_matrix(ctx.shapes, st.p, ctx.lam)
-    C = st.Xp[idx].T @ E  # (p, k): the same at every penalty
+    C_e = st.Xp[idx].T @ E  # (p, k): the same at every penalty
     for kappa in ROUGHNESS_KAPPAS:
         O = sb.omega + kappa * O3
         ldO = np.linalg.slogdet(O)[1]
@@ -259,7 +259,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
             pen = base_pen.copy()
             pen[sb.cols, sb.cols] = lam * O
             s_l = st.at_penalty(pen)
-            ext = s_l.extend(E, idx, C=C)
+            ext = s_l.extend(E, idx, C=C_e)
             best0 = min(best0, s_l.bic)
             b1 = ext.bic + log_n * cand.extra_params
             if b1 < best1:
@@ -267,7 +267,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
             if kappa == 0.0 and (lam_best is None or b1 < lam_best[0]):
                 lam_best = (b1, lam)
             # marginal likelihood of the shapes as Gaussian random effects (see _marginal_terms)
-            q0, q1 = _penalised_rss(s_l, E, idx, C)
+            q0, q1 = _penalised_rss(s_l, E, idx, C_e)
             ld = np.linalg.slogdet(st.G[:nb, :nb] + pen[:nb, :nb])[1] - k_c * np.log(lam) - ldO
             ml0 = min(ml0, n * np.log(q0 / n) + ld)
             ml1 = min(ml1, n * np.log(q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
