@@ -181,17 +181,22 @@ class _ShapeTerm(_Term):
     def factor(self, pos, state) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def design(self, p_mm) -> np.ndarray:
+        """(m, len(theta)) the shape's basis at moving-axis positions p_mm (m,)."""
+        return self.spline.design(p_mm)
+
     def basis(self, pos, state):
         f = self.factor(pos, state)
-        out = np.zeros((pos.shape[0], 3, self.spline.k))
+        out = np.zeros((pos.shape[0], 3, self.theta.size))
         nz = f != 0.0
         if np.any(nz):
-            out[nz, _axis(self.component[1]), :] = self.spline.design(pos[nz, _axis(self.component[0])]) * f[nz, None]
+            out[nz, _axis(self.component[1]), :] = self.design(pos[nz, _axis(self.component[0])]) * f[nz, None]
         return out
 
     def shape(self, p_mm) -> np.ndarray:
         """The shape s(p) (um/°C, um or urad) at moving-axis positions p_mm."""
-        return self.spline.evaluate(self.theta, p_mm)
+        p = np.asarray(p_mm, dtype=float)
+        return (self.design(p.ravel()) @ self.theta).reshape(p.shape)
 
     def to_dict(self):
         return {"component": self.component, "spline": self.spline.to_dict(), "theta": self.theta.tolist()}
@@ -223,24 +228,55 @@ class LoadTerm(_ShapeTerm):
 
 @register_term("abbe")
 class AbbeTerm(_ShapeTerm):
-    """Component PQ, offset axis R: ΔQ += ε(p)[urad] * (r - r_ref)[mm] * 1e-3 um, ε line-free.
+    """Component PQ, offset axis R: ΔQ += ε(p)[urad] * (r - r_ref)[mm] * 1e-3 um, with
+    ε(p) = s(p) + tilt * (p - p_mid): s line-free, ``tilt`` (urad/mm) the slope of the angular
+    error about the middle of s's domain. theta = [s coefficients..., tilt] (``tilted``) or the
+    coefficients alone. ε's constant part would add (r - r_ref) times a constant to ΔQ: a
+    squareness of plane QR, carried there.
+
+    The tilt is what a bowed guideway gives its carriage's pitch or yaw; it makes ΔQ bilinear in
+    (p, r). Straightness runs do not see it (at a fixed r it is a line along the run, taken by the
+    set-up line), diagonals do (along a body diagonal it is quadratic in the path).
 
     ``r_ref_mm`` is where the fitted straightness shape already contains ε (the mean offset of
-    the component's runs): the straightness shape is f(p) + ε(p) r_ref, so the sum is f + ε r,
+    the component's runs): the straightness shape is f(p) + s(p) r_ref, so the sum is f + ε r,
     exactly DESIGN's term with r the absolute coordinate of the offset axis.
     """
 
-    def __init__(self, component: str, offset_axis: str, r_ref_mm: float, spline: LineFreeSpline, theta):
-        super().__init__(component, spline, theta)
+    def __init__(self, component: str, offset_axis: str, r_ref_mm: float, spline: LineFreeSpline, theta,
+                 tilted: bool = False):
+        self.component = component
+        self.spline = spline
+        self.tilted = bool(tilted)
+        self.theta = np.asarray(theta, dtype=float).reshape(spline.k + int(self.tilted))
         self.offset_axis = offset_axis
         self.r_ref_mm = float(r_ref_mm)
+
+    @property
+    def p_mid_mm(self) -> float:
+        """Middle of the shape's domain, mm: the tilt's pivot."""
+        return 0.5 * (self.spline.lo + self.spline.hi)
+
+    @property
+    def tilt_urad_per_mm(self) -> float:
+        return float(self.theta[-1]) if self.tilted else 0.0
+
+    def design(self, p_mm) -> np.ndarray:
+        D = self.spline.design(p_mm)
+        if not self.tilted:
+            return D
+        # held at its end values beyond the domain, as the spline part is
+        p = np.clip(np.asarray(p_mm, dtype=float), self.spline.lo, self.spline.hi)
+        return np.column_stack([D, p - self.p_mid_mm])
 
     def factor(self, pos, state):
         return (pos[:, _axis(self.offset_axis)] - self.r_ref_mm) * UM_PER_URAD_MM
 
     def to_dict(self):
-        return {**super().to_dict(), "offset_axis": self.offset_axis, "r_ref_mm": self.r_ref_mm}
+        return {**super().to_dict(), "offset_axis": self.offset_axis, "r_ref_mm": self.r_ref_mm, "tilted": self.tilted}
 
     @classmethod
     def from_dict(cls, d):
-        return cls(d["component"], d["offset_axis"], d["r_ref_mm"], LineFreeSpline.from_dict(d["spline"]), d["theta"])
+        # models registered before the tilt have none
+        return cls(d["component"], d["offset_axis"], d["r_ref_mm"], LineFreeSpline.from_dict(d["spline"]), d["theta"],
+                   tilted=bool(d.get("tilted", False)))

@@ -353,6 +353,34 @@ def test_periodic_design_in_frequency_blocks_gives_the_same_diagnosis(monkeypatc
         assert blocked[0]["parameters"][key] == pytest.approx(whole[0]["parameters"][key], rel=1e-9)
 
 
+def test_abbe_term_with_tilt_predicts_the_bilinear_part_and_reads_models_without_it():
+    """AbbeTerm: ΔQ = (s(p) + tilt (p - p_mid)) (r - r_ref) 1e-3 um, the tilt held at its end
+    values beyond the travel as s is; a model registered before the tilt (no "tilted" key, k
+    coefficients) loads and predicts as it did."""
+    from diagnosis.basis import LineFreeSpline
+    from diagnosis.terms import AbbeTerm
+
+    spline = LineFreeSpline.uniform(0.0, 2000.0, 4)
+    coef = np.linspace(-3.0, 5.0, spline.k)
+    tilt_urad_per_mm = 0.008  # 8 urad/m
+    t = AbbeTerm("XZ", "Y", 400.0, spline, np.append(coef, tilt_urad_per_mm), tilted=True)
+    x = np.array([-100.0, 0.0, 700.0, 2000.0, 2300.0])
+    y = np.array([0.0, 400.0, 900.0, 1500.0, 100.0])
+    xc = np.clip(x, 0.0, 2000.0)
+    want = (spline.design(xc) @ coef + tilt_urad_per_mm * (xc - 1000.0)) * (y - 400.0) * 1e-3
+    dx, dy, dz = t.predict(x, y, np.zeros(5))
+    np.testing.assert_allclose(dz, want, rtol=0, atol=1e-12)
+    assert not dx.any() and not dy.any()
+    assert t.tilt_urad_per_mm == tilt_urad_per_mm
+    back = AbbeTerm.from_dict(json.loads(json.dumps(t.to_dict())))
+    np.testing.assert_allclose(back.predict(x, y, np.zeros(5))[2], dz, rtol=0, atol=1e-12)
+    old = {k: v for k, v in AbbeTerm("XZ", "Y", 400.0, spline, coef).to_dict().items() if k != "tilted"}
+    legacy = AbbeTerm.from_dict(old)
+    assert not legacy.tilted and legacy.theta.size == spline.k
+    np.testing.assert_allclose(legacy.predict(x, y, np.zeros(5))[2], (spline.design(xc) @ coef) * (y - 400.0) * 1e-3,
+                               rtol=0, atol=1e-12)
+
+
 def test_bad_input_names_row_and_column():
     spec = _machine(23, gen_none)
     cols = _columns(spec, 23)

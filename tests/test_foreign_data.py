@@ -409,6 +409,53 @@ def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honest
     assert rep["error_after_um"]["rms"] < 2.0 * m.noise_um
 
 
+def test_abbe_error_of_a_tilting_carriage_its_slope_seen_by_the_diagonals(tmp_path):
+    """The X carriage rolls as it travels (a bowed guideway): ε(x) = 12 urad x (2u - 1) plus a
+    7 urad wave, and δz gains ε(x) y. At a fixed Y the tilt is a line along each XZ run, which its
+    set-up line takes; only the body diagonals see it, as a term bilinear in (x, y). The Abbe term
+    carries it (``tilt_urad_per_m``); without it the diagonals kept the bilinear term as structure
+    no effect explains and the Abbe size came out off. Found at the right place, size (max |ε|
+    less its mean, which acts as a squareness of YZ) and tilt within 20 %, nothing unexplained,
+    cross-validated error at the noise."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(21)
+    tr = {"X": (0.0, 4000.0), "Y": (0.0, 1200.0), "Z": (0.0, 600.0)}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
+              zip(comps, rng.uniform(3, 8, 6), [700, 500, 250, 180, 110, 130])}
+    eps = lambda p: 12.0 * (2 * p / 4000.0 - 1) + 7.0 * np.sin(2 * np.pi * 1.5 * p / 4000.0)  # noqa: E731
+    m = ForeignMachine("TILT1", tr, shapes, noise_um=0.4, abbe={("XZ", "Y"): eps})
+    u = np.linspace(0.0, 4000.0, 4001)
+    true_tilt_urad_per_m = float(np.polyfit(u, eps(u), 1)[0] * 1e3)
+    true_size_urad = float(np.max(np.abs(eps(u) - eps(u).mean())))
+    assert true_tilt_urad_per_m == pytest.approx(6.0, abs=1e-6)  # 24 urad over 4 m; the wave is symmetric
+    mid = {"X": 2000.0, "Y": 600.0, "Z": 300.0}
+    runs, k = [], 0
+    for c in comps:
+        fixes = [{**mid, "Y": y} for y in (150.0, 600.0, 1050.0)] if c == "XZ" else [dict(mid)] * 2
+        for fx in fixes:
+            k += 1
+            n = {"X": 41, "Y": 25, "Z": 17}[c[0]]
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
+                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 1200.0, 600.0])
+    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 45,
+                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
+    write_csv(concat(runs), tmp_path / "tilt.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "tilt.csv").table)).to_report("TILT1", 1)
+    (e,) = [e for e in rep["effects"] if e["effect"] == "abbe"]
+    assert {x["effect"] for x in rep["effects"]} <= {"abbe", "squareness"}
+    assert (e["component"], e["offset_axis"]) == ("XZ", "Y")
+    assert e["parameters"]["urad"] == pytest.approx(true_size_urad, rel=0.2)
+    assert e["evidence"]["tilt_urad_per_m"] == pytest.approx(true_tilt_urad_per_m, rel=0.2)
+    assert rep["unexplained"] == []
+    assert rep["error_after_um"]["rms"] < 1.5 * m.noise_um
+
+
 def _smooth(rng, lo, hi, size):
     """A line-free two-sine shape (0.7-2.5 and 2.5-4 cycles over the travel), max |.| = size."""
     L = hi - lo

@@ -124,14 +124,16 @@ def columns_of(term, ctx: Context) -> np.ndarray:
     return np.einsum("ni,nik->nk", ctx.meas.u, B)
 
 
-def shape_summary(spline: LineFreeSpline, param: str, unit_scale: float = 1.0):
-    """Summarizer of a line-free shape effect: ``{param: max |s|}`` and its standard error.
+def shape_summary(term, param: str, unit_scale: float = 1.0):
+    """Summarizer of a shape effect (``term``: a shape term, its ``design(p)`` the shape's basis
+    over ``term.spline``'s domain): ``{param: max |s|}`` and its standard error.
 
     The size of a shape is its largest absolute value over the basis domain (the simulator's and
     DESIGN's definition); its uncertainty by the delta method at the arg-max.
     """
+    spline = term.spline
     grid = np.linspace(spline.lo, spline.hi, SHAPE_GRID_POINTS)
-    D = spline.design(grid)
+    D = term.design(grid)
 
     def summarize(theta, cov):
         v = D @ theta
@@ -142,19 +144,24 @@ def shape_summary(spline: LineFreeSpline, param: str, unit_scale: float = 1.0):
         unc = {param: se * unit_scale}
         extra = {"at_mm": float(grid[i]), "sign_at_max": float(np.sign(v[i])),
                  "domain_mm": [spline.lo, spline.hi],
-                 "profile": {"p_mm": prof.round(3).tolist(), "value": (spline.design(prof) @ theta).round(4).tolist()}}
+                 "profile": {"p_mm": prof.round(3).tolist(), "value": (term.design(prof) @ theta).round(4).tolist()}}
+        if getattr(term, "tilted", False):  # abbe: the angular error's slope, urad per metre of travel
+            extra["tilt_urad_per_m"] = float(theta[-1] * 1e3)
+            extra["tilt_urad_per_m_sd"] = float(np.sqrt(max(cov[-1, -1], 0.0)) * 1e3)
         return params, unc, extra
 
     return summarize
 
 
 def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm: float, n_targets: int,
-                    make_term, param: str) -> Candidate | None:
-    """One candidate per place for a line-free shape effect (thermal, load, abbe).
+                    make_term, param: str, n_extra: int = 0, variant_key=()) -> Candidate | None:
+    """One candidate per place for a shape effect (thermal, load, abbe).
 
     Screened at :data:`SCREEN_SEGMENTS` (or the finest resolution the targets allow below it);
     ``alternatives`` builds the other resolutions of :data:`SHAPE_SEGMENTS`, and ``n_tests``
-    counts them all in the multiplicity. ``make_term(spline, theta)`` builds the term.
+    counts them all in the multiplicity. ``make_term(spline, theta)`` builds the term; its
+    parameters are the line-free spline's plus ``n_extra`` (abbe: the tilt). ``variant_key``
+    tells apart candidates of one place with other terms (it is part of the cache key).
     """
     allowed = [s for s in SHAPE_SEGMENTS if s + 1 <= n_targets - 3]
     if not allowed:
@@ -162,13 +169,14 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
 
     def build(nseg):
         spline = LineFreeSpline.uniform(lo_mm, hi_mm, nseg)
-        X = columns_of(make_term(spline, np.zeros(spline.k)), ctx)
+        term0 = make_term(spline, np.zeros(spline.k + n_extra))
+        X = columns_of(term0, ctx)
         return Candidate(effect, dict(place), X, term=lambda th, spline=spline: make_term(spline, th),
-                         summarize=shape_summary(spline, param), variant=f"{nseg} segments",
+                         summarize=shape_summary(term0, param), variant=f"{nseg} segments",
                          n_tests=float(len(allowed)))
 
     def get(nseg):
-        return ctx.memo(("shape", effect, tuple(sorted(place.items())), nseg), lambda: build(nseg))
+        return ctx.memo(("shape", effect, tuple(sorted(place.items())), tuple(variant_key), nseg), lambda: build(nseg))
 
     screen = max([s for s in allowed if s <= SCREEN_SEGMENTS] or [allowed[0]])
     cand = get(screen)
