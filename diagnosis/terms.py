@@ -229,14 +229,16 @@ class LoadTerm(_ShapeTerm):
 @register_term("abbe")
 class AbbeTerm(_ShapeTerm):
     """Component PQ, offset axis R: ΔQ += ε(p)[urad] * (r - r_ref)[mm] * 1e-3 um, with
-    ε(p) = s(p) + tilt * (p - p_mid): s line-free, ``tilt`` (urad/mm) the slope of the angular
-    error about the middle of s's domain. theta = [s coefficients..., tilt] (``tilted``) or the
-    coefficients alone. ε's constant part would add (r - r_ref) times a constant to ΔQ: a
-    squareness of plane QR, carried there.
+    ε(p) = s(p) + tilt * (p - p_mid) + level: s line-free, ``tilt`` (urad/mm) the slope of the
+    angular error about the middle of s's domain, ``level`` (urad) its constant part.
+    theta = [s coefficients..., tilt if ``tilted``, level if ``levelled``].
 
     The tilt is what a bowed guideway gives its carriage's pitch or yaw; it makes ΔQ bilinear in
     (p, r). Straightness runs do not see it (at a fixed r it is a line along the run, taken by the
-    set-up line), diagonals do (along a body diagonal it is quadratic in the path).
+    set-up line), diagonals do (along a body diagonal it is quadratic in the path). The level adds
+    (r - r_ref) times a constant to ΔQ: with R the third axis that is a squareness of plane QR
+    (up to a rigid rotation), carried there; with R = Q (an offset along the deviation's own
+    axis) it is a scale of Q that no squareness carries, and only diagonals see it.
 
     ``r_ref_mm`` is where the fitted straightness shape already contains ε (the mean offset of
     the component's runs): the straightness shape is f(p) + s(p) r_ref, so the sum is f + ε r,
@@ -244,11 +246,12 @@ class AbbeTerm(_ShapeTerm):
     """
 
     def __init__(self, component: str, offset_axis: str, r_ref_mm: float, spline: LineFreeSpline, theta,
-                 tilted: bool = False):
+                 tilted: bool = False, levelled: bool = False):
         self.component = component
         self.spline = spline
         self.tilted = bool(tilted)
-        self.theta = np.asarray(theta, dtype=float).reshape(spline.k + int(self.tilted))
+        self.levelled = bool(levelled)
+        self.theta = np.asarray(theta, dtype=float).reshape(spline.k + int(self.tilted) + int(self.levelled))
         self.offset_axis = offset_axis
         self.r_ref_mm = float(r_ref_mm)
 
@@ -259,24 +262,31 @@ class AbbeTerm(_ShapeTerm):
 
     @property
     def tilt_urad_per_mm(self) -> float:
-        return float(self.theta[-1]) if self.tilted else 0.0
+        return float(self.theta[self.spline.k]) if self.tilted else 0.0
+
+    @property
+    def level_urad(self) -> float:
+        return float(self.theta[-1]) if self.levelled else 0.0
 
     def design(self, p_mm) -> np.ndarray:
-        D = self.spline.design(p_mm)
-        if not self.tilted:
-            return D
+        cols = [self.spline.design(p_mm)]
         # held at its end values beyond the domain, as the spline part is
         p = np.clip(np.asarray(p_mm, dtype=float), self.spline.lo, self.spline.hi)
-        return np.column_stack([D, p - self.p_mid_mm])
+        if self.tilted:
+            cols.append((p - self.p_mid_mm)[:, None])
+        if self.levelled:
+            cols.append(np.ones((p.size, 1)))
+        return np.hstack(cols) if len(cols) > 1 else cols[0]
 
     def factor(self, pos, state):
         return (pos[:, _axis(self.offset_axis)] - self.r_ref_mm) * UM_PER_URAD_MM
 
     def to_dict(self):
-        return {**super().to_dict(), "offset_axis": self.offset_axis, "r_ref_mm": self.r_ref_mm, "tilted": self.tilted}
+        return {**super().to_dict(), "offset_axis": self.offset_axis, "r_ref_mm": self.r_ref_mm,
+                "tilted": self.tilted, "levelled": self.levelled}
 
     @classmethod
     def from_dict(cls, d):
-        # models registered before the tilt have none
+        # models registered before the tilt and the level have neither
         return cls(d["component"], d["offset_axis"], d["r_ref_mm"], LineFreeSpline.from_dict(d["spline"]), d["theta"],
-                   tilted=bool(d.get("tilted", False)))
+                   tilted=bool(d.get("tilted", False)), levelled=bool(d.get("levelled", False)))

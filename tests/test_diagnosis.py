@@ -353,10 +353,10 @@ def test_periodic_design_in_frequency_blocks_gives_the_same_diagnosis(monkeypatc
         assert blocked[0]["parameters"][key] == pytest.approx(whole[0]["parameters"][key], rel=1e-9)
 
 
-def test_abbe_term_with_tilt_predicts_the_bilinear_part_and_reads_models_without_it():
-    """AbbeTerm: ΔQ = (s(p) + tilt (p - p_mid)) (r - r_ref) 1e-3 um, the tilt held at its end
-    values beyond the travel as s is; a model registered before the tilt (no "tilted" key, k
-    coefficients) loads and predicts as it did."""
+def test_abbe_term_with_tilt_and_level_predicts_them_and_reads_models_without_them():
+    """AbbeTerm: ΔQ = (s(p) + tilt (p - p_mid) + level) (r - r_ref) 1e-3 um, the tilt held at
+    its end values beyond the travel as s is; a model registered before tilt and level (no such
+    keys, k coefficients) loads and predicts as it did."""
     from diagnosis.basis import LineFreeSpline
     from diagnosis.terms import AbbeTerm
 
@@ -374,7 +374,13 @@ def test_abbe_term_with_tilt_predicts_the_bilinear_part_and_reads_models_without
     assert t.tilt_urad_per_mm == tilt_urad_per_mm
     back = AbbeTerm.from_dict(json.loads(json.dumps(t.to_dict())))
     np.testing.assert_allclose(back.predict(x, y, np.zeros(5))[2], dz, rtol=0, atol=1e-12)
-    old = {k: v for k, v in AbbeTerm("XZ", "Y", 400.0, spline, coef).to_dict().items() if k != "tilted"}
+    # an offset along the deviation's own axis (ZX, offset X) with a level: ε's constant part, urad
+    lv = AbbeTerm("ZX", "X", 150.0, spline, np.concatenate([coef, [tilt_urad_per_mm, 2.5]]), tilted=True, levelled=True)
+    dx2 = lv.predict(y, np.zeros(5), x)[0]  # z moves (x values), x is the offset (y values)
+    np.testing.assert_allclose(dx2, (spline.design(xc) @ coef + tilt_urad_per_mm * (xc - 1000.0) + 2.5)
+                               * (y - 150.0) * 1e-3, rtol=0, atol=1e-12)
+    assert lv.level_urad == 2.5 and AbbeTerm.from_dict(json.loads(json.dumps(lv.to_dict()))) == lv
+    old = {k: v for k, v in AbbeTerm("XZ", "Y", 400.0, spline, coef).to_dict().items() if k not in ("tilted", "levelled")}
     legacy = AbbeTerm.from_dict(old)
     assert not legacy.tilted and legacy.theta.size == spline.k
     np.testing.assert_allclose(legacy.predict(x, y, np.zeros(5))[2], (spline.design(xc) @ coef) * (y - 400.0) * 1e-3,

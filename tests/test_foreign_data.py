@@ -456,6 +456,52 @@ def test_abbe_error_of_a_tilting_carriage_its_slope_seen_by_the_diagonals(tmp_pa
     assert rep["error_after_um"]["rms"] < 1.5 * m.noise_um
 
 
+def test_abbe_with_the_offset_along_the_deviation_carries_its_level_not_a_squareness(tmp_path):
+    """δx(z) changes with the X position (component ZX, offset X): δx gains ε(z) x with
+    ε = 4 urad + a 10 urad wave. Its constant part is a scale of X (4 ppm), not a squareness:
+    the straightness runs do not see it, the four body diagonals do, with the same sign on each.
+    The Abbe term carries it as its level; found at the right place with size max |ε| and level
+    within 20 %, no squareness taken for it, nothing unexplained, cross-validated error at the
+    noise. Before the level the diagonals' residual had the scale in it and the report showed
+    structure no effect explained."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(22)
+    tr = {"X": (0.0, 4000.0), "Y": (0.0, 1200.0), "Z": (0.0, 600.0)}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    # line-free shapes (cos over whole periods), so that no squareness is declared or implied
+    shapes = {c: (lambda p, a=a, n=n, L=tr[c[0]][1]: a * np.cos(2 * np.pi * n * p / L)) for c, a, n in
+              zip(comps, rng.uniform(3, 8, 6), [3, 4, 2, 3, 2, 2])}
+    eps = lambda p: 4.0 + 10.0 * np.cos(2 * np.pi * p / 600.0)  # noqa: E731  (no slope: no tilt)
+    m = ForeignMachine("LEVEL1", tr, shapes, noise_um=0.4, abbe={("ZX", "X"): eps})
+    assert all(abs(m.effective_squareness_urad(pl)) < 0.01 for pl in ("XY", "YZ", "ZX"))
+    u = np.linspace(0.0, 600.0, 4001)
+    true_size_urad = float(np.max(np.abs(eps(u))))
+    mid = {"X": 2000.0, "Y": 600.0, "Z": 300.0}
+    runs, k = [], 0
+    for c in comps:
+        fixes = [{**mid, "X": x} for x in (400.0, 2000.0, 3600.0)] if c == "ZX" else [dict(mid)] * 2
+        for fx in fixes:
+            k += 1
+            n = {"X": 41, "Y": 25, "Z": 17}[c[0]]
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
+                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 1200.0, 600.0])
+    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 45,
+                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
+    write_csv(concat(runs), tmp_path / "level.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "level.csv").table)).to_report("LEVEL1", 1)
+    assert [(e["effect"], e.get("component"), e.get("offset_axis")) for e in rep["effects"]] == [("abbe", "ZX", "X")]
+    (e,) = rep["effects"]
+    assert e["parameters"]["urad"] == pytest.approx(true_size_urad, rel=0.2)
+    assert e["evidence"]["level_urad"] == pytest.approx(4.0, rel=0.2)
+    assert rep["unexplained"] == []
+    assert rep["error_after_um"]["rms"] < 1.5 * m.noise_um
+
+
 def _smooth(rng, lo, hi, size):
     """A line-free two-sine shape (0.7-2.5 and 2.5-4 cycles over the travel), max |.| = size."""
     L = hi - lo

@@ -4,9 +4,10 @@ axis R: ΔQ += ε(p)[urad] r[mm] 1e-3 um (DESIGN, :class:`diagnosis.terms.AbbeTe
 Observable when the component's runs are taken at different positions of R: the runs' shapes
 then differ by (r_a - r_b) ε 1e-3. ε is a line-free shape plus a tilt (its slope): a bowed
 guideway tilts its carriage in proportion to the travel, and the tilt makes ΔQ bilinear in
-(p, r), which only diagonal runs see. The tilt is in the candidate where the diagonals see it
-and the twin place (component RQ with offset P: the same p r term of ΔQ) has not taken it. A
-constant part of ε acts like a squareness of plane QR and is carried there. Offset axes tried:
+(p, r), which only diagonal runs see. A constant part of ε acts like a squareness of plane QR
+and is carried there, except for an offset along Q itself, where it is a scale of Q that the
+candidate carries as its level. Tilt and level are in the candidate where the diagonals see
+them and a twin place (the same term of ΔQ, :func:`_extras`) has not taken them. Offset axes tried:
 both axes other than P (the third axis R and the direction axis Q), wherever the component's
 runs vary in them. Reported size: max |ε| in urad.
 """
@@ -42,26 +43,34 @@ class AbbeEffect:
                 if not rows_vary(rpos, sb.rows, MIN_OFFSET_SPREAD_MM):
                     continue
                 r_ref = float(np.mean(rpos[sb.rows]))
-                tilted = _tilt_testable(ctx, comp, r, r_ref, sb.spline)
+                tilted, levelled = _extras(ctx, comp, r, r_ref, sb.spline)
                 c = shape_candidate(
                     "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_targets,
-                    lambda spline, th, comp=comp, r=r, r_ref=r_ref, t=tilted: AbbeTerm(comp, r, r_ref, spline, th, t),
-                    "urad", n_extra=int(tilted), variant_key=(tilted,))
+                    lambda spline, th, comp=comp, r=r, r_ref=r_ref, t=tilted, lv=levelled:
+                        AbbeTerm(comp, r, r_ref, spline, th, t, lv),
+                    "urad", n_extra=int(tilted) + int(levelled), variant_key=(tilted, levelled))
                 if c is not None:
                     out.append(c)
         return out
 
 
-def _tilt_testable(ctx: Context, comp: str, r: str, r_ref: float, spline) -> bool:
-    """Whether the candidate at (comp, offset r) carries the tilt of ε: its column survives the
-    runs' nuisance projection (some diagonal sees it), and the twin place (component R Q,
-    offset P), whose tilt is the same p r term of ΔQ, has not been accepted (it carries the
-    tilt then: the visibility of the two is the same)."""
-    if f"abbe:{r}{comp[1]}:{comp[0]}" in ctx.accepted:
-        return False
+def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool, bool]:
+    """``(tilted, levelled)``: whether the candidate at (comp, offset r) carries the tilt of ε
+    and, for an offset along Q, its level (:class:`diagnosis.terms.AbbeTerm`). Each is carried
+    where its column survives the runs' nuisance projection (some diagonal sees it) and the twin
+    place, whose column is the same term of ΔQ, has not been accepted (it carries it then; the
+    twins' visibility is the same): for the tilt, component RQ with offset P (the p r term);
+    for the level, the third axis' component onto Q with offset Q (the q term)."""
+    P, Q = comp
+    third = next(a for a in "XYZ" if a not in comp)
+    twins = {"tilt": f"abbe:{r}{Q}:{P}", "level": f"abbe:{third}{Q}:{Q}"}
 
     def build():
-        term = AbbeTerm(comp, r, r_ref, spline, np.zeros(spline.k + 1), tilted=True)
-        return visible(ctx.meas, columns_of(term, ctx)[:, -1:])
+        term = AbbeTerm(comp, r, r_ref, spline, np.zeros(spline.k + 2), tilted=True, levelled=True)
+        X = columns_of(term, ctx)
+        return visible(ctx.meas, X[:, -2:-1]), visible(ctx.meas, X[:, -1:])
 
-    return bool(ctx.memo(("abbe-tilt", comp, r), build))
+    tilt_seen, level_seen = ctx.memo(("abbe-extras", comp, r), build)
+    tilted = bool(tilt_seen) and twins["tilt"] not in ctx.accepted
+    levelled = r == Q and bool(level_seen) and twins["level"] not in ctx.accepted
+    return tilted, levelled

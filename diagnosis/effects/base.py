@@ -145,9 +145,13 @@ def shape_summary(term, param: str, unit_scale: float = 1.0):
         extra = {"at_mm": float(grid[i]), "sign_at_max": float(np.sign(v[i])),
                  "domain_mm": [spline.lo, spline.hi],
                  "profile": {"p_mm": prof.round(3).tolist(), "value": (term.design(prof) @ theta).round(4).tolist()}}
+        k = spline.k
         if getattr(term, "tilted", False):  # abbe: the angular error's slope, urad per metre of travel
-            extra["tilt_urad_per_m"] = float(theta[-1] * 1e3)
-            extra["tilt_urad_per_m_sd"] = float(np.sqrt(max(cov[-1, -1], 0.0)) * 1e3)
+            extra["tilt_urad_per_m"] = float(theta[k] * 1e3)
+            extra["tilt_urad_per_m_sd"] = float(np.sqrt(max(cov[k, k], 0.0)) * 1e3)
+        if getattr(term, "levelled", False):  # abbe with the offset along Q: its constant part
+            extra["level_urad"] = float(theta[-1])
+            extra["level_urad_sd"] = float(np.sqrt(max(cov[-1, -1], 0.0)))
         return params, unc, extra
 
     return summarize
