@@ -111,6 +111,16 @@ def _fmt_params(effect: dict) -> str:
     return ", ".join(parts)
 
 
+def _fmt_angular(evidence: Mapping) -> str:
+    """An Abbe term's tilt and level (the parts of its angular error only diagonals see)."""
+    out = ""
+    for key, label, unit in (("tilt_urad_per_m", "tilt", "urad/m"), ("level_urad", "level", "urad")):
+        v, sd = evidence.get(key), evidence.get(key + "_sd")
+        if isinstance(v, (int, float)):
+            out += f", {label} = {v:.3g}" + (f" +- {sd:.2g}" if isinstance(sd, (int, float)) else "") + f" {unit}"
+    return out
+
+
 def _fmt_err(e: Mapping) -> str:
     if e.get("rms") is None:
         return "not measurable out of sample (no held-out run can be predicted without the others)"
@@ -200,7 +210,7 @@ def report_text(report: dict) -> str:
     if not effects:
         lines.append("No effect beyond the straightness-only model is significant against the noise.")
     for i, e in enumerate(effects, 1):
-        lines.append(f"{i}. {e['effect']} ({_place(e)}): {_fmt_params(e)}")
+        lines.append(f"{i}. {e['effect']} ({_place(e)}): {_fmt_params(e)}{_fmt_angular(e.get('evidence') or {})}")
         lines.append(f"   error before {_fmt_err(e['error_before_um'])} -> after {_fmt_err(e['error_after_um'])}")
         aliases = (e.get("evidence") or {}).get("aliases") or []
         if aliases:

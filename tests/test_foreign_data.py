@@ -418,6 +418,7 @@ def test_abbe_error_of_a_tilting_carriage_its_slope_seen_by_the_diagonals(tmp_pa
     less its mean, which acts as a squareness of YZ) and tilt within 20 %, nothing unexplained,
     cross-validated error at the noise."""
     from diagnosis import diagnose
+    from reports.diagnosis import report_text
     from schemas import read_v1
     from service.modeling import table_columns
 
@@ -452,6 +453,7 @@ def test_abbe_error_of_a_tilting_carriage_its_slope_seen_by_the_diagonals(tmp_pa
     assert (e["component"], e["offset_axis"]) == ("XZ", "Y")
     assert e["parameters"]["urad"] == pytest.approx(true_size_urad, rel=0.2)
     assert e["evidence"]["tilt_urad_per_m"] == pytest.approx(true_tilt_urad_per_m, rel=0.2)
+    assert f"tilt = {e['evidence']['tilt_urad_per_m']:.3g} +- " in report_text(rep)
     assert rep["unexplained"] == []
     assert rep["error_after_um"]["rms"] < 1.5 * m.noise_um
 
