@@ -146,8 +146,11 @@ class _PSplineCore:
             return 10.0 ** grid[-1]
         lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
         if hi > lo:
-            r = minimize_scalar(lambda x: float(self.gcv(x, gamma)), bounds=(lo, hi), method="bounded",
-                                options={"xatol": 1e-3})
+            # a bracket end where dof <= 0.5 has GCV = inf; Brent's parabola through it is nan and
+            # falls back to golden section (its result is checked against the grid's below)
+            with np.errstate(invalid="ignore", over="ignore"):
+                r = minimize_scalar(lambda x: float(self.gcv(x, gamma)), bounds=(lo, hi), method="bounded",
+                                    options={"xatol": 1e-3})
             if r.fun <= g[i]:
                 return 10.0 ** r.x
         return 10.0 ** grid[i]

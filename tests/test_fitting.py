@@ -419,3 +419,19 @@ def test_run_detrended_target_means_removes_each_runs_line():
     centres, mean, count = run_detrended_target_means(p, e, np.repeat(["a", "b"], 10))
     assert np.allclose(centres, p[:10]) and count.tolist() == [2] * 10
     assert np.allclose(mean, shape_ref[:10], atol=1e-9)
+
+
+def test_lsq_on_few_targets_chooses_smoothing_without_numeric_warnings():
+    """Seven targets, one forward pass: the GCV grid's best point borders smoothing parameters
+    with no residual degrees of freedom (GCV = inf there). The bounded search around it used to
+    emit numpy's 'invalid value' warning from Brent's parabola through the infinite end (seen in
+    `truerail fit` output); the fit is the same and now silent."""
+    import warnings
+
+    x = np.array([75.4, 193.9, 326.8, 379.5, 620.9, 687.9, 759.0])
+    data = make_data(lambda p: 5.0 * np.sin(p / 200.0), x, [(0.0, 0.0)], sigma=0.01, seed=0, passes=("f",))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = fit_component(data, "lsq")
+    assert np.isfinite(fit.stats["lambda"]) and fit.stats["lambda"] > 0 and fit.stats["edf"] < 7
+    assert fit.stats["max_residual_um"] < 0.1  # 7 points of a smooth wave, 0.01 um noise
