@@ -173,10 +173,10 @@ class PeriodicTerm(_Term):
 class _ShapeTerm(_Term):
     """A line-free spline shape s(p) of component PQ's moving axis times a state factor."""
 
-    def __init__(self, component: str, spline: LineFreeSpline, theta):
+    def __init__(self, component: str, spline: LineFreeSpline, theta, n_extra: int = 0):
         self.component = component
         self.spline = spline
-        self.theta = np.asarray(theta, dtype=float).reshape(spline.k)
+        self.theta = np.asarray(theta, dtype=float).reshape(spline.k + n_extra)
 
     def factor(self, pos, state) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -197,6 +197,10 @@ class _ShapeTerm(_Term):
         """The shape s(p) (um/°C, um or urad) at moving-axis positions p_mm."""
         p = np.asarray(p_mm, dtype=float)
         return (self.design(p.ravel()) @ self.theta).reshape(p.shape)
+
+    def extra_evidence(self, theta: np.ndarray, cov: np.ndarray) -> dict:
+        """Evidence entries for parameters beyond the line-free spline's (none here)."""
+        return {}
 
     def to_dict(self):
         return {"component": self.component, "spline": self.spline.to_dict(), "theta": self.theta.tolist()}
@@ -247,11 +251,9 @@ class AbbeTerm(_ShapeTerm):
 
     def __init__(self, component: str, offset_axis: str, r_ref_mm: float, spline: LineFreeSpline, theta,
                  tilted: bool = False, levelled: bool = False):
-        self.component = component
-        self.spline = spline
         self.tilted = bool(tilted)
         self.levelled = bool(levelled)
-        self.theta = np.asarray(theta, dtype=float).reshape(spline.k + int(self.tilted) + int(self.levelled))
+        super().__init__(component, spline, theta, n_extra=int(self.tilted) + int(self.levelled))
         self.offset_axis = offset_axis
         self.r_ref_mm = float(r_ref_mm)
 
@@ -277,6 +279,17 @@ class AbbeTerm(_ShapeTerm):
         if self.levelled:
             cols.append(np.ones((p.size, 1)))
         return np.hstack(cols) if len(cols) > 1 else cols[0]
+
+    def extra_evidence(self, theta, cov) -> dict:
+        """The tilt (urad per metre of travel) and the level (urad), with their sd."""
+        out, k = {}, self.spline.k
+        if self.tilted:
+            out["tilt_urad_per_m"] = float(theta[k] * 1e3)
+            out["tilt_urad_per_m_sd"] = float(np.sqrt(max(cov[k, k], 0.0)) * 1e3)
+        if self.levelled:
+            out["level_urad"] = float(theta[-1])
+            out["level_urad_sd"] = float(np.sqrt(max(cov[-1, -1], 0.0)))
+        return out
 
     def factor(self, pos, state):
         return (pos[:, _axis(self.offset_axis)] - self.r_ref_mm) * UM_PER_URAD_MM

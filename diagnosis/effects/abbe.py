@@ -62,7 +62,7 @@ def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool
     twins' visibility is the same): for the tilt, component RQ with offset P (the p r term);
     for the level, the third axis' component onto Q with offset Q (the q term)."""
     P, Q = comp
-    third = next(a for a in "XYZ" if a not in comp)
+    third = next(a for a in AXES if a not in comp)
     twins = {"tilt": f"abbe:{r}{Q}:{P}", "level": f"abbe:{third}{Q}:{Q}"}
 
     def build():

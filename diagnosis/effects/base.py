@@ -145,13 +145,7 @@ def shape_summary(term, param: str, unit_scale: float = 1.0):
         extra = {"at_mm": float(grid[i]), "sign_at_max": float(np.sign(v[i])),
                  "domain_mm": [spline.lo, spline.hi],
                  "profile": {"p_mm": prof.round(3).tolist(), "value": (term.design(prof) @ theta).round(4).tolist()}}
-        k = spline.k
-        if getattr(term, "tilted", False):  # abbe: the angular error's slope, urad per metre of travel
-            extra["tilt_urad_per_m"] = float(theta[k] * 1e3)
-            extra["tilt_urad_per_m_sd"] = float(np.sqrt(max(cov[k, k], 0.0)) * 1e3)
-        if getattr(term, "levelled", False):  # abbe with the offset along Q: its constant part
-            extra["level_urad"] = float(theta[-1])
-            extra["level_urad_sd"] = float(np.sqrt(max(cov[-1, -1], 0.0)))
+        extra.update(term.extra_evidence(theta, cov))  # abbe: tilt and level
         return params, unc, extra
 
     return summarize
@@ -164,7 +158,7 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
     Screened at :data:`SCREEN_SEGMENTS` (or the finest resolution the targets allow below it);
     ``alternatives`` builds the other resolutions of :data:`SHAPE_SEGMENTS`, and ``n_tests``
     counts them all in the multiplicity. ``make_term(spline, theta)`` builds the term; its
-    parameters are the line-free spline's plus ``n_extra`` (abbe: the tilt). ``variant_key``
+    parameters are the line-free spline's plus ``n_extra`` (abbe: its tilt and level). ``variant_key``
     tells apart candidates of one place with other terms (it is part of the cache key).
     """
     allowed = [s for s in SHAPE_SEGMENTS if s + 1 <= n_targets - 3]
