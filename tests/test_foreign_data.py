@@ -409,45 +409,57 @@ def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honest
     assert rep["error_after_um"]["rms"] < 2.0 * m.noise_um
 
 
-def test_abbe_error_of_a_tilting_carriage_its_slope_seen_by_the_diagonals(tmp_path):
-    """The X carriage rolls as it travels (a bowed guideway): ε(x) = 12 urad x (2u - 1) plus a
-    7 urad wave, and δz gains ε(x) y. At a fixed Y the tilt is a line along each XZ run, which its
-    set-up line takes; only the body diagonals see it, as a term bilinear in (x, y). The Abbe term
-    carries it (``tilt_urad_per_m``); without it the diagonals kept the bilinear term as structure
-    no effect explains and the Abbe size came out off. Found at the right place, size (max |ε|
-    less its mean, which acts as a squareness of YZ) and tilt within 20 %, nothing unexplained,
-    cross-validated error at the noise."""
+#: The two Abbe campaigns below: a 4 m x 1.2 m x 0.6 m machine, its middle.
+ABBE_TRAVEL = {"X": (0.0, 4000.0), "Y": (0.0, 1200.0), "Z": (0.0, 600.0)}
+ABBE_MID = {"X": 2000.0, "Y": 600.0, "Z": 300.0}
+
+
+def _abbe_campaign(m: ForeignMachine, rng, component: str, offset_axis: str, offsets_mm, path) -> dict:
+    """Diagnose a campaign of ``m`` (travel :data:`ABBE_TRAVEL`): two runs per component at the
+    middle, three of ``component`` at ``offsets_mm`` of ``offset_axis``, 41 / 25 / 17 evenly spaced
+    targets, the four body diagonals (45 points); written as CSV at ``path``. Returns the report."""
     from diagnosis import diagnose
-    from reports.diagnosis import report_text
     from schemas import read_v1
     from service.modeling import table_columns
 
-    rng = np.random.default_rng(21)
-    tr = {"X": (0.0, 4000.0), "Y": (0.0, 1200.0), "Z": (0.0, 600.0)}
-    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
-    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
-              zip(comps, rng.uniform(3, 8, 6), [700, 500, 250, 180, 110, 130])}
-    eps = lambda p: 12.0 * (2 * p / 4000.0 - 1) + 7.0 * np.sin(2 * np.pi * 1.5 * p / 4000.0)  # noqa: E731
-    m = ForeignMachine("TILT1", tr, shapes, noise_um=0.4, abbe={("XZ", "Y"): eps})
-    u = np.linspace(0.0, 4000.0, 4001)
-    true_tilt_urad_per_m = float(np.polyfit(u, eps(u), 1)[0] * 1e3)
-    true_size_urad = float(np.max(np.abs(eps(u) - eps(u).mean())))
-    assert true_tilt_urad_per_m == pytest.approx(6.0, abs=1e-6)  # 24 urad over 4 m; the wave is symmetric
-    mid = {"X": 2000.0, "Y": 600.0, "Z": 300.0}
+    tr = m.travel_mm
     runs, k = [], 0
-    for c in comps:
-        fixes = [{**mid, "Y": y} for y in (150.0, 600.0, 1050.0)] if c == "XZ" else [dict(mid)] * 2
+    for c in ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]:
+        fixes = [{**ABBE_MID, offset_axis: v} for v in offsets_mm] if c == component else [dict(ABBE_MID)] * 2
         for fx in fixes:
             k += 1
             n = {"X": 41, "Y": 25, "Z": 17}[c[0]]
             runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
                                          {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
-    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 1200.0, 600.0])
+    lo, hi = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
     for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
         runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 45,
                                       T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
-    write_csv(concat(runs), tmp_path / "tilt.csv")
-    rep = diagnose(table_columns(read_v1(tmp_path / "tilt.csv").table)).to_report("TILT1", 1)
+    write_csv(concat(runs), path)
+    return diagnose(table_columns(read_v1(path).table)).to_report(m.machine_id, 1)
+
+
+def test_abbe_error_of_a_tilting_carriage_its_slope_seen_by_the_diagonals(tmp_path):
+    """The X carriage rolls as it travels (a bowed guideway): ε(x) = 12 urad x (2u - 1) plus a
+    7 urad wave, and δz gains ε(x) y. At a fixed Y the tilt is a line along each XZ run, which its
+    set-up line takes; only the body diagonals see it, as a term bilinear in (x, y). The Abbe term
+    carries it (``tilt_urad_per_m``); without it the size came out as the line-free part alone
+    (8.9 vs 14.0 urad). Found at the right place, size (max |ε|
+    less its mean, which acts as a squareness of YZ) and tilt within 20 %, nothing unexplained,
+    cross-validated error at the noise."""
+    from reports.diagnosis import report_text
+
+    rng = np.random.default_rng(21)
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
+              zip(comps, rng.uniform(3, 8, 6), [700, 500, 250, 180, 110, 130])}
+    eps = lambda p: 12.0 * (2 * p / 4000.0 - 1) + 7.0 * np.sin(2 * np.pi * 1.5 * p / 4000.0)  # noqa: E731
+    m = ForeignMachine("TILT1", ABBE_TRAVEL, shapes, noise_um=0.4, abbe={("XZ", "Y"): eps})
+    u = np.linspace(0.0, 4000.0, 4001)
+    true_tilt_urad_per_m = float(np.polyfit(u, eps(u), 1)[0] * 1e3)
+    true_size_urad = float(np.max(np.abs(eps(u) - eps(u).mean())))
+    assert true_tilt_urad_per_m == pytest.approx(6.0, abs=1e-6)  # 24 urad over 4 m; the wave is symmetric
+    rep = _abbe_campaign(m, rng, "XZ", "Y", (150.0, 600.0, 1050.0), tmp_path / "tilt.csv")
     (e,) = [e for e in rep["effects"] if e["effect"] == "abbe"]
     assert {x["effect"] for x in rep["effects"]} <= {"abbe", "squareness"}
     assert (e["component"], e["offset_axis"]) == ("XZ", "Y")
@@ -466,12 +478,8 @@ def test_abbe_with_the_offset_along_the_deviation_carries_its_level_not_a_square
     within 20 %, no squareness taken for it, nothing unexplained, cross-validated error at the
     noise. Before the level the diagonals' residual had the scale in it and the report showed
     structure no effect explained."""
-    from diagnosis import diagnose
-    from schemas import read_v1
-    from service.modeling import table_columns
-
     rng = np.random.default_rng(22)
-    tr = {"X": (0.0, 4000.0), "Y": (0.0, 1200.0), "Z": (0.0, 600.0)}
+    tr = ABBE_TRAVEL
     comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
     # line-free shapes (cos over whole periods), so that no squareness is declared or implied
     shapes = {c: (lambda p, a=a, n=n, L=tr[c[0]][1]: a * np.cos(2 * np.pi * n * p / L)) for c, a, n in
@@ -481,21 +489,7 @@ def test_abbe_with_the_offset_along_the_deviation_carries_its_level_not_a_square
     assert all(abs(m.effective_squareness_urad(pl)) < 0.01 for pl in ("XY", "YZ", "ZX"))
     u = np.linspace(0.0, 600.0, 4001)
     true_size_urad = float(np.max(np.abs(eps(u))))
-    mid = {"X": 2000.0, "Y": 600.0, "Z": 300.0}
-    runs, k = [], 0
-    for c in comps:
-        fixes = [{**mid, "X": x} for x in (400.0, 2000.0, 3600.0)] if c == "ZX" else [dict(mid)] * 2
-        for fx in fixes:
-            k += 1
-            n = {"X": 41, "Y": 25, "Z": 17}[c[0]]
-            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
-                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
-    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 1200.0, 600.0])
-    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
-        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 45,
-                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
-    write_csv(concat(runs), tmp_path / "level.csv")
-    rep = diagnose(table_columns(read_v1(tmp_path / "level.csv").table)).to_report("LEVEL1", 1)
+    rep = _abbe_campaign(m, rng, "ZX", "X", (400.0, 2000.0, 3600.0), tmp_path / "level.csv")
     assert [(e["effect"], e.get("component"), e.get("offset_axis")) for e in rep["effects"]] == [("abbe", "ZX", "X")]
     (e,) = rep["effects"]
     assert e["parameters"]["urad"] == pytest.approx(true_size_urad, rel=0.2)
