@@ -121,6 +121,11 @@ def _fmt_angular(evidence: Mapping) -> str:
     return out
 
 
+def _headline(effect: dict) -> str:
+    """``"abbe (component XZ, offset axis Y): urad = 14 +- 0.82, tilt = 6.01 +- 0.39 urad/m"``."""
+    return f"{effect['effect']} ({_place(effect)}): {_fmt_params(effect)}{_fmt_angular(effect.get('evidence') or {})}"
+
+
 def _fmt_err(e: Mapping) -> str:
     if e.get("rms") is None:
         return "not measurable out of sample (no held-out run can be predicted without the others)"
@@ -210,7 +215,7 @@ def report_text(report: dict) -> str:
     if not effects:
         lines.append("No effect beyond the straightness-only model is significant against the noise.")
     for i, e in enumerate(effects, 1):
-        lines.append(f"{i}. {e['effect']} ({_place(e)}): {_fmt_params(e)}{_fmt_angular(e.get('evidence') or {})}")
+        lines.append(f"{i}. {_headline(e)}")
         lines.append(f"   error before {_fmt_err(e['error_before_um'])} -> after {_fmt_err(e['error_after_um'])}")
         aliases = (e.get("evidence") or {}).get("aliases") or []
         if aliases:
@@ -279,7 +284,7 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
         w = measurement_residuals(columns, without_model.predict, rows)
         a = measurement_residuals(columns, extended_model.predict, rows)
         path = out / f"effect_{i}_{effect['effect']}.png"
-        _plot_effect(path, f"{effect['effect']} ({_place(effect)}): {_fmt_params(effect)}", w, a,
+        _plot_effect(path, _headline(effect), w, a,
                      travel[w.rows], travel[a.rows])
         written.append(path)
     return written
