@@ -642,7 +642,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     log = []
     log_n = np.log(state0.n_eff)
     last_cands: list = []
-    coverage = _coverage(names, [])
+    coverage = None  # set by the first step (none when no step runs: nothing is claimed)
     last_step: tuple = ([], 0.0)
     cache: dict = {}  # candidate columns and projections, kept across steps
     for step in range(max_effects):

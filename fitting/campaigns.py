@@ -55,6 +55,14 @@ def campaign_of_rows(measured_at_us: np.ndarray, run: np.ndarray) -> np.ndarray:
     return label[run]
 
 
+def _joined(columns: Mapping[str, np.ndarray], *names: str) -> np.ndarray:
+    """(n,) the string columns ``names`` joined per row with a unit separator (a grouping key)."""
+    out = np.asarray(columns[names[0]]).astype(str)
+    for name in names[1:]:
+        out = np.char.add(np.char.add(out, "\x1f"), np.asarray(columns[name]).astype(str))
+    return out
+
+
 def latest_campaign(columns: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, float]]:
     """The rows of one machine's v1 columns that describe it now: for every kind of run (test,
     axis, direction: a straightness component, a diagonal), the runs of the latest campaign
@@ -72,14 +80,9 @@ def latest_campaign(columns: Mapping[str, np.ndarray]) -> tuple[dict[str, np.nda
     before the latest.
     """
     t = np.asarray(columns["measured_at"], dtype=np.int64)
-    keys = np.char.add(np.char.add(np.asarray(columns["machine_id"]).astype(str), "\x1f"),
-                       np.asarray(columns["run_id"]).astype(str))
-    _, run = np.unique(keys, return_inverse=True)
+    _, run = np.unique(_joined(columns, "machine_id", "run_id"), return_inverse=True)
     label = campaign_of_rows(t, run.ravel())
-    kind = np.char.add(np.char.add(np.asarray(columns["test"]).astype(str), "\x1f"),
-                       np.char.add(np.char.add(np.asarray(columns["axis"]).astype(str), "\x1f"),
-                                   np.asarray(columns["direction"]).astype(str)))
-    kinds, k = np.unique(kind, return_inverse=True)
+    kinds, k = np.unique(_joined(columns, "test", "axis", "direction"), return_inverse=True)
     newest = np.full(kinds.size, -1)
     np.maximum.at(newest, k, label)
     keep = label == newest[k]

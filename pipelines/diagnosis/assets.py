@@ -35,6 +35,7 @@ def machine_diagnosis(
 
     outcome = diagnose_machine(warehouse.get(), context.partition_key, apply=config.apply)
     report = outcome.report
+    not_testable = report["method"].get("not_testable") or {}
     meta = {
         "model_version": dg.MetadataValue.int(int(report["model_version"])),
         "n_effects": dg.MetadataValue.int(len(report["effects"])),
@@ -52,8 +53,8 @@ def machine_diagnosis(
         "n_not_identifiable": dg.MetadataValue.int(
             sum(not e["evidence"].get("identifiable", True) for e in report["effects"])
         ),
-        "n_effects_not_testable": dg.MetadataValue.int(len(report["method"].get("not_testable") or {})),
-        "not_testable": dg.MetadataValue.text(", ".join(report["method"].get("not_testable") or {}) or "none"),
+        "n_effects_not_testable": dg.MetadataValue.int(len(not_testable)),
+        "not_testable": dg.MetadataValue.text(", ".join(not_testable) or "none"),
         "report": dg.MetadataValue.json(report),
     }
     if outcome.applied_version is not None:
