@@ -387,6 +387,42 @@ def test_abbe_term_with_tilt_and_level_predicts_them_and_reads_models_without_th
                                rtol=0, atol=1e-12)
 
 
+def test_line_free_basis_has_zero_continuous_line_and_registered_models_keep_their_grid_line():
+    """Every function of a LineFreeSpline has zero *continuous* LS line over its domain (the
+    simulator's and ISO 230-1's reference, :func:`_line` by 1024-node quadrature), on uneven
+    breaks too. The grid line of models registered before (401 points, ends included) differs by
+    O(1/N) of the end values: such a spline (a dict without ``line``) rebuilds with it."""
+    from diagnosis.basis import LINE_GRID_POINTS, LineFreeSpline
+
+    for sp in (LineFreeSpline.uniform(-745.0, 745.0, 8), LineFreeSpline(np.array([0.0, 3.0, 10.0, 50.0, 51.0, 100.0]))):
+        coef = np.random.default_rng(3).normal(size=sp.k)
+        slope, icpt = _line(lambda p: sp.evaluate(coef, p), sp.lo, sp.hi)
+        L = sp.hi - sp.lo
+        # (the check's own quadrature is not exact across breakpoints: ~1e-10 of values ~1)
+        assert abs(slope) * L < 1e-8 and abs(icpt + slope * sp.lo) < 1e-8, (slope, icpt)
+        assert LineFreeSpline.from_dict(json.loads(json.dumps(sp.to_dict()))).line_grid_points is None
+        legacy = LineFreeSpline.from_dict({"breaks_mm": sp.breaks_mm.tolist()})
+        assert legacy.line_grid_points == LINE_GRID_POINTS
+        g = np.linspace(sp.lo, sp.hi, LINE_GRID_POINTS)
+        np.testing.assert_allclose(np.polyfit(g, legacy.evaluate(coef, g), 1), 0.0, atol=1e-12)
+        # the two conventions differ by a line of ~1/N of the end values: what the fix is about
+        b_old, _ = _line(lambda p: legacy.evaluate(coef, p), sp.lo, sp.hi)
+        assert abs(b_old) * L > 1e-4 * np.abs(sp.evaluate(coef, np.array([sp.lo, sp.hi]))).max()
+
+
+def test_abbe_on_a_long_lever_gives_no_spurious_tilt_level_or_squareness():
+    """Seed 6005: abbe YX (ε line-free, 23.6 urad on a 1.5 m Y axis) with the offset along X over
+    13.5 m. With the basis's grid line, ε's true shape needed a tilt of 0.11 urad/m and a level of
+    -0.03 urad (4.6 sd) in the model's convention, and that tilt times the runs' mean X (6.75 m)
+    came out as a squareness XY of 0.76 urad (13 sd). With the continuous line: the Abbe error
+    alone, its tilt and level within 2 sd of zero."""
+    ok, worst, rep, spec, _ = _check(6005, gen_abbe)
+    assert ok and worst < 0.01, (worst, [(f["effect"], f.get("plane", f.get("component"))) for f in rep["effects"]])
+    ev = rep["effects"][0]["evidence"]
+    assert abs(ev["tilt_urad_per_m"]) < 2 * ev["tilt_urad_per_m_sd"] and ev["tilt_urad_per_m_sd"] < 0.05
+    assert abs(ev["level_urad"]) < 2 * ev["level_urad_sd"] and ev["level_urad_sd"] < 0.02
+
+
 def test_bad_input_names_row_and_column():
     spec = _machine(23, gen_none)
     cols = _columns(spec, 23)
@@ -420,6 +456,25 @@ VOL_TOL_SIGMA = 1.5
 #: Machines per case whose report is checked against a fresh campaign, and the agreement (issue: 20 %).
 N_FRESH = 2
 FRESH_TOL = 0.20
+#: Reported uncertainty of the scalar parameters (squareness urad, reversal um): of the found
+#: effects of these kinds, at least this share lies within 2 sd of the truth. A calibrated sd
+#: puts 95.4 % there, and misses 90 % on 20 draws with probability 6 % (binomial); these cases
+#: reach 100 %. The basis's former grid reference line (diagnosis.basis) left squareness at 16/20,
+#: its misses 0.16-0.26 urad of bias.
+COVER_SD, COVER_SHARE = 2.0, 0.90
+
+
+def _z_scores(rep, spec) -> list[tuple[str, float]]:
+    """(place, (estimate - truth) / reported sd) of every found squareness and reversal."""
+    out = []
+    for e in spec.effects:
+        if not isinstance(e, (Squareness, Reversal)):
+            continue
+        for f in rep["effects"]:
+            if _found_place(f) == _place(e):
+                k, v = _size(e, spec, None)
+                out.append((":".join(_place(e)), (f["parameters"][k] - v) / f["uncertainty"][k]))
+    return out
 #: Reference state (ISO 230-1: 20 °C, no load, mean of both passes), checked on every case.
 REF_STATE = dict(temperature_c=20.0)
 #: Second states inside the measured range, for the cases whose effect depends on the state: the
@@ -458,11 +513,18 @@ def _span(cols, comp, cutting=None):
 
 
 def _line(fn, lo, hi):
-    """(slope, intercept) of the LS line of ``fn`` over the uniform reference grid of [lo, hi]."""
-    from diagnosis.basis import LINE_GRID_POINTS
-
-    g = np.linspace(lo, hi, LINE_GRID_POINTS)
-    return np.polyfit(g, fn(g), 1)
+    """(slope, intercept) of the continuous LS line of ``fn`` over [lo, hi] (the model's
+    reference line, diagnosis.basis): moments by Gauss-Legendre, 64 panels x 16 nodes."""
+    x, w = np.polynomial.legendre.leggauss(16)
+    edges = np.linspace(lo, hi, 65)
+    half = 0.5 * np.diff(edges)
+    p = (edges[:-1, None] + half[:, None] * (x[None, :] + 1.0)).ravel()
+    wq = (half[:, None] * w[None, :]).ravel() / (hi - lo)
+    u = (p - lo) / (hi - lo)
+    f = fn(p)
+    c0, c1 = float(wq @ f), 3.0 * float(wq @ (f * (2.0 * u - 1.0)))  # Legendre 1, 2u - 1
+    slope = 2.0 * c1 / (hi - lo)
+    return np.array([slope, c0 - c1 - slope * lo])
 
 
 def _true_field_ref(spec, cols, x, y, z, **state):
@@ -470,8 +532,8 @@ def _true_field_ref(spec, cols, x, y, z, **state):
 
     A line a + b p per component (and per thermal / load / Abbe shape) is invisible to
     straightness data; the simulator's shapes have zero *continuous* LS line over the full
-    travel, the diagnosis's (diagnosis.basis.LineFreeSpline) zero LS line over a uniform grid of
-    the span of the component's measured targets (the cutting rows' span for a load shape). The
+    travel, the diagnosis's (diagnosis.basis.LineFreeSpline) zero continuous LS line over the
+    span of the component's measured targets (the cutting rows' span for a load shape). The
     truth is re-referenced to the latter: each raw shape's line over that grid is subtracted
     (times the state factor: T - 20 °C, cutting, or the offset coordinate). Squareness and the
     periodic and reversal terms carry no such line and are kept as they are; so are the shears
@@ -581,10 +643,10 @@ KNOWN_GAPS = {
                 "the period (Gaussian bumps one target spacing wide), more than the periodic error, and the "
                 "straightness spline carries both (86-95 % of the sinusoid). 4004: BIC and marginal likelihood "
                 "both favour the shape alone (also with locally adaptive or higher-order roughness priors). "
-                "4006: BIC passes (+12.0 against 9.9) and the marginal likelihood vetoes it (-3.4); a looser "
-                "veto would pass false candidates of clean components, which reach BIC +9.0 with a marginal "
-                "-2.6 (squareness seed 1005, XY at 1650 mm). 4028 (XZ, 968 mm, 2.1 um): BIC +9.4 against "
-                "9.9, marginal -5.4. The report lists each miss under strongest_rejected"),
+                "4006: BIC passes (+11.6 against 9.9) and the marginal likelihood vetoes it (-3.7); on the same "
+                "machine a false candidate on the clean ZX passes BIC too (+11.1) with a marginal of -2.3, so "
+                "no looser veto takes the one without the other. 4028 (XZ, 968 mm, 2.1 um): BIC +8.3 against "
+                "9.9, marginal -6.7. The report lists each miss under strongest_rejected"),
 }
 CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair", "mixed"]
 
@@ -595,12 +657,13 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
     reversal 4-10 um, periodic 2-4 um with a period of 3-4 mean target spacings, load 6-12 um,
     abbe 10-25 urad; 'pair' = squareness + reversal; 'mixed' = two distinct kinds at random,
     :data:`MIXED_KINDS`; 'none' = clean)."""
-    hits, errs, vols, vol_bad, fresh_bad = 0, [], [], [], []
+    hits, errs, vols, vol_bad, fresh_bad, zs = 0, [], [], [], [], []
     for s in range(N_SEEDS):
         seed = _seed(case, s)
         ok, worst, rep, spec, d = _check(seed, GENERATORS[case])
         good = ok and worst <= PARAM_TOL
         hits += good
+        zs += [(seed, place, round(z, 2)) for place, z in _z_scores(rep, spec)]
         errs.append((seed, round(worst, 3), [(f["effect"], f.get("plane", f.get("component"))) for f in rep["effects"]]))
         if s < N_VOL:
             v, where = _volumetric_sigma(spec, _columns(spec, seed), d.extended_model(),
@@ -619,5 +682,7 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
     assert hits >= min(need, reached), (case, hits, missed)
     assert not vol_bad, (case, f"volumetric (seed, v/sigma, worst state) above {VOL_TOL_SIGMA}", vol_bad, vols)
     assert not fresh_bad, (case, fresh_bad)
+    covered = sum(abs(z) <= COVER_SD for _, _, z in zs)
+    assert covered >= COVER_SHARE * len(zs), (case, f"{covered}/{len(zs)} within {COVER_SD} sd", zs)
     if hits < need:
         pytest.xfail(f"{hits}/{N_SEEDS} < {need}/{N_SEEDS}: {gap}")
