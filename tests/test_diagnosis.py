@@ -48,8 +48,21 @@ def _found_place(f):
     return (f["effect"], p, f["offset_axis"]) if f["effect"] == "abbe" else (f["effect"], p)
 
 
-def _size(e, spec, field):
-    """The truth's size in the report's parameter."""
+def _load_span(cols, comp):
+    """(lo, hi) mm of the moving axis over the cutting rows that see component ``comp``'s
+    deviation: its straightness runs and the diagonals measured along its direction or path
+    (the load term's domain, diagnosis.effects.load)."""
+    P, Q = comp
+    cut = cols["condition"] == "cutting"
+    sees = (((cols["test"] == "straightness") & (cols["axis"] == P) & (cols["direction"] == Q))
+            | ((cols["test"] == "diagonal") & ((cols["direction"] == Q)
+                                               | ((cols["direction"] == "path") & np.char.find(cols["axis"].astype(str), Q) >= 0))))
+    p = cols[f"{P.lower()}_mm"][cut & sees].astype(float)
+    return float(p.min()), float(p.max())
+
+
+def _size(e, spec, field, cols=None):
+    """The truth's size in the report's parameter (``cols``: the campaign, for a load's span)."""
     if isinstance(e, Squareness):
         return "urad", e.urad
     if isinstance(e, Reversal):
@@ -60,15 +73,12 @@ def _size(e, spec, field):
         return "amplitude_um", e.amplitude_um
     if isinstance(e, Abbe):
         return "urad", e.urad
-    if isinstance(e, Load):  # h is only seen over the cutting runs' range: size against its line there
-        lo, hi = spec.travel_mm[e.component[0]]
-        L = hi - lo
-        edge = (1 - 13000.0 / 14300.0) / 2
-        p = np.linspace(lo + edge * L, hi - edge * L, 401)
-        h = field.effect_shape(e)(p)
-        A = np.column_stack([np.ones_like(p), p])
-        r = h - A @ np.linalg.lstsq(A, h, rcond=None)[0]
-        return "um", float(np.max(np.abs(r)))
+    if isinstance(e, Load):  # h is only seen over the cutting rows' range: size against its line there
+        lo, hi = _load_span(cols, e.component)
+        sh = field.effect_shape(e)
+        b, a = _line(sh, lo, hi)
+        p = np.linspace(lo, hi, 4001)
+        return "um", float(np.max(np.abs(sh(p) - a - b * p)))
     raise TypeError(e)
 
 
@@ -162,7 +172,7 @@ def _check(seed, gen):
         if f is None:
             worst = np.inf
             continue
-        k, v = _size(e, spec, field)
+        k, v = _size(e, spec, field, cols)
         got = f["parameters"][k]
         if isinstance(e, (Squareness, Reversal)):
             worst = max(worst, abs(got - v) / abs(v))
@@ -423,6 +433,21 @@ def test_abbe_on_a_long_lever_gives_no_spurious_tilt_level_or_squareness():
     assert abs(ev["level_urad"]) < 2 * ev["level_urad_sd"] and ev["level_urad_sd"] < 0.02
 
 
+def test_load_shape_spans_every_cutting_row_that_sees_it():
+    """The machined surface's diagonal (measured in Y and Z under cutting) reaches beyond the
+    cutting straightness runs' 91 % of the travel. The load shape's basis spans every cutting
+    row that sees ΔQ; spanning the straightness runs only, it was held at its ends out there,
+    the fit bent h to meet the diagonal, and these three machines' sizes came out 9-11 % (2.8-3.9
+    sd) high. Now each is within 2 sd of the truth over that span."""
+    for seed in (5004, 5006, 5013):
+        ok, worst, rep, spec, _ = _check(seed, gen_load)
+        (f,) = rep["effects"]
+        cols = _columns(spec, seed)
+        assert f["evidence"]["domain_mm"] == pytest.approx(list(_load_span(cols, f["component"])))
+        k, v = _size(spec.effects[0], spec, TrueField.from_spec(spec), cols)
+        assert ok and abs(f["parameters"][k] - v) <= 2.0 * f["uncertainty"][k], (seed, f["parameters"], f["uncertainty"], v)
+
+
 def test_bad_input_names_row_and_column():
     spec = _machine(23, gen_none)
     cols = _columns(spec, 23)
@@ -462,18 +487,27 @@ FRESH_TOL = 0.20
 #: reach 100 %. The basis's former grid reference line (diagnosis.basis) left squareness at 16/20,
 #: its misses 0.16-0.26 urad of bias.
 COVER_SD, COVER_SHARE = 2.0, 0.90
+#: The same for the size (max |s|) of a shape effect (thermal, load, Abbe), whose sd leaves out
+#: the choice of resolution (README): 75 %. They reach 80-90 %; a calibrated sd misses 75 % with
+#: probability < 0.1 %, one at 90 % coverage with ~1 %. The load shape's former domain (its
+#: straightness runs only, diagnosis.effects.load) put 11 of 20 there.
+COVER_SHARE_SHAPE = 0.75
 
 
-def _z_scores(rep, spec) -> list[tuple[str, float]]:
-    """(place, (estimate - truth) / reported sd) of every found squareness and reversal."""
+def _z_scores(rep, spec, cols) -> list[tuple[str, str, float]]:
+    """(kind, place, (estimate - truth) / reported sd) of every found squareness and reversal
+    (kind 'scalar') and thermal, load and Abbe size (kind 'shape')."""
+    field = TrueField.from_spec(spec)
     out = []
     for e in spec.effects:
-        if not isinstance(e, (Squareness, Reversal)):
+        if not isinstance(e, (Squareness, Reversal, Thermal, Load, Abbe)):
             continue
+        kind = "scalar" if isinstance(e, (Squareness, Reversal)) else "shape"
         for f in rep["effects"]:
             if _found_place(f) == _place(e):
-                k, v = _size(e, spec, None)
-                out.append((":".join(_place(e)), (f["parameters"][k] - v) / f["uncertainty"][k]))
+                k, v = _size(e, spec, field, cols)
+                got = f["parameters"][k] if kind == "scalar" else abs(f["parameters"][k])
+                out.append((kind, ":".join(_place(e)), (got - (v if kind == "scalar" else abs(v))) / f["uncertainty"][k]))
     return out
 #: Reference state (ISO 230-1: 20 °C, no load, mean of both passes), checked on every case.
 REF_STATE = dict(temperature_c=20.0)
@@ -502,12 +536,9 @@ def _seed(case, s):
     return 1000 * (list(GENERATORS).index(case) + 1) + s
 
 
-def _span(cols, comp, cutting=None):
-    """(lo, hi) mm of the moving-axis positions of component ``comp``'s straightness rows
-    (``cutting``: True = only cutting rows)."""
+def _span(cols, comp):
+    """(lo, hi) mm of the moving-axis positions of component ``comp``'s straightness rows."""
     sel = (cols["test"] == "straightness") & (cols["axis"] == comp[0]) & (cols["direction"] == comp[1])
-    if cutting is not None:
-        sel &= (cols["condition"] == "cutting") == cutting
     p = cols[f"{comp[0].lower()}_mm"][sel].astype(float)
     return float(p.min()), float(p.max())
 
@@ -557,7 +588,7 @@ def _true_field_ref(spec, cols, x, y, z, **state):
         if sh is None:
             continue
         c = e.component
-        lo, hi = _span(cols, c, cutting=True) if isinstance(e, Load) else _span(cols, c)
+        lo, hi = _load_span(cols, c) if isinstance(e, Load) else _span(cols, c)
         b, a = _line(sh, lo, hi)
         line = a + b * pos[c[0]]
         if isinstance(e, Thermal):
@@ -663,7 +694,7 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
         ok, worst, rep, spec, d = _check(seed, GENERATORS[case])
         good = ok and worst <= PARAM_TOL
         hits += good
-        zs += [(seed, place, round(z, 2)) for place, z in _z_scores(rep, spec)]
+        zs += [(kind, seed, place, round(z, 2)) for kind, place, z in _z_scores(rep, spec, _columns(spec, seed))]
         errs.append((seed, round(worst, 3), [(f["effect"], f.get("plane", f.get("component"))) for f in rep["effects"]]))
         if s < N_VOL:
             v, where = _volumetric_sigma(spec, _columns(spec, seed), d.extended_model(),
@@ -682,7 +713,9 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
     assert hits >= min(need, reached), (case, hits, missed)
     assert not vol_bad, (case, f"volumetric (seed, v/sigma, worst state) above {VOL_TOL_SIGMA}", vol_bad, vols)
     assert not fresh_bad, (case, fresh_bad)
-    covered = sum(abs(z) <= COVER_SD for _, _, z in zs)
-    assert covered >= COVER_SHARE * len(zs), (case, f"{covered}/{len(zs)} within {COVER_SD} sd", zs)
+    for kind, share in (("scalar", COVER_SHARE), ("shape", COVER_SHARE_SHAPE)):
+        z_k = [z for z in zs if z[0] == kind]
+        covered = sum(abs(z[-1]) <= COVER_SD for z in z_k)
+        assert covered >= share * len(z_k), (case, kind, f"{covered}/{len(z_k)} within {COVER_SD} sd", z_k)
     if hits < need:
         pytest.xfail(f"{hits}/{N_SEEDS} < {need}/{N_SEEDS}: {gap}")
