@@ -50,13 +50,14 @@ def _found_place(f):
 
 def _load_span(cols, comp):
     """(lo, hi) mm of the moving axis over the cutting rows that see component ``comp``'s
-    deviation: its straightness runs and the diagonals measured along its direction or path
-    (the load term's domain, diagnosis.effects.load)."""
+    deviation while P moves: its straightness runs and the diagonals through P measured along
+    its direction or path (the load term's domain, diagnosis.effects.load)."""
     P, Q = comp
     cut = cols["condition"] == "cutting"
-    sees = (((cols["test"] == "straightness") & (cols["axis"] == P) & (cols["direction"] == Q))
-            | ((cols["test"] == "diagonal") & ((cols["direction"] == Q)
-                                               | ((cols["direction"] == "path") & np.char.find(cols["axis"].astype(str), Q) >= 0))))
+    axes = cols["axis"].astype(str)
+    through_p = (cols["test"] == "diagonal") & (np.char.find(axes, P) >= 0)
+    sees = (((cols["test"] == "straightness") & (axes == P) & (cols["direction"] == Q))
+            | (through_p & ((cols["direction"] == Q) | ((cols["direction"] == "path") & (np.char.find(axes, Q) >= 0)))))
     p = cols[f"{P.lower()}_mm"][cut & sees].astype(float)
     return float(p.min()), float(p.max())
 

@@ -2,8 +2,9 @@
 
 Observable when some of the component's runs are measured under ``cutting`` (a machined
 surface, as in the seed paper) and others not. h is only seen where cutting rows exist, so its
-basis spans the moving-axis range of every cutting row that sees ΔQ (held outside): the
-component's cutting straightness runs and any cutting diagonal measured along Q or its path.
+basis spans the moving-axis range of every cutting row that sees ΔQ while P moves (held
+outside): the component's cutting straightness runs and any cutting diagonal through P measured
+along Q or its path.
 A machined surface's diagonal (the seed paper's validation) can reach beyond the straightness
 runs' span; with the basis held at its ends there, the fit bent h to meet those points, and the
 reported size came out ~5 % (1.7 sd) above the truth on the simulated load machines (median).
@@ -38,7 +39,8 @@ class LoadEffect:
                 continue
             ip = axis_index(comp[0])
             n_t = distinct_positions(m.pos_mm[cut, ip]).size
-            p = m.pos_mm[m.cutting & (m.u[:, axis_index(comp[1])] != 0.0), ip]  # every cutting row seeing ΔQ
+            # every cutting row that sees ΔQ while P moves (a run with P fixed sees h at one point only)
+            p = m.pos_mm[m.cutting & (m.u[:, axis_index(comp[1])] != 0.0) & (m.motion[:, ip] != 0.0), ip]
             lo, hi = float(p.min()), float(p.max())
             c = shape_candidate("load", {"component": comp}, ctx, lo, hi, n_t,
                                 lambda spline, th, comp=comp: LoadTerm(comp, spline, th), "um")
