@@ -725,14 +725,19 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
             cv_now = state.cv_residual()
             r_now = state.residual()
             sig = float(np.sqrt(state.sigma2))
+            kept = {id(f): state.information_kept_in_folds(np.arange(f.cols.start, f.cols.stop)) for f in accepted}
+            # rows whose held-out prediction extrapolates the prior for *some* effect (the one
+            # run at another Abbe offset): their CV residual is that effect's, large whatever
+            # the others do, and must not judge them (as in the report's errors below)
+            untestable = np.zeros(meas.n, dtype=bool)
+            for f in accepted:
+                untestable |= f.rows & (kept[id(f)] < CV_INFORMATION_FRAC)[state.row_fold]
             for f in accepted:
                 if f.candidate.lam_update:
                     continue
                 abl = state.drop(np.arange(f.cols.start, f.cols.stop))
                 cv_abl = abl.cv_residual()
-                ok = f.rows & _validated(cv_now, cv_abl)
-                kept = state.information_kept_in_folds(np.arange(f.cols.start, f.cols.stop))
-                ok &= (kept >= CV_INFORMATION_FRAC)[state.row_fold]
+                ok = f.rows & _validated(cv_now, cv_abl) & ~untestable
                 # the CV judges the effect only where its evidence is: the in-sample RSS it
                 # removes must lie mostly (CV_EVIDENCE_FRAC) in runs whose fold keeps most of
                 # the data's information about it. Otherwise (e.g. an Abbe error seen through the

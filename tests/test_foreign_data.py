@@ -409,6 +409,53 @@ def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honest
     assert rep["error_after_um"]["rms"] < 2.0 * m.noise_um
 
 
+def test_thermal_beside_an_abbe_error_seen_through_one_run_is_not_dropped_by_that_run(tmp_path):
+    """The same component carries an Abbe error (seen through its one run away from mid-Z) and a
+    thermal change (its warm and cold runs at mid-Z). Held out, the offset run's residual is the
+    Abbe term's extrapolation, with or without the thermal term; the backward check used that
+    run to judge the thermal term, found it "predicting worse" (by 0.35 sigma here, 1.4 on the
+    other tool's random pairs, seed 4, machine 10) and dropped it, then the Abbe term too,
+    leaving both as unexplained structure. Rows that do not test some accepted effect now judge
+    none: both are found, the thermal size within 20 %."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(0)
+    tr = {"X": (0.0, 4000.0), "Y": (0.0, 900.0), "Z": (0.0, 500.0)}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
+              zip(comps, rng.uniform(3, 10, 6), [700, 500, 200, 150, 90, 120])}
+    eps = lambda p: 20.0 * np.cos(2 * np.pi * p / 4000.0)  # noqa: E731
+    g = lambda p: 2.2 * np.cos(3 * np.pi * p / 4000.0)  # noqa: E731  (um/°C)
+    m = ForeignMachine("ABT1", tr, shapes, noise_um=0.5, abbe={("XZ", "Z"): eps}, thermal={"XZ": g})
+    mid = {"X": 2000.0, "Y": 450.0, "Z": 250.0}
+    runs, k = [], 0
+    for c in comps:
+        plan = [(mid, 20.0)] * 2
+        if c == "XZ":
+            plan = plan + [({**mid, "Z": 450.0}, 20.0), (mid, 24.5), (mid, 16.8)]
+        for fx, t_c in plan:
+            k += 1
+            n = {"X": 33, "Y": 19, "Z": 11}[c[0]]
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
+                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k),
+                                         temperature_c=t_c + rng.normal(0, 0.1)))
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 900.0, 500.0])
+    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 40,
+                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ", temperature_c=20.0))
+    write_csv(concat(runs), tmp_path / "abt.csv")
+    d = diagnose(table_columns(read_v1(tmp_path / "abt.csv").table))
+    rep = d.to_report("ABT1", 1)
+    found = {(e["effect"], e.get("component"), e.get("offset_axis")): e for e in rep["effects"]}
+    assert {("abbe", "XZ", "Z"), ("thermal", "XZ", None)} <= set(found), (sorted(found), d.selection_log)
+    u = np.linspace(0.0, 4000.0, 4001)
+    size = float(np.max(np.abs(g(u) - np.polyval(np.polyfit(u, g(u), 1), u))))
+    assert found[("thermal", "XZ", None)]["parameters"]["um_per_c"] == pytest.approx(size, rel=0.2)
+    assert not any(str(r["runs"]).startswith("straightness X Z") for r in rep.get("unexplained", []))
+
+
 #: The two Abbe campaigns below: a 4 m x 1.2 m x 0.6 m machine, its middle.
 ABBE_TRAVEL = {"X": (0.0, 4000.0), "Y": (0.0, 1200.0), "Z": (0.0, 600.0)}
 ABBE_MID = {"X": 2000.0, "Y": 600.0, "Z": 300.0}
