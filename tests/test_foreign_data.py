@@ -456,6 +456,61 @@ def test_thermal_beside_an_abbe_error_seen_through_one_run_is_not_dropped_by_tha
     assert not any(str(r["runs"]).startswith("straightness X Z") for r in rep.get("unexplained", []))
 
 
+def test_abbe_tilt_not_traded_for_a_squareness_when_only_body_diagonals_see_it(tmp_path):
+    """Four body diagonals only (ISO 230-6), squareness in every plane (the shapes' lines), an
+    Abbe error on YZ with X as its offset and a thermal change. Along a body diagonal every
+    Abbe tilt is quadratic in the path with one sign pattern, and its linear part acts like a
+    squareness: a second Abbe term (YX, offset Z) came in with a tilt of +106 urad/m against
+    the first's -106, together standing in for the 21 urad squareness YZ, which was not
+    reported. A tilt is now carried only where the diagonals determine it apart from the
+    squareness of the planes not yet in the model: the right effects, sizes within 20 % (5 %
+    for the squareness angles), the Abbe tilt within 2 sd of its true zero."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(1)
+    tr = {"X": (0.0, 4000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    shapes = {c: (lambda p, a=a, w=w: a * np.sin(p / w)) for c, a, w in
+              zip(comps, rng.uniform(3, 10, 6), [700, 500, 250, 200, 120, 150])}
+    eps = lambda p: 20.0 * np.cos(2 * np.pi * p / 1500.0)  # noqa: E731  (line-free, urad)
+    g = lambda p: 2.2 * np.cos(3 * np.pi * p / 1500.0)  # noqa: E731  (um/°C)
+    m = ForeignMachine("TWO1", tr, shapes, noise_um=0.5, abbe={("YZ", "X"): eps}, thermal={"YZ": g})
+    mid = {a: 0.5 * sum(tr[a]) for a in "XYZ"}
+    runs, k = [], 0
+    for c in comps:
+        o = [a for a in "XYZ" if a != c[0]]
+        at20 = {a: tr[a][0] + 0.2 * (tr[a][1] - tr[a][0]) for a in o}
+        plan = [(mid, 20.2), (mid, 20.1), ({**mid, o[0]: at20[o[0]]}, 19.9), ({**mid, o[1]: at20[o[1]]}, 20.3),
+                (mid, 24.5), (mid, 16.8)]
+        for fx, t_c in plan:
+            k += 1
+            n = {"X": 33, "Y": 25, "Z": 21}[c[0]]
+            runs.append(straightness_run(m, rng, f"S{k:03d}", c[0], c[1], np.linspace(*tr[c[0]], n),
+                                         {a: fx[a] for a in o}, T0 + dt.timedelta(minutes=25 * k),
+                                         temperature_c=t_c + rng.normal(0, 0.1)))
+    lo, hi = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
+    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 40,
+                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ", temperature_c=20.1))
+    write_csv(concat(runs), tmp_path / "two.csv")
+    d = diagnose(table_columns(read_v1(tmp_path / "two.csv").table))
+    rep = d.to_report("TWO1", 1)
+    found = {(e["effect"], e.get("plane", e.get("component")), e.get("offset_axis")): e for e in rep["effects"]}
+    want = {("abbe", "YZ", "X"), ("thermal", "YZ", None)} | {("squareness", p, None) for p in ("XY", "YZ", "ZX")}
+    assert set(found) == want, (sorted(found), d.selection_log)
+    for p in ("XY", "YZ", "ZX"):
+        assert found[("squareness", p, None)]["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad(p), rel=0.05)
+    ab = found[("abbe", "YZ", "X")]
+    assert ab["parameters"]["urad"] == pytest.approx(20.0, rel=0.2)
+    if "tilt_urad_per_m" in ab["evidence"]:
+        assert abs(ab["evidence"]["tilt_urad_per_m"]) <= 2.0 * ab["evidence"]["tilt_urad_per_m_sd"]
+    u = np.linspace(0.0, 1500.0, 3001)
+    size = float(np.max(np.abs(g(u) - np.polyval(np.polyfit(u, g(u), 1), u))))
+    assert found[("thermal", "YZ", None)]["parameters"]["um_per_c"] == pytest.approx(size, rel=0.2)
+
+
 #: The two Abbe campaigns below: a 4 m x 1.2 m x 0.6 m machine, its middle.
 ABBE_TRAVEL = {"X": (0.0, 4000.0), "Y": (0.0, 1200.0), "Z": (0.0, 600.0)}
 ABBE_MID = {"X": 2000.0, "Y": 600.0, "Z": 300.0}

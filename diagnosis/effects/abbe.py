@@ -7,7 +7,9 @@ guideway tilts its carriage in proportion to the travel, and the tilt makes ΔQ 
 (p, r), which only diagonal runs see. A constant part of ε acts like a squareness of plane QR
 and is carried there, except for an offset along Q itself, where it is a scale of Q that the
 candidate carries as its level. Tilt and level are in the candidate where the diagonals see
-them and a twin place (the same term of ΔQ, :func:`_extras`) has not taken them. Offset axes tried:
+them and a twin place (the same term of ΔQ, :func:`_extras`) has not taken them, and the tilt
+only where the diagonals also determine it apart from the squareness of the planes not yet in
+the model (:func:`_tilt_determined`). Offset axes tried:
 both axes other than P (the third axis R and the direction axis Q), wherever the component's
 runs vary in them. Reported size: max |ε| in urad.
 """
@@ -16,13 +18,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import AXES, COMPONENTS
-from ..terms import AbbeTerm
+from ..data import AXES, COMPONENTS, PLANES
+from ..terms import AbbeTerm, SquarenessTerm
 from .base import Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate, visible
 
 #: Offset spread (mm) below which a component's runs carry no Abbe information: 1 mm times a
 #: 10 urad angular error is 0.01 um, far below any straightness noise.
 MIN_OFFSET_SPREAD_MM = 1.0
+#: Least share of the tilt's information (given the current model) that must remain once the
+#: squareness of every plane not yet in the model is given too. Along a body diagonal every
+#: tilt (ΔQ ∝ p r, whatever P, Q, R) is quadratic in the path with the same sign pattern over
+#: the four diagonals, and its linear part acts like a squareness; with body diagonals only,
+#: a second tilt is then a squareness in disguise. On the other tool's campaigns with four body
+#: diagonals and squareness in every plane, 8 of 12 Abbe machines came out with two Abbe terms
+#: whose tilts (+-106 urad/m) cancelled, carrying a 21 urad squareness; the shares are ~0.9-1.0
+#: for a determined tilt and ~0.0 for such a one, and half (as CV_INFORMATION_FRAC) sits in
+#: that gap.
+TILT_OWN_INFORMATION_FRAC = 0.5
 
 
 class AbbeEffect:
@@ -73,4 +85,39 @@ def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool
     tilt_seen, level_seen = ctx.memo(("abbe-extras", comp, r), build)
     tilted = bool(tilt_seen) and twins["tilt"] not in ctx.accepted
     levelled = r == Q and bool(level_seen) and twins["level"] not in ctx.accepted
+    tilted = tilted and _tilt_determined(ctx, comp, r, r_ref, spline, levelled)
     return tilted, levelled
+
+
+def _tilt_determined(ctx: Context, comp: str, r: str, r_ref: float, spline, levelled: bool) -> bool:
+    """True if the diagonals determine the tilt of (comp, offset r) apart from the squareness of
+    every plane not accepted yet: the tilt's information given the current model and the level
+    (if carried), and given those and the squareness columns too; the second must keep
+    :data:`TILT_OWN_INFORMATION_FRAC` of the first. Only the tilt, level and squareness columns
+    enter (the shape part lives on the straightness runs, where the tilt is invisible)."""
+    m, st = ctx.meas, ctx.state
+
+    def extra_columns():
+        term = AbbeTerm(comp, r, r_ref, spline, np.zeros(spline.k + 2), tilted=True, levelled=True)
+        return m.project(columns_of(term, ctx)[:, spline.k:])  # (n, 2): tilt, level
+
+    def squareness_columns():
+        return {p: m.project(columns_of(SquarenessTerm(p, [1.0]), ctx)) for p in PLANES}
+
+    X = ctx.memo(("abbe-tilt-level", comp, r), extra_columns)[:, : 2 if levelled else 1]
+    sq = ctx.memo(("abbe-squareness-columns",), squareness_columns)
+    E = np.hstack([X] + [sq[p] for p in PLANES if f"squareness:{p}" not in ctx.accepted])
+    idx = np.flatnonzero(np.any(E != 0.0, axis=1))
+    S = st.schur(st.Xp[idx].T @ E[idx], E[idx].T @ E[idx])
+    own = _conditional_information(S, 0, list(range(1, X.shape[1])))
+    alone = _conditional_information(S, 0, list(range(1, E.shape[1])))
+    return own > 0.0 and alone >= TILT_OWN_INFORMATION_FRAC * own
+
+
+def _conditional_information(S: np.ndarray, i: int, given: list) -> float:
+    """Information about column ``i`` of the (k, k) information matrix ``S`` given the columns
+    ``given``: ``S_ii - S_ig S_gg^+ S_gi``."""
+    if not given:
+        return float(S[i, i])
+    s_ig = S[i, given]
+    return float(S[i, i] - s_ig @ np.linalg.pinv(S[np.ix_(given, given)], rcond=1e-10) @ s_ig)
