@@ -74,11 +74,14 @@ def _size(e, spec, field, cols=None):
         return "amplitude_um", e.amplitude_um
     if isinstance(e, Abbe):
         return "urad", e.urad
-    if isinstance(e, Load):  # h is only seen over the cutting rows' range: size against its line there
-        lo, hi = _load_span(cols, e.component)
+    if isinstance(e, Load):  # h against its line over the cutting rows' range, its size over the
+        # cutting straightness runs' span (diagnosis.effects.load)
         sh = field.effect_shape(e)
-        b, a = _line(sh, lo, hi)
-        p = np.linspace(lo, hi, 4001)
+        b, a = _line(sh, *_load_span(cols, e.component))
+        sel = ((cols["test"] == "straightness") & (cols["axis"] == e.component[0])
+               & (cols["direction"] == e.component[1]) & (cols["condition"] == "cutting"))
+        q = cols[f"{e.component[0].lower()}_mm"][sel].astype(float)
+        p = np.linspace(q.min(), q.max(), 4001)
         return "um", float(np.max(np.abs(sh(p) - a - b * p)))
     raise TypeError(e)
 
@@ -439,7 +442,7 @@ def test_load_shape_spans_every_cutting_row_that_sees_it():
     cutting straightness runs' 91 % of the travel. The load shape's basis spans every cutting
     row that sees ΔQ; spanning the straightness runs only, it was held at its ends out there,
     the fit bent h to meet the diagonal, and these three machines' sizes came out 9-11 % (2.8-3.9
-    sd) high. Now each is within 2 sd of the truth over that span."""
+    sd) high. Now each is within 2 sd of the truth (its size over the straightness runs' span)."""
     for seed in (5004, 5006, 5013):
         ok, worst, rep, spec, _ = _check(seed, gen_load)
         (f,) = rep["effects"]

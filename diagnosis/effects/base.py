@@ -124,15 +124,17 @@ def columns_of(term, ctx: Context) -> np.ndarray:
     return np.einsum("ni,nik->nk", ctx.meas.u, B)
 
 
-def shape_summary(term, param: str, unit_scale: float = 1.0):
+def shape_summary(term, param: str, unit_scale: float = 1.0, size_range_mm=None):
     """Summarizer of a shape effect (``term``: a shape term, its ``design(p)`` the shape's basis
     over ``term.spline``'s domain): ``{param: max |s|}`` and its standard error.
 
     The size of a shape is its largest absolute value over the basis domain (the simulator's and
-    DESIGN's definition); its uncertainty by the delta method at the arg-max.
+    DESIGN's definition), or over ``size_range_mm`` (lo, hi) within it; its uncertainty by the
+    delta method at the arg-max.
     """
     spline = term.spline
-    grid = np.linspace(spline.lo, spline.hi, SHAPE_GRID_POINTS)
+    lo, hi = (spline.lo, spline.hi) if size_range_mm is None else size_range_mm
+    grid = np.linspace(lo, hi, SHAPE_GRID_POINTS)
     D = term.design(grid)
 
     def summarize(theta, cov):
@@ -152,7 +154,7 @@ def shape_summary(term, param: str, unit_scale: float = 1.0):
 
 
 def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm: float, n_targets: int,
-                    make_term, param: str, n_extra: int = 0, variant_key=()) -> Candidate | None:
+                    make_term, param: str, n_extra: int = 0, variant_key=(), size_range_mm=None) -> Candidate | None:
     """One candidate per place for a shape effect (thermal, load, abbe).
 
     Screened at :data:`SCREEN_SEGMENTS` (or the finest resolution the targets allow below it);
@@ -160,6 +162,7 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
     counts them all in the multiplicity. ``make_term(spline, theta)`` builds the term; its
     parameters are the line-free spline's plus ``n_extra`` (abbe: its tilt and level). ``variant_key``
     tells apart candidates of one place with other terms (it is part of the cache key).
+    ``size_range_mm``: where the reported size is taken (default the whole [lo_mm, hi_mm]).
     """
     allowed = [s for s in SHAPE_SEGMENTS if s + 1 <= n_targets - 3]
     if not allowed:
@@ -170,7 +173,7 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
         term0 = make_term(spline, np.zeros(spline.k + n_extra))
         X = columns_of(term0, ctx)
         return Candidate(effect, dict(place), X, term=lambda th, spline=spline: make_term(spline, th),
-                         summarize=shape_summary(term0, param), variant=f"{nseg} segments",
+                         summarize=shape_summary(term0, param, size_range_mm=size_range_mm), variant=f"{nseg} segments",
                          n_tests=float(len(allowed)))
 
     def get(nseg):

@@ -8,7 +8,9 @@ along Q or its path.
 A machined surface's diagonal (the seed paper's validation) can reach beyond the straightness
 runs' span; with the basis held at its ends there, the fit bent h to meet those points, and the
 reported size came out ~5 % (1.7 sd) above the truth on the simulated load machines (median).
-Reported size: max |h| over that range.
+Reported size: max |h| over the span of the cutting straightness runs, where the runs determine
+h point by point; beyond it only the diagonals see h, in sums with other components (a size
+taken over the whole range was 23 % low on one of 40 simulated machines, its maximum there).
 """
 
 from __future__ import annotations
@@ -42,8 +44,10 @@ class LoadEffect:
             # every cutting row that sees ΔQ while P moves (a run with P fixed sees h at one point only)
             p = m.pos_mm[m.cutting & (m.u[:, axis_index(comp[1])] != 0.0) & (m.motion[:, ip] != 0.0), ip]
             lo, hi = float(p.min()), float(p.max())
+            ps = m.pos_mm[cut, ip]
             c = shape_candidate("load", {"component": comp}, ctx, lo, hi, n_t,
-                                lambda spline, th, comp=comp: LoadTerm(comp, spline, th), "um")
+                                lambda spline, th, comp=comp: LoadTerm(comp, spline, th), "um",
+                                size_range_mm=(float(ps.min()), float(ps.max())))
             if c is not None:
                 out.append(c)
         return out
