@@ -25,6 +25,19 @@ from foreign_tool import (ForeignMachine, concat, diagonal_path_run, full_plan, 
 
 T0 = dt.datetime(2026, 3, 2, 7, 30, tzinfo=dt.timezone(dt.timedelta(hours=-5)))
 
+#: The four body diagonals (ISO 230-6) as (start, end) corners, in fractions of the travel.
+BODY_DIAGONALS = [((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]
+
+
+def _body_diagonals(m: ForeignMachine, rng, n_points: int, temperature_c: float | None = None) -> list[dict]:
+    """The four body diagonals of ``m``'s travel along the path, ``n_points`` targets each, from a
+    day after T0, 30 min apart."""
+    lo, hi = (np.array([m.travel_mm[a][i] for a in "XYZ"]) for i in (0, 1))
+    return [diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), n_points,
+                              T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ", temperature_c=temperature_c)
+            for j, (a, b) in enumerate(BODY_DIAGONALS)]
+
+
 #: Reversal put into the gantry's XY component, um (issue 4: "reversal from 4 um").
 GANTRY_REVERSAL_UM = 5.0
 GANTRY_NOISE_UM = 0.4
@@ -67,8 +80,7 @@ def _vmc(rng, n_diagonals: int = 4, squareness=None) -> tuple[ForeignMachine, li
                                          {a: mid[a] for a in "XYZ" if a != c[0]},
                                          T0 + dt.timedelta(days=1, minutes=20 * k), temperature_c=20.3))
     lo, hi = np.array([-400, 0, -500.0]), np.array([400, 600, -100.0])
-    corners = [((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]
-    for j, (a, b) in enumerate(corners[:n_diagonals]):
+    for j, (a, b) in enumerate(BODY_DIAGONALS[:n_diagonals]):
         runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b),
                                       41, T0 + dt.timedelta(days=1, hours=6, minutes=30 * j), "XYZ"))
     return m, runs
@@ -391,10 +403,7 @@ def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honest
             n = {"X": 33, "Y": 19, "Z": 11}[c[0]]
             runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
                                          {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
-    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 900.0, 500.0])
-    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
-        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 40,
-                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
+    runs += _body_diagonals(m, rng, 40)
     write_csv(concat(runs), tmp_path / "abb.csv")
     d = diagnose(table_columns(read_v1(tmp_path / "abb.csv").table))
     rep = d.to_report("ABB1", 1)
@@ -441,10 +450,7 @@ def test_thermal_beside_an_abbe_error_seen_through_one_run_is_not_dropped_by_tha
             runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
                                          {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k),
                                          temperature_c=t_c + rng.normal(0, 0.1)))
-    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([4000.0, 900.0, 500.0])
-    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
-        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 40,
-                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ", temperature_c=20.0))
+    runs += _body_diagonals(m, rng, 40, temperature_c=20.0)
     write_csv(concat(runs), tmp_path / "abt.csv")
     d = diagnose(table_columns(read_v1(tmp_path / "abt.csv").table))
     rep = d.to_report("ABT1", 1)
@@ -490,10 +496,7 @@ def test_abbe_tilt_not_traded_for_a_squareness_when_only_body_diagonals_see_it(t
             runs.append(straightness_run(m, rng, f"S{k:03d}", c[0], c[1], np.linspace(*tr[c[0]], n),
                                          {a: fx[a] for a in o}, T0 + dt.timedelta(minutes=25 * k),
                                          temperature_c=t_c + rng.normal(0, 0.1)))
-    lo, hi = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
-    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
-        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 40,
-                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ", temperature_c=20.1))
+    runs += _body_diagonals(m, rng, 40, temperature_c=20.1)
     write_csv(concat(runs), tmp_path / "two.csv")
     d = diagnose(table_columns(read_v1(tmp_path / "two.csv").table))
     rep = d.to_report("TWO1", 1)
@@ -533,10 +536,7 @@ def _abbe_campaign(m: ForeignMachine, rng, component: str, offset_axis: str, off
             n = {"X": 41, "Y": 25, "Z": 17}[c[0]]
             runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
                                          {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
-    lo, hi = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
-    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)), ((0, 0, 1), (1, 1, 0))]):
-        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 45,
-                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
+    runs += _body_diagonals(m, rng, 45)
     write_csv(concat(runs), path)
     return diagnose(table_columns(read_v1(path).table)).to_report(m.machine_id, 1)
 
