@@ -20,7 +20,7 @@ import numpy as np
 
 from ..data import AXES, COMPONENTS, PLANES
 from ..terms import AbbeTerm, SquarenessTerm
-from .base import Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate, visible
+from .base import INVISIBLE_REL, Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate, visible
 
 #: Offset spread (mm) below which a component's runs carry no Abbe information: 1 mm times a
 #: 10 urad angular error is 0.01 um, far below any straightness noise.
@@ -107,7 +107,8 @@ def _tilt_determined(ctx: Context, comp: str, r: str, r_ref: float, spline, leve
     X = ctx.memo(("abbe-tilt-level", comp, r), extra_columns)[:, : 2 if levelled else 1]
     sq = ctx.memo(("abbe-squareness-columns",), squareness_columns)
     E = np.hstack([X] + [sq[p] for p in PLANES if f"squareness:{p}" not in ctx.accepted])
-    idx = np.flatnonzero(np.any(E != 0.0, axis=1))
+    # rows that see any of the columns (projected, a line along a straightness run is rounding)
+    idx = np.flatnonzero(np.any(np.abs(E) > INVISIBLE_REL * np.abs(E).max(axis=0), axis=1))
     S = st.schur(st.Xp[idx].T @ E[idx], E[idx].T @ E[idx])
     own = _conditional_information(S, 0, list(range(1, X.shape[1])))
     alone = _conditional_information(S, 0, list(range(1, E.shape[1])))
