@@ -38,6 +38,24 @@ def _body_diagonals(m: ForeignMachine, rng, n_points: int, temperature_c: float 
             for j, (a, b) in enumerate(BODY_DIAGONALS)]
 
 
+def _straightness_runs(m: ForeignMachine, rng, plans: dict, n_targets: dict, id_width: int = 2,
+                       temperature_sd_c: float = 0.1) -> list[dict]:
+    """Straightness runs of ``m``: for each component of ``plans`` in order, one run per
+    ``(fixed positions, temperature °C or None)``, over ``n_targets[moving axis]`` evenly spaced
+    targets of the travel. Run k is ``S{k}`` (``id_width`` digits), 25 min after T0 + the one before;
+    a given temperature gets a run scatter of N(0, ``temperature_sd_c``)."""
+    runs, k = [], 0
+    for c, plan in plans.items():
+        for fx, t_c in plan:
+            k += 1
+            temp = {} if t_c is None else {"temperature_c": t_c + rng.normal(0, temperature_sd_c)}
+            runs.append(straightness_run(m, rng, f"S{k:0{id_width}d}", c[0], c[1],
+                                         np.linspace(*m.travel_mm[c[0]], n_targets[c[0]]),
+                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k),
+                                         **temp))
+    return runs
+
+
 #: Reversal put into the gantry's XY component, um (issue 4: "reversal from 4 um").
 GANTRY_REVERSAL_UM = 5.0
 GANTRY_NOISE_UM = 0.4
@@ -393,17 +411,9 @@ def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honest
     m = ForeignMachine("ABB1", tr, shapes, noise_um=0.4, abbe={("XZ", "Z"): eps})
     assert abs(np.polyfit(u, eps(u), 1)[0]) * 4000 < 0.05
     mid = {"X": 2000.0, "Y": 450.0, "Z": 250.0}
-    runs, k = [], 0
-    for c in comps:
-        fixes = [dict(mid)] * (4 if c == "XZ" else 2)
-        if c == "XZ":
-            fixes = fixes + [{**mid, "Z": 50.0}]
-        for fx in fixes:
-            k += 1
-            n = {"X": 33, "Y": 19, "Z": 11}[c[0]]
-            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
-                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
-    runs += _body_diagonals(m, rng, 40)
+    plans = {c: [(mid, None)] * 2 + ([(mid, None)] * 2 + [({**mid, "Z": 50.0}, None)] if c == "XZ" else [])
+             for c in comps}
+    runs = _straightness_runs(m, rng, plans, {"X": 33, "Y": 19, "Z": 11}) + _body_diagonals(m, rng, 40)
     write_csv(concat(runs), tmp_path / "abb.csv")
     d = diagnose(table_columns(read_v1(tmp_path / "abb.csv").table))
     rep = d.to_report("ABB1", 1)
@@ -439,18 +449,10 @@ def test_thermal_beside_an_abbe_error_seen_through_one_run_is_not_dropped_by_tha
     g = lambda p: 2.2 * np.cos(3 * np.pi * p / 4000.0)  # noqa: E731  (um/°C)
     m = ForeignMachine("ABT1", tr, shapes, noise_um=0.5, abbe={("XZ", "Z"): eps}, thermal={"XZ": g})
     mid = {"X": 2000.0, "Y": 450.0, "Z": 250.0}
-    runs, k = [], 0
-    for c in comps:
-        plan = [(mid, 20.0)] * 2
-        if c == "XZ":
-            plan = plan + [({**mid, "Z": 450.0}, 20.0), (mid, 24.5), (mid, 16.8)]
-        for fx, t_c in plan:
-            k += 1
-            n = {"X": 33, "Y": 19, "Z": 11}[c[0]]
-            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
-                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k),
-                                         temperature_c=t_c + rng.normal(0, 0.1)))
-    runs += _body_diagonals(m, rng, 40, temperature_c=20.0)
+    plans = {c: [(mid, 20.0)] * 2 + ([({**mid, "Z": 450.0}, 20.0), (mid, 24.5), (mid, 16.8)] if c == "XZ" else [])
+             for c in comps}
+    runs = (_straightness_runs(m, rng, plans, {"X": 33, "Y": 19, "Z": 11})
+            + _body_diagonals(m, rng, 40, temperature_c=20.0))
     write_csv(concat(runs), tmp_path / "abt.csv")
     d = diagnose(table_columns(read_v1(tmp_path / "abt.csv").table))
     rep = d.to_report("ABT1", 1)
@@ -484,19 +486,14 @@ def test_abbe_tilt_not_traded_for_a_squareness_when_only_body_diagonals_see_it(t
     g = lambda p: 2.2 * np.cos(3 * np.pi * p / 1500.0)  # noqa: E731  (um/°C)
     m = ForeignMachine("TWO1", tr, shapes, noise_um=0.5, abbe={("YZ", "X"): eps}, thermal={"YZ": g})
     mid = {a: 0.5 * sum(tr[a]) for a in "XYZ"}
-    runs, k = [], 0
+    at20 = {a: tr[a][0] + 0.2 * (tr[a][1] - tr[a][0]) for a in "XYZ"}
+    plans = {}
     for c in comps:
         o = [a for a in "XYZ" if a != c[0]]
-        at20 = {a: tr[a][0] + 0.2 * (tr[a][1] - tr[a][0]) for a in o}
-        plan = [(mid, 20.2), (mid, 20.1), ({**mid, o[0]: at20[o[0]]}, 19.9), ({**mid, o[1]: at20[o[1]]}, 20.3),
-                (mid, 24.5), (mid, 16.8)]
-        for fx, t_c in plan:
-            k += 1
-            n = {"X": 33, "Y": 25, "Z": 21}[c[0]]
-            runs.append(straightness_run(m, rng, f"S{k:03d}", c[0], c[1], np.linspace(*tr[c[0]], n),
-                                         {a: fx[a] for a in o}, T0 + dt.timedelta(minutes=25 * k),
-                                         temperature_c=t_c + rng.normal(0, 0.1)))
-    runs += _body_diagonals(m, rng, 40, temperature_c=20.1)
+        plans[c] = [(mid, 20.2), (mid, 20.1), ({**mid, o[0]: at20[o[0]]}, 19.9), ({**mid, o[1]: at20[o[1]]}, 20.3),
+                    (mid, 24.5), (mid, 16.8)]
+    runs = (_straightness_runs(m, rng, plans, {"X": 33, "Y": 25, "Z": 21}, id_width=3)
+            + _body_diagonals(m, rng, 40, temperature_c=20.1))
     write_csv(concat(runs), tmp_path / "two.csv")
     d = diagnose(table_columns(read_v1(tmp_path / "two.csv").table))
     rep = d.to_report("TWO1", 1)
@@ -527,16 +524,9 @@ def _abbe_campaign(m: ForeignMachine, rng, component: str, offset_axis: str, off
     from schemas import read_v1
     from service.modeling import table_columns
 
-    tr = m.travel_mm
-    runs, k = [], 0
-    for c in ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]:
-        fixes = [{**ABBE_MID, offset_axis: v} for v in offsets_mm] if c == component else [dict(ABBE_MID)] * 2
-        for fx in fixes:
-            k += 1
-            n = {"X": 41, "Y": 25, "Z": 17}[c[0]]
-            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n),
-                                         {a: fx[a] for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=25 * k)))
-    runs += _body_diagonals(m, rng, 45)
+    plans = {c: [({**ABBE_MID, offset_axis: v}, None) for v in offsets_mm] if c == component else [(ABBE_MID, None)] * 2
+             for c in ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]}
+    runs = _straightness_runs(m, rng, plans, {"X": 41, "Y": 25, "Z": 17}) + _body_diagonals(m, rng, 45)
     write_csv(concat(runs), path)
     return diagnose(table_columns(read_v1(path).table)).to_report(m.machine_id, 1)
 
