@@ -162,6 +162,15 @@ class PeriodicTerm(_Term):
         out[:, q, 1] = np.cos(w)
         return out
 
+    def period_derivative(self, pos) -> np.ndarray:
+        """(n, 3) dΔ/d(period) at the points pos (n, 3), um per mm: with w = 2π p / period,
+        -(w / period) (a cos w - b sin w) along Q."""
+        out = np.zeros((pos.shape[0], 3))
+        w = 2.0 * np.pi * pos[:, _axis(self.component[0])] / self.period_mm
+        a, b = self.theta
+        out[:, _axis(self.component[1])] = -(w / self.period_mm) * (a * np.cos(w) - b * np.sin(w))
+        return out
+
     def to_dict(self):
         return {"component": self.component, "period_mm": self.period_mm, "theta": self.theta.tolist()}
 

@@ -335,6 +335,37 @@ def test_periodic_marginal_evidence_penalised_rss():
     assert q1 < q0
 
 
+def test_periodic_period_sd_is_its_variance_given_every_column_of_the_joint_model():
+    """The period's sd appends its derivative column J (linearised) to the final joint model:
+    _covariance's block inverse equals the direct inverse of the augmented penalised normal
+    matrix to 1e-9, J is the term's derivative (central difference to 1e-6), and the sd exceeds
+    the one with the shape held fixed (the trade-off the white-noise formula left out)."""
+    from diagnosis.core import _covariance
+    from diagnosis.terms import PeriodicTerm
+
+    seed = _seed("periodic", 9)  # XZ, 937 mm: the case whose old sd was 9 times too small
+    d = diagnose(_columns(_machine(seed, gen_periodic), seed))
+    (f,) = [f for f in d.effects if f.candidate.effect == "periodic"]
+    st, m = d.final_state, d.meas
+    th = st.theta[f.cols]
+    J = f.candidate.nonlinear(th)
+    period = f.term.period_mm
+    h = 1e-6 * period
+    fd = sum(s * PeriodicTerm(f.term.component, period + s * h, th).basis(m.pos_mm, {}) @ th
+             for s in (1.0, -1.0)) / (2 * h)
+    np.testing.assert_allclose(J[:, 0], np.einsum("ni,ni->n", m.u, fd), rtol=0, atol=1e-6 * np.abs(J).max())
+    cov = _covariance(st, f, st.Ainv * st.sigma2)
+    Jp = m.project(J)
+    Xa = np.hstack([st.Xp, Jp])
+    direct = np.linalg.inv(Xa.T @ Xa + np.pad(st.pen, ((0, 1), (0, 1)))) * st.sigma2
+    keep = np.r_[np.arange(f.cols.start, f.cols.stop), st.p]
+    np.testing.assert_allclose(cov, direct[np.ix_(keep, keep)], rtol=1e-9, atol=1e-12 * np.abs(direct).max())
+    rep = d.to_report("M", 1)
+    sd = [e for e in rep["effects"] if e["effect"] == "periodic"][0]["uncertainty"]["period_mm"]
+    assert sd == pytest.approx(np.sqrt(cov[2, 2]), rel=1e-12)
+    assert sd > 3.0 * np.sqrt(st.sigma2 / float(Jp[:, 0] @ Jp[:, 0]))
+
+
 def test_periodic_scan_cross_products_without_the_rows_by_frequencies_array():
     """The scan's S' y (sin | cos columns at every frequency) by complex products over blocks of
     an evenly spaced grid equals the direct sums to 1e-9 of their scale, on a 14.3 m axis (phases
@@ -496,14 +527,23 @@ COVER_SD, COVER_SHARE = 2.0, 0.90
 #: probability < 0.1 %, one at 90 % coverage with ~1 %. The load shape's former domain (its
 #: straightness runs only, diagnosis.effects.load) put 11 of 20 there.
 COVER_SHARE_SHAPE = 0.75
+#: The same for a periodic error's period, whose sd is linearised in the joint model (the shape
+#: as a random effect, diagnosis.core._covariance): 80 %. The form error at the period biases a
+#: few (README); these cases reach 15 of 18. The white-noise frequency error it replaced
+#: (Montgomery & O'Donoghue 1999) put 14 of 18 there, the worst at 9.3 sd (now 4.5).
+COVER_SHARE_PERIOD = 0.80
 
 
 def _z_scores(rep, spec, cols) -> list[tuple[str, str, float]]:
     """(kind, place, (estimate - truth) / reported sd) of every found squareness and reversal
-    (kind 'scalar') and thermal, load and Abbe size (kind 'shape')."""
+    (kind 'scalar'), thermal, load and Abbe size (kind 'shape') and periodic period (kind
+    'period')."""
     field = TrueField.from_spec(spec)
     out = []
     for e in spec.effects:
+        if isinstance(e, Periodic):
+            out += [("period", e.component, (f["parameters"]["period_mm"] - e.period_mm) / f["uncertainty"]["period_mm"])
+                    for f in rep["effects"] if _found_place(f) == _place(e)]
         if not isinstance(e, (Squareness, Reversal, Thermal, Load, Abbe)):
             continue
         kind = "scalar" if isinstance(e, (Squareness, Reversal)) else "shape"
@@ -717,7 +757,7 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
     assert hits >= min(need, reached), (case, hits, missed)
     assert not vol_bad, (case, f"volumetric (seed, v/sigma, worst state) above {VOL_TOL_SIGMA}", vol_bad, vols)
     assert not fresh_bad, (case, fresh_bad)
-    for kind, share in (("scalar", COVER_SHARE), ("shape", COVER_SHARE_SHAPE)):
+    for kind, share in (("scalar", COVER_SHARE), ("shape", COVER_SHARE_SHAPE), ("period", COVER_SHARE_PERIOD)):
         z_k = [z for z in zs if z[0] == kind]
         covered = sum(abs(z[-1]) <= COVER_SD for z in z_k)
         assert covered >= share * len(z_k), (case, kind, f"{covered}/{len(z_k)} within {COVER_SD} sd", z_k)

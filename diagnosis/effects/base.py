@@ -44,6 +44,10 @@ class Candidate:
     n_tests: float = 1.0  # hypotheses this candidate stands for (multiplicity)
     lam_update: dict | None = None  # component -> new smoothing parameter
     extra_params: float = 0.0  # nonlinear parameters found by search (periodic: the period)
+    #: theta (k,) -> (n, extra_params) columns u · dΔ/dφ of the term with respect to its nonlinear
+    #: parameters φ at the estimate (not projected): the reported covariance then includes them,
+    #: linearised (Gauss-Newton, Seber & Wild 1989 §2.1), and ``summarize`` gets it (k + extra)²
+    nonlinear: Callable[[np.ndarray], np.ndarray] | None = None
     alternatives: Callable[[], list] | None = None  # other resolutions of the same place
     fixed_delta_bic: float | None = None  # BIC gain decided by the effect's own search (periodic)
     evidence: dict = field(default_factory=dict)

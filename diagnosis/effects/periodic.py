@@ -33,9 +33,12 @@ Both tests are also run with a stiffer roughness prior (:data:`ROUGHNESS_KAPPAS`
 the curvature penalty alone lets a shape with large long waves follow a sinusoid a few cycles
 shorter almost for free.
 
-Uncertainty: amplitude from the joint model's covariance of (a, b); period from the standard
-least-squares frequency error sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue
-1999), sigma_P = P^2 sigma_f.
+Uncertainty: from the final joint model with the period's derivative column appended
+(linearised, :attr:`Candidate.nonlinear`): the period's sd is its variance given every other
+column, the straightness shape (as a random effect) included. The white-noise frequency error
+sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue 1999) leaves out the shape, which
+at periods of a few target spacings trades with the sinusoid: on the simulated cases it gave
+sds up to 2.5 times smaller and 14 of 18 periods within 2 sd (this one: 15 of 18).
 """
 
 from __future__ import annotations
@@ -334,17 +337,18 @@ class PeriodicEffect:
             n_indep = max((f_hi - f_lo) * L, 1.0)
             term0 = PeriodicTerm(comp, period, [0.0, 0.0])
             X = columns_of(term0, ctx)
-            sigma = float(np.sqrt(rss2[k] / max(n_eff - edf2[k], 1.0)))
-            n_pts = int(rows.sum())
 
-            def summarize(theta, cov, period=period, sigma=sigma, n_pts=n_pts, L=L):
+            def summarize(theta, cov, period=period):
                 a, b = float(theta[0]), float(theta[1])
                 amp = float(np.hypot(a, b))
                 g = np.array([a, b]) / max(amp, 1e-300)
-                se_amp = float(np.sqrt(max(g @ cov @ g, 0.0)))
-                sf = np.sqrt(6.0 / n_pts) * sigma / (np.pi * max(amp, 1e-300) * L)
+                se_amp = float(np.sqrt(max(g @ cov[:2, :2] @ g, 0.0)))
                 return ({"period_mm": period, "amplitude_um": amp, "phase_rad": float(np.arctan2(b, a))},
-                        {"period_mm": float(period**2 * sf), "amplitude_um": se_amp}, {})
+                        {"period_mm": float(np.sqrt(max(cov[2, 2], 0.0))), "amplitude_um": se_amp}, {})
+
+            def nonlinear(theta, comp=comp, period=period):
+                d = PeriodicTerm(comp, period, theta).period_derivative(m.pos_mm)
+                return np.einsum("ni,ni->n", m.u, d)[:, None]
 
             ev = {"period_mm": period, "search_delta_bic": float(bic0 - bic2[k]), "independent_frequencies": float(n_indep),
                   "period_range_mm": [1.0 / f_hi, 1.0 / f_lo], "shape_edf_before": edf0,
@@ -354,7 +358,7 @@ class PeriodicEffect:
             out.append(Candidate("periodic", {"component": comp}, X,
                                  term=lambda th, comp=comp, period=period: PeriodicTerm(comp, period, th),
                                  summarize=summarize, n_tests=n_indep, lam_update={comp: lam_best},
-                                 evidence=ev, variant=f"period {period:.1f} mm", extra_params=1.0,
+                                 evidence=ev, variant=f"period {period:.1f} mm", extra_params=1.0, nonlinear=nonlinear,
                                  fixed_delta_bic=float(bic0 - bic2[k])))
         # the decision: the best screened components in the joint model
         out.sort(key=lambda c: -c.fixed_delta_bic)
