@@ -27,7 +27,7 @@ RULES: dict[str, str] = {
     "moving_axes": "every axis named in `axis` moves during the run",
     "fixed_axes": "axes not named in `axis` stay within FIXED_AXIS_TOL_MM of the run's median",
     "diagonal_line": "a diagonal run's points lie on one straight line",
-    "duplicate_point": "no two points share machine, run, travel and position",
+    "duplicate_point": "no two points share machine, run, travel, position and measured_at",
     "min_points": "each pass (run, travel) has at least MIN_POINTS_PER_PASS points",
     # warnings (the file is still accepted)
     "extra_columns": "WARNING: columns beyond v1 are dropped",

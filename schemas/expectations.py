@@ -102,7 +102,7 @@ def _point_expectations(gxe) -> list:
             column="temperature_c", min_value=tlo, max_value=thi, strict_min=True,
             strict_max=True),
         gxe.ExpectCompoundColumnsToBeUnique(
-            column_list=["machine_id", "run_id", "travel", "x_mm", "y_mm", "z_mm"]),
+            column_list=["machine_id", "run_id", "travel", "x_mm", "y_mm", "z_mm", "measured_at"]),
     ]
     ex += [
         gxe.ExpectColumnValuesToBeBetween(column=c, min_value=-_FMAX, max_value=_FMAX)

@@ -411,10 +411,12 @@ def _check_runs(
     if run_diag.any():
         _check_collinear(path, P, inv, counts, starts, first_idx, run_diag, label)
 
-    # duplicate points: same run, travel and position
+    # duplicate points: same run, travel, position and time (a point recorded twice; the same
+    # target at another time is a repeated pass, ISO 230-2's bidirectional cycles in one set-up)
     trav = codes["travel"]
-    order = np.lexsort((P[:, 2], P[:, 1], P[:, 0], trav, inv))
-    ks = np.column_stack([inv[order], trav[order], P[order]])
+    t_us = _np(cols["measured_at"].cast(pa.int64())).astype(np.float64)
+    order = np.lexsort((t_us, P[:, 2], P[:, 1], P[:, 0], trav, inv))
+    ks = np.column_stack([inv[order], trav[order], P[order], t_us[order]])
     same = np.all(ks[1:] == ks[:-1], axis=1)
     if same.any():
         later = order[1:][same]
@@ -426,10 +428,10 @@ def _check_runs(
         col = v1.POSITION_COLUMNS[a]
         raise FormatError(
             path, i + 1, col,
-            f"{label(run)}: duplicate point, same travel ({v1.TRAVELS[trav[i]]}) and position "
-            f"({P[i, 0]:g}, {P[i, 1]:g}, {P[i, 2]:g}) mm as row {prev + 1}"
-            f"{_more(int(same.sum()), 'rows')}; a run holds one forward and one reverse pass "
-            "(contracts §1): give repeated passes (ISO 230-2 repeats) their own run_id",
+            f"{label(run)}: duplicate point, same travel ({v1.TRAVELS[trav[i]]}), position "
+            f"({P[i, 0]:g}, {P[i, 1]:g}, {P[i, 2]:g}) mm and measured_at as row {prev + 1}"
+            f"{_more(int(same.sum()), 'rows')}: one point recorded twice (a repeated pass is "
+            "taken at another time)",
             float(P[i, a]), rule="duplicate_point",
         )
 

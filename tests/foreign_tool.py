@@ -96,11 +96,12 @@ def _stamp(t0: dt.datetime, seconds: np.ndarray) -> list[str]:
 
 def straightness_run(mach: ForeignMachine, rng, run_id: str, axis: str, direction: str, targets_mm: np.ndarray,
                      fixed_mm: dict, t0: dt.datetime, bidirectional: bool = True, jitter_mm: float = 0.0,
-                     temperature_c: float | None = None, condition: str | None = None) -> dict:
+                     temperature_c: float | None = None, condition: str | None = None, cycles: int = 1) -> dict:
     """Rows (column -> list) of one straightness run: forward then (optionally) reverse pass,
-    with the run's own set-up line a + b*s (s from the first point) and white noise."""
+    ``cycles`` times in the one set-up (ISO 230-2 measures five bidirectional cycles), with the
+    run's own set-up line a + b*s (s from the first point) and white noise."""
     fwd = np.asarray(targets_mm, float)
-    passes = [(fwd, True)] + ([(fwd[::-1], False)] if bidirectional else [])
+    passes = ([(fwd, True)] + ([(fwd[::-1], False)] if bidirectional else [])) * cycles
     p = np.concatenate([x for x, _ in passes]) + rng.uniform(-jitter_mm, jitter_mm, sum(x.size for x, _ in passes))
     forward = np.concatenate([np.full(x.size, f) for x, f in passes])
     pos = np.zeros((p.size, 3))
@@ -196,10 +197,11 @@ def uneven_targets(rng, lo: float, hi: float, n: int) -> np.ndarray:
     return np.round(t, 1)
 
 
-def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime) -> list[dict]:
+def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime, cycles: int = 1) -> list[dict]:
     """This tool's campaign (not the simulator's): per component two runs at mid-travel of the
     other axes, one each at 20 % of either other axis, two more at mid (24.5 °C and 16.8 °C), all
-    bidirectional; two ``cutting`` runs of the X components; four body diagonals at 20.1 °C."""
+    bidirectional (``cycles`` times each); two ``cutting`` runs of the X components; four body
+    diagonals at 20.1 °C."""
     tr = mach.travel_mm
     T = {a: uneven_targets(rng, *tr[a], n_targets[a]) for a in AXES}
     mid = {a: 0.5 * sum(tr[a]) for a in AXES}
@@ -212,13 +214,14 @@ def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime) -> li
         for fx, temp in zip(fixes, temps):
             k += 1
             runs.append(straightness_run(mach, rng, f"S{k:03d}", c[0], c[1], T[c[0]], {a: fx[a] for a in others},
-                                         t0 + dt.timedelta(minutes=25 * k), temperature_c=temp + rng.normal(0, 0.1)))
+                                         t0 + dt.timedelta(minutes=25 * cycles * k), temperature_c=temp + rng.normal(0, 0.1),
+                                         cycles=cycles))
         if c[0] == "X":
             for _ in range(2):
                 k += 1
                 runs.append(straightness_run(mach, rng, f"C{k:03d}", c[0], c[1], T[c[0]], {a: mid[a] for a in others},
-                                             t0 + dt.timedelta(days=2, minutes=25 * k), temperature_c=20.4,
-                                             condition="cutting"))
+                                             t0 + dt.timedelta(days=2, minutes=25 * cycles * k), temperature_c=20.4,
+                                             condition="cutting", cycles=cycles))
     lo, hi = np.array([tr[a][0] for a in AXES]), np.array([tr[a][1] for a in AXES])
     for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)),
                                 ((0, 0, 1), (1, 1, 0))]):

@@ -635,3 +635,40 @@ def test_foreign_campaign_periodic_error_of_under_six_cycles(tmp_path):
         if not (got and abs(got["period_mm"] / period - 1) <= 0.02 and abs(got["amplitude_um"] / amp - 1) <= 0.2):
             misses.append((seed, round(period / h, 2), round(amp, 2), eff, got))
     assert len(misses) <= FOREIGN_PERIODIC_MISSES_MAX, misses
+
+
+def test_iso_230_2_cycles_in_one_set_up_are_read_and_diagnosed_like_one_cycle(tmp_path):
+    """ISO 230-2 measures five bidirectional cycles per set-up; this tool writes them under one
+    run_id (the same targets and travel at other times). Every point is read, the periodic search
+    keeps the targets' spacing (a pass is one cycle's, not the run's five), and the diagnosis
+    finds what one cycle per run finds, with the reversal's sd down by about sqrt(5)."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    reps, n_rows = {}, {}
+    for cycles in (1, 5):
+        rng = np.random.default_rng(12)
+        shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 15)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+        m = ForeignMachine("CYC5", tr, shapes, noise_um=0.4, reversal_um={"XY": 5.0},
+                           periodic={"YZ": (3.5 * 1500.0 / 20, 3.0, 1.0)})
+        write_csv(concat(full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0, cycles=cycles)), tmp_path / "c.csv")
+        table = read_v1(tmp_path / "c.csv").table
+        n_rows[cycles] = int(np.sum(np.asarray(table.column("test").to_pylist()) == "straightness"))
+        reps[cycles] = diagnose(table_columns(table)).to_report("CYC5", 1)
+    assert n_rows[5] == 5 * n_rows[1]
+    one, five = reps[1], reps[5]
+    # the same period ranges (a component whose shape carries every period itself has none)
+    tested = {c: {str(t) for t in r["method"]["tested"]["periodic"]} for c, r in reps.items()}
+    assert tested[5] <= tested[1] and len(tested[5]) >= 4
+    places = {c: sorted((e["effect"], e.get("plane", e.get("component"))) for e in r["effects"]) for c, r in reps.items()}
+    assert places[5] == places[1]
+    assert {("reversal", "XY"), ("periodic", "YZ")} <= set(places[5])
+    rev = {c: next(e for e in r["effects"] if e["effect"] == "reversal") for c, r in reps.items()}
+    assert rev[5]["parameters"]["um"] == pytest.approx(5.0, abs=3 * rev[5]["uncertainty"]["um"])
+    assert rev[5]["uncertainty"]["um"] < 0.6 * rev[1]["uncertainty"]["um"]
+    per = next(e for e in five["effects"] if e["effect"] == "periodic")
+    assert per["parameters"]["period_mm"] == pytest.approx(3.5 * 75.0, rel=0.02)
+    assert per["parameters"]["amplitude_um"] == pytest.approx(3.0, rel=0.2)
+    assert five["error_after_um"]["rms"] == pytest.approx(0.4, rel=0.25)

@@ -230,8 +230,36 @@ def test_format_error_pickles():
     assert str(e) == str(info.value)
     assert (e.path, e.row, e.column, e.value, e.rule, e.line) == (
         info.value.path, 5, "x_mm", 600.0, "duplicate_point", 6)
-    # a second pass in the same run is the usual cause: the message says what to do
-    assert "give repeated passes (ISO 230-2 repeats) their own run_id" in str(e)
+    # the same target, travel and time twice: a point recorded twice, not a repeated pass
+    assert "one point recorded twice (a repeated pass is taken at another time)" in str(e)
+
+
+def test_repeated_bidirectional_cycles_in_one_run_are_accepted(tmp_path):
+    """ISO 230-2 measures five bidirectional cycles in one set-up: the same targets and travel at
+    other times under one run_id are repeated passes (not duplicates), every point is kept, and
+    no warning is raised."""
+    head = "machine_id,run_id,measured_at,test,axis,direction,x_mm,y_mm,z_mm,error_um,travel"
+    t0 = dt.datetime(2024, 5, 2, 8, 0, tzinfo=dt.timezone(dt.timedelta(hours=2)))
+    targets = [0.0, 180.0, 420.0, 600.0, 1000.0]
+    rows, k = [head], 0
+    for cycle in range(3):
+        for travel, xs in (("forward", targets), ("reverse", targets[::-1])):
+            for x in xs:
+                t = (t0 + dt.timedelta(seconds=30 * k)).isoformat()
+                rows.append(f"M01,R001,{t},straightness,X,Z,{x},500.0,-200.0,{0.01 * x + cycle:.3f},{travel}")
+                k += 1
+    p = tmp_path / "cycles.csv"
+    p.write_text("\n".join(rows) + "\n")
+    r = read_v1(p)
+    assert r.table.num_rows == 30
+    assert r.warnings == []
+    assert r.table.column("run_id").unique().to_pylist() == ["R001"]
+    # the same rows with one point's time copied onto the next: refused, naming that row
+    rows[2] = rows[2].replace(rows[2].split(",")[2], rows[1].split(",")[2]).replace(",180.0,", ",0.0,")
+    p.write_text("\n".join(rows) + "\n")
+    with pytest.raises(FormatError, match="row 2, column x_mm: .*duplicate point.*as row 1") as info:
+        read_v1(p)
+    assert info.value.rule == "duplicate_point"
 
 
 def test_csv_line_differs_from_row_after_blank_line(tmp_path):

@@ -96,14 +96,31 @@ REFINE_POINTS = 41
 
 
 def targets_per_pass(meas, rows: np.ndarray, axis: int) -> int:
-    """Targets of a component's straightness runs: the most points one pass (a run's rows
-    moving one way along ``axis``) visits, since a pass of an ISO 230-2 run takes each target
-    once. Counting distinct positions instead would count a scatter of recorded positions
-    around each target (a file with actual rather than commanded positions) as targets, and
-    the search would go below the real spacing, where a period aliases onto a long wave."""
-    idx = np.flatnonzero(rows)
-    key = meas.run[idx] * 3 + (np.sign(meas.motion[idx, axis]).astype(np.int64) + 1)
-    return int(np.bincount(key).max()) if idx.size else 0
+    """Targets of a component's straightness runs: the most points one pass visits, since a
+    pass of an ISO 230-2 run takes each target once. A pass is a run's rows moving one way along
+    ``axis``, in time order, up to where the position steps back by more than half the rows'
+    span: a run may repeat its bidirectional cycle (ISO 230-2 measures five), and each cycle
+    starts again at the first target. Counting distinct positions instead would count a scatter
+    of recorded positions around each target (a file with actual rather than commanded
+    positions) as targets, and the search would go below the real spacing, where a period
+    aliases onto a long wave."""
+    idx = np.flatnonzero(rows)  # rows are in time order within a run (Measurements)
+    if not idx.size:
+        return 0
+    sign = np.sign(meas.motion[idx, axis])
+    key = meas.run[idx] * 3 + (sign.astype(np.int64) + 1)
+    order = np.argsort(key, kind="stable")
+    k, p, g = key[order], meas.pos_mm[idx[order], axis], sign[order]
+    n_key = int(k.max()) + 1
+    span = np.zeros(n_key)
+    np.maximum.at(span, k, p)
+    lo = np.full(n_key, np.inf)
+    np.minimum.at(lo, k, p)
+    span = span - np.where(np.isfinite(lo), lo, 0.0)
+    restart = (k[1:] == k[:-1]) & (np.diff(p) * g[1:] < -0.5 * span[k[1:]])
+    passes = 1 + np.bincount(k[1:][restart], minlength=n_key)
+    points = np.bincount(k, minlength=n_key)
+    return int(np.max(np.ceil(points / passes)))
 
 
 #: Rows x frequencies of one block of the design's sin/cos columns. The (rows, frequencies) arrays
