@@ -672,3 +672,25 @@ def test_iso_230_2_cycles_in_one_set_up_are_read_and_diagnosed_like_one_cycle(tm
     assert per["parameters"]["period_mm"] == pytest.approx(3.5 * 75.0, rel=0.02)
     assert per["parameters"]["amplitude_um"] == pytest.approx(3.0, rel=0.2)
     assert five["error_after_um"]["rms"] == pytest.approx(0.4, rel=0.25)
+
+
+def test_strong_periodic_error_is_not_screened_out_by_its_own_coarse_neighbours(tmp_path):
+    """An 8 um periodic error at 3.4 target spacings (Z, 35 targets over 660 mm). On the coarse
+    frequency grid the scan's nearest frequency is up to 1/(10 L) off, the shape has to carry the
+    ~1.5 um its phase drift leaves, and at the smoothing that takes it the shape passes over 95 %
+    of a sinusoid there: the screen dropped every frequency near the error's own and the error
+    was never a candidate. Refined first, it is found with its period and amplitude."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(41)
+    tr = {"X": (0.0, 6385.0), "Y": (0.0, 1288.0), "Z": (0.0, 660.0)}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("PER8", tr, shapes, noise_um=0.3, periodic={"ZY": (65.4, 8.0, 5.0)})
+    write_csv(concat(full_plan(m, rng, {"X": 40, "Y": 34, "Z": 35}, T0)), tmp_path / "p8.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "p8.csv").table)).to_report("PER8", 1)
+    assert [(e["effect"], e.get("component")) for e in rep["effects"]] == [("periodic", "ZY")]
+    got = rep["effects"][0]["parameters"]
+    assert got["period_mm"] == pytest.approx(65.4, rel=0.005)
+    assert got["amplitude_um"] == pytest.approx(8.0, rel=0.05)

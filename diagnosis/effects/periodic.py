@@ -70,7 +70,9 @@ MIN_TARGETS_PER_PASS = int(np.floor(MIN_PERIOD_SPACINGS / MAX_PERIOD_TRAVEL_FRAC
 #: at most this fraction of a sinusoid's amplitude. Where it passes more, the residual a sinusoid
 #: could explain beyond the shape is < 5 % of its amplitude (0.1 um for a 2 um error, a fraction of
 #: any interferometer noise): such waves (a few cycles over the travel) are the shape's own low
-#: harmonics, form error of the guideway, and a free sinusoid would only re-describe them.
+#: harmonics, form error of the guideway, and a free sinusoid would only re-describe them. The
+#: candidate's frequency is the best that passes on the fine grid around the coarse scan's peaks
+#: (:data:`REFINE_PEAKS`): on the coarse grid a strong error screens out its own neighbours.
 MAX_SHAPE_GAIN = 0.95
 #: Components whose periodogram screen is best are then tested in the joint model (all runs,
 #: diagonals included, each model at its own BIC-best smoothing): this many per step.
@@ -182,7 +184,8 @@ def _cross(p_mm, freqs, y_c) -> np.ndarray:
 
 
 def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
-    """BIC, RSS, edf and chosen lam for every frequency (vectorised)."""
+    """BIC (inf where the shape carries the sinusoid itself, :data:`MAX_SHAPE_GAIN`), RSS, edf,
+    chosen lam and the BIC before that screen, for every frequency (vectorised)."""
     dr = sb.dr
     n_eff = dr.n_eff
     XtX, C, CC = design if design is not None else _design(ctx, sb, p_mm, freqs)
@@ -214,8 +217,30 @@ def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
     # the shape's own gain at f: fraction of the sinusoid's (projected) energy that the
     # penalised spline at the BIC-best lam with the sinusoid reproduces, ||S X||^2 / ||X||^2
     pass2 = np.einsum("fk,kfi->f", w[jb] ** 2, C**2) / np.trace(XtX, axis1=1, axis2=2)
-    bic = np.where(np.sqrt(pass2) <= MAX_SHAPE_GAIN, bic, np.inf)
-    return bic, rss[f_idx, j], edf[f_idx, j], lam[j]
+    screened = np.where(np.sqrt(pass2) <= MAX_SHAPE_GAIN, bic, np.inf)
+    return screened, rss[f_idx, j], edf[f_idx, j], lam[j], bic
+
+
+#: Peaks of the coarse scan refined on the fine grid: the best screened frequency and this many
+#: lowest local minima of the BIC before the screen. A strong periodic error is screened out at
+#: the coarse frequencies next to its own: 1/(2 OVERSAMPLE L) off, its phase drifts by up to 0.1
+#: cycle over the travel, the shape must carry the remainder (~18 % of the amplitude, 1.5 um for
+#: 8 um), and the smoothing that is BIC-best there passes >95 % of the sinusoid. Refined, the
+#: frequency is within 1/40 of that and the screen sees the sinusoid's own smoothing (an 8 um
+#: error at 3.4 spacings: 0.44 of it passed, where the coarse neighbours passed 0.96-0.98).
+REFINE_PEAKS = 3
+
+
+def _peaks(screened: np.ndarray, raw: np.ndarray) -> list[int]:
+    """Coarse-grid indices to refine: argmin of ``screened`` (if finite) and the
+    :data:`REFINE_PEAKS` lowest local minima of ``raw`` (both (F,))."""
+    lo = np.r_[True, raw[1:] <= raw[:-1]] & np.r_[raw[:-1] <= raw[1:], True]
+    minima = np.flatnonzero(lo)
+    out = [int(i) for i in minima[np.argsort(raw[minima], kind="stable")][:REFINE_PEAKS]]
+    i = int(np.argmin(screened))
+    if np.isfinite(screened[i]) and i not in out:
+        out.insert(0, i)
+    return out
 
 
 def _bic0(dr, lam0) -> float:
@@ -342,13 +367,17 @@ class PeriodicEffect:
             df = 1.0 / (OVERSAMPLE * L)
             freqs = np.arange(f_lo, f_hi + 0.5 * df, df)
             design = ctx.memo(("periodic", comp), lambda: _design(ctx, sb, p, freqs))
-            bic, rss, edf, lam = _scan(ctx, sb, y_c, p, freqs, lam0, design)
-            i = int(np.argmin(bic))
-            fine = np.linspace(freqs[i] - df, freqs[i] + df, REFINE_POINTS)
-            fine = fine[(fine >= f_lo) & (fine <= f_hi)]
-            fine_design = ctx.memo(("periodic", comp, i), lambda: _design(ctx, sb, p, fine))
-            bic2, rss2, edf2, lam2 = _scan(ctx, sb, y_c, p, fine, lam0, fine_design)
-            k = int(np.argmin(bic2))
+            bic, _, _, _, raw = _scan(ctx, sb, y_c, p, freqs, lam0, design)
+            best = None  # (screened BIC, fine grid, its argmin k, rss, edf, lam) of the best refined peak
+            for i in _peaks(bic, raw):
+                fine = np.linspace(freqs[i] - df, freqs[i] + df, REFINE_POINTS)
+                fine = fine[(fine >= f_lo) & (fine <= f_hi)]
+                fine_design = ctx.memo(("periodic", comp, i), lambda: _design(ctx, sb, p, fine))
+                bic_f, rss_f, edf_f, lam_f, _ = _scan(ctx, sb, y_c, p, fine, lam0, fine_design)
+                k = int(np.argmin(bic_f))
+                if best is None or bic_f[k] < best[0]:
+                    best = (float(bic_f[k]), fine, k, rss_f, edf_f, lam_f)
+            bic2, fine, k, _, edf2, lam2 = best
             f_best, lam_best = float(fine[k]), float(lam2[k])
             period = 1.0 / f_best
             n_indep = max((f_hi - f_lo) * L, 1.0)
@@ -367,16 +396,16 @@ class PeriodicEffect:
                 d = PeriodicTerm(comp, period, theta).period_derivative(m.pos_mm)
                 return np.einsum("ni,ni->n", m.u, d)[:, None]
 
-            ev = {"period_mm": period, "search_delta_bic": float(bic0 - bic2[k]), "independent_frequencies": float(n_indep),
+            ev = {"period_mm": period, "search_delta_bic": float(bic0 - bic2), "independent_frequencies": float(n_indep),
                   "period_range_mm": [1.0 / f_hi, 1.0 / f_lo], "shape_edf_before": edf0,
                   "shape_edf_after": float(edf2[k] - 2.0)}
-            if not np.isfinite(bic2[k]):
+            if not np.isfinite(bic2):
                 continue  # every frequency is one the shape carries itself
             out.append(Candidate("periodic", {"component": comp}, X,
                                  term=lambda th, comp=comp, period=period: PeriodicTerm(comp, period, th),
                                  summarize=summarize, n_tests=n_indep, lam_update={comp: lam_best},
                                  evidence=ev, variant=f"period {period:.1f} mm", extra_params=1.0, nonlinear=nonlinear,
-                                 fixed_delta_bic=float(bic0 - bic2[k])))
+                                 fixed_delta_bic=float(bic0 - bic2)))
         # the decision: the best screened components in the joint model
         out.sort(key=lambda c: -c.fixed_delta_bic)
         for c in out[:JOINT_TESTS]:
