@@ -694,3 +694,29 @@ def test_strong_periodic_error_is_not_screened_out_by_its_own_coarse_neighbours(
     got = rep["effects"][0]["parameters"]
     assert got["period_mm"] == pytest.approx(65.4, rel=0.005)
     assert got["amplitude_um"] == pytest.approx(8.0, rel=0.05)
+
+
+def test_periodic_error_measured_far_above_the_noise_is_tested_where_the_shape_could_carry_it(tmp_path):
+    """A 2.6 um periodic error at 3.7 spacings measured with a 0.06 um noise (X, 30 targets over
+    5.5 m). To fit its form to that noise the straightness spline keeps almost every degree of
+    freedom and passes over 95 % of a sinusoid at the period, so the shape-gain screen took the
+    frequency for form error, though what the shape leaves of it is 5 sigma per point, and two
+    squareness angles of 0.1 urad were reported instead. Found with its period and amplitude;
+    the clean machine beside it (same plan and noise) shows none."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 5535.0), "Y": (0.0, 634.0), "Z": (0.0, 1044.0)}
+    found = {}
+    for amp in (2.6, 0.0):
+        rng = np.random.default_rng(44)
+        shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+        m = ForeignMachine("LOWN", tr, shapes, noise_um=0.06, periodic={"XZ": (703.5, amp, 4.2)} if amp else {})
+        write_csv(concat(full_plan(m, rng, {"X": 30, "Y": 35, "Z": 22}, T0)), tmp_path / "lown.csv")
+        found[amp] = diagnose(table_columns(read_v1(tmp_path / "lown.csv").table)).to_report("LOWN", 1)["effects"]
+    assert [(e["effect"], e.get("component")) for e in found[2.6]] == [("periodic", "XZ")]
+    got = found[2.6][0]["parameters"]
+    assert got["period_mm"] == pytest.approx(703.5, rel=0.005)
+    assert got["amplitude_um"] == pytest.approx(2.6, rel=0.05)
+    assert found[0.0] == []

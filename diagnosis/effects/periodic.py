@@ -74,6 +74,15 @@ MIN_TARGETS_PER_PASS = int(np.floor(MIN_PERIOD_SPACINGS / MAX_PERIOD_TRAVEL_FRAC
 #: candidate's frequency is the best that passes on the fine grid around the coarse scan's peaks
 #: (:data:`REFINE_PEAKS`): on the coarse grid a strong error screens out its own neighbours.
 MAX_SHAPE_GAIN = 0.95
+#: ... unless what the shape leaves of the fitted sinusoid is itself far above the noise: RMS per
+#: row over this many noise sigmas. The 5 % above is "a fraction of the noise" only for errors
+#: near the 2 um floor at 0.5-1 um noise. With a 0.05-0.15 um noise, or a 13 um error on an axis
+#: of 21 targets (where the shape carries 98 % of it on the straightness runs and the diagonals
+#: tell the two apart), the remainder is 2.6-8.4 sigma per row, and the error was never tested:
+#: 3 of 12 of the other tool's low-noise campaigns missed theirs (now 1, at 2.6 sigma). The false
+#: candidates the screen is there for (simulated form error re-described: 4 in 180 machines
+#: without it, shape gains 0.96-0.98) leave 0.9-1.7 sigma; 3 keeps a margin of ~2 over them.
+SCREEN_NOISE_SIGMAS = 3.0
 #: Components whose periodogram screen is best are then tested in the joint model (all runs,
 #: diagonals included, each model at its own BIC-best smoothing): this many per step.
 JOINT_TESTS = 3
@@ -216,8 +225,14 @@ def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
     bic = bic_all[f_idx, jb]  # the screen: each model at its own BIC-best lam
     # the shape's own gain at f: fraction of the sinusoid's (projected) energy that the
     # penalised spline at the BIC-best lam with the sinusoid reproduces, ||S X||^2 / ||X||^2
-    pass2 = np.einsum("fk,kfi->f", w[jb] ** 2, C**2) / np.trace(XtX, axis1=1, axis2=2)
-    screened = np.where(np.sqrt(pass2) <= MAX_SHAPE_GAIN, bic, np.inf)
+    energy = np.trace(XtX, axis1=1, axis2=2)  # ||X||^2 of sin + cos: a unit sinusoid's, times 2
+    pass2 = np.einsum("fk,kfi->f", w[jb] ** 2, C**2) / energy
+    # what the shape cannot carry of the fitted sinusoid, RMS per row, against the noise
+    amp2 = np.sum(beta[f_idx, jb] ** 2, axis=1)
+    left_rms = np.sqrt(np.maximum(1.0 - pass2, 0.0) * amp2 * energy / 2.0 / max(y_c.size, 1))
+    sigma = np.sqrt(rss[f_idx, jb] / np.maximum(n_eff - edf[f_idx, jb], 1.0))
+    carried = (np.sqrt(pass2) > MAX_SHAPE_GAIN) & (left_rms < SCREEN_NOISE_SIGMAS * sigma)
+    screened = np.where(carried, np.inf, bic)
     return screened, rss[f_idx, j], edf[f_idx, j], lam[j], bic
 
 
