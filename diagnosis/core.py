@@ -788,7 +788,7 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     aliases = _aliases(state, accepted, last_cands, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]
-        params, unc, extra = f.candidate.summarize(th, _covariance(state, f, cov))
+        params, unc, extra = f.candidate.summarize(th, _covariance(state, f, cov, shapes, lam))
         f.parameters, f.uncertainty = params, unc
         f.term = f.candidate.term(th)
         abl = ablate(state, accepted, [f], shapes, lam)[0]
@@ -820,25 +820,35 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                      validated_rows=ok, rejected=rejected, coverage=coverage)
 
 
-def _covariance(state: FitState, f: FoundEffect, cov: np.ndarray) -> np.ndarray:
+def _covariance(state: FitState, f: FoundEffect, cov: np.ndarray, shapes=None, lam=None) -> np.ndarray:
     """Covariance of an accepted effect's parameters in the final model ``state`` (``cov`` its
     (p, p) ``Ainv sigma^2``): (k, k) for its linear columns ``f.cols``, or (k + e, k + e) with the
     e nonlinear parameters of its candidate's ``nonlinear`` columns J appended. Those are
     linearised at the estimate, J taken as extra columns of the joint model: with ``C = Xp' J``
     and the Schur complement ``S = J'J - C' A^-1 C`` (:meth:`FitState.schur`), the block inverse
     gives ``[[A^-1 + Z S^-1 Z', -Z S^-1], [-S^-1 Z', S^-1]] sigma^2`` with ``Z = A^-1 C``: the
-    nonlinear parameter's variance given every other column, the shapes' trade-off included."""
+    nonlinear parameter's variance given every other column, the shapes' trade-off included.
+
+    A candidate with ``covariance_lam`` has its covariance taken with those components'
+    smoothing (``shapes``, ``lam``: the final blocks and smoothing). The periodic effect's model
+    smoothing is BIC's, 0.5-3 decades stiffer than GCV's: right for deciding between the shape
+    and the sinusoid, but as the shape's prior it leaves the sinusoid almost no shape to trade
+    with, and its amplitude sd shrinks 2-5 times (13 of 18 simulated amplitudes within 2 sd).
+    At GCV's smoothing the shape's Bayesian posterior has its nominal coverage (Wahba 1983)."""
+    theta, s2 = state.theta[f.cols], state.sigma2  # the estimate and noise stay the model's
+    if f.candidate.covariance_lam:
+        state = state.at_penalty(penalty_matrix(shapes, state.p, {**lam, **f.candidate.covariance_lam}))
+        cov = state.Ainv * s2
     lin = cov[f.cols, f.cols]
     if f.candidate.nonlinear is None:
         return lin
     meas = state.meas
-    J = np.atleast_2d(f.candidate.nonlinear(state.theta[f.cols]).T).T  # (n, e)
+    J = np.atleast_2d(f.candidate.nonlinear(theta).T).T  # (n, e)
     idx = meas.runs_of(np.any(J != 0.0, axis=1))
     Jp = meas.project_rows(J[idx], idx)
     C = state.Xp[idx].T @ Jp
     S_inv = np.linalg.pinv(state.schur(C, Jp.T @ Jp))
     Z = (state.Ainv @ C)[f.cols]
-    s2 = state.sigma2
     return np.block([[lin + Z @ S_inv @ Z.T * s2, -Z @ S_inv * s2], [-(Z @ S_inv).T * s2, S_inv * s2]])
 
 

@@ -336,11 +336,13 @@ def test_periodic_marginal_evidence_penalised_rss():
 
 
 def test_periodic_period_sd_is_its_variance_given_every_column_of_the_joint_model():
-    """The period's sd appends its derivative column J (linearised) to the final joint model:
-    _covariance's block inverse equals the direct inverse of the augmented penalised normal
-    matrix to 1e-9, J is the term's derivative (central difference to 1e-6), and the sd exceeds
-    the one with the shape held fixed (the trade-off the white-noise formula left out)."""
+    """The period's sd appends its derivative column J (linearised) to the final joint model, at
+    GCV's smoothing of the component: _covariance's block inverse equals the direct inverse of
+    the augmented penalised normal matrix to 1e-9, J is the term's derivative (central
+    difference to 1e-6), and the sd exceeds the one with the shape held fixed (the trade-off
+    the white-noise formula left out)."""
     from diagnosis.core import _covariance
+    from diagnosis.shapes import penalty_matrix
     from diagnosis.terms import PeriodicTerm
 
     seed = _seed("periodic", 9)  # XZ, 937 mm: the case whose old sd was 9 times too small
@@ -354,10 +356,14 @@ def test_periodic_period_sd_is_its_variance_given_every_column_of_the_joint_mode
     fd = sum(s * PeriodicTerm(f.term.component, period + s * h, th).basis(m.pos_mm, {}) @ th
              for s in (1.0, -1.0)) / (2 * h)
     np.testing.assert_allclose(J[:, 0], np.einsum("ni,ni->n", m.u, fd), rtol=0, atol=1e-6 * np.abs(J).max())
-    cov = _covariance(st, f, st.Ainv * st.sigma2)
+    cov = _covariance(st, f, st.Ainv * st.sigma2, d.shapes, d.lam)
     Jp = m.project(J)
     Xa = np.hstack([st.Xp, Jp])
-    direct = np.linalg.inv(Xa.T @ Xa + np.pad(st.pen, ((0, 1), (0, 1)))) * st.sigma2
+    # taken at GCV's smoothing of the component (the scan's), not the model's stiffer BIC one
+    (comp, lam_cov), = f.candidate.covariance_lam.items()
+    assert d.lam[comp] > 2 * lam_cov
+    pen = penalty_matrix(d.shapes, st.p, {**d.lam, comp: lam_cov})
+    direct = np.linalg.inv(Xa.T @ Xa + np.pad(pen, ((0, 1), (0, 1)))) * st.sigma2
     keep = np.r_[np.arange(f.cols.start, f.cols.stop), st.p]
     np.testing.assert_allclose(cov, direct[np.ix_(keep, keep)], rtol=1e-9, atol=1e-12 * np.abs(direct).max())
     rep = d.to_report("M", 1)
@@ -527,23 +533,25 @@ COVER_SD, COVER_SHARE = 2.0, 0.90
 #: probability < 0.1 %, one at 90 % coverage with ~1 %. The load shape's former domain (its
 #: straightness runs only, diagnosis.effects.load) put 11 of 20 there.
 COVER_SHARE_SHAPE = 0.75
-#: The same for a periodic error's period, whose sd is linearised in the joint model (the shape
-#: as a random effect, diagnosis.core._covariance): 80 %. The form error at the period biases a
-#: few (README); these cases reach 15 of 18. The white-noise frequency error it replaced
-#: (Montgomery & O'Donoghue 1999) put 14 of 18 there, the worst at 9.3 sd (now 4.5).
+#: The same for a periodic error's period and amplitude, their sds taken in the joint model at
+#: GCV's smoothing (the shape as a random effect, diagnosis.core._covariance; the period
+#: linearised): 80 %. The form error at the period biases a few (README); these cases reach 16 and
+#: 15 of 18. The white-noise frequency error (Montgomery & O'Donoghue 1999) put 14 of 18 periods
+#: there, the worst at 9.3 sd (now 2.5); the model's own BIC smoothing 13 of 18 amplitudes.
 COVER_SHARE_PERIOD = 0.80
 
 
 def _z_scores(rep, spec, cols) -> list[tuple[str, str, float]]:
     """(kind, place, (estimate - truth) / reported sd) of every found squareness and reversal
-    (kind 'scalar'), thermal, load and Abbe size (kind 'shape') and periodic period (kind
-    'period')."""
+    (kind 'scalar'), thermal, load and Abbe size (kind 'shape') and periodic period and amplitude
+    (kind 'period')."""
     field = TrueField.from_spec(spec)
     out = []
     for e in spec.effects:
         if isinstance(e, Periodic):
-            out += [("period", e.component, (f["parameters"]["period_mm"] - e.period_mm) / f["uncertainty"]["period_mm"])
-                    for f in rep["effects"] if _found_place(f) == _place(e)]
+            out += [("period", e.component, (f["parameters"][k] - v) / f["uncertainty"][k])
+                    for f in rep["effects"] if _found_place(f) == _place(e)
+                    for k, v in (("period_mm", e.period_mm), ("amplitude_um", e.amplitude_um))]
         if not isinstance(e, (Squareness, Reversal, Thermal, Load, Abbe)):
             continue
         kind = "scalar" if isinstance(e, (Squareness, Reversal)) else "shape"

@@ -48,6 +48,9 @@ class Candidate:
     #: parameters φ at the estimate (not projected): the reported covariance then includes them,
     #: linearised (Gauss-Newton, Seber & Wild 1989 §2.1), and ``summarize`` gets it (k + extra)²
     nonlinear: Callable[[np.ndarray], np.ndarray] | None = None
+    #: component -> smoothing parameter at which the reported covariance is taken, where it is
+    #: not the model's (periodic: GCV's; see :func:`diagnosis.core._covariance`)
+    covariance_lam: dict | None = None
     alternatives: Callable[[], list] | None = None  # other resolutions of the same place
     fixed_delta_bic: float | None = None  # BIC gain decided by the effect's own search (periodic)
     evidence: dict = field(default_factory=dict)

@@ -34,11 +34,13 @@ the curvature penalty alone lets a shape with large long waves follow a sinusoid
 shorter almost for free.
 
 Uncertainty: from the final joint model with the period's derivative column appended
-(linearised, :attr:`Candidate.nonlinear`): the period's sd is its variance given every other
-column, the straightness shape (as a random effect) included. The white-noise frequency error
+(linearised, :attr:`Candidate.nonlinear`), at the component's GCV smoothing (the scan's,
+:attr:`Candidate.covariance_lam`; the model's BIC smoothing is stiffer and leaves the sinusoid
+too little shape to trade with, diagnosis.core._covariance): the period's sd is its variance
+given every other column, the straightness shape (as a random effect) included. The white-noise frequency error
 sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue 1999) leaves out the shape, which
 at periods of a few target spacings trades with the sinusoid: on the simulated cases it gave
-sds up to 2.5 times smaller and 14 of 18 periods within 2 sd (this one: 15 of 18).
+sds up to 5 times smaller and 14 of 18 periods within 2 sd (this one: 16 of 18).
 """
 
 from __future__ import annotations
@@ -419,6 +421,7 @@ class PeriodicEffect:
             out.append(Candidate("periodic", {"component": comp}, X,
                                  term=lambda th, comp=comp, period=period: PeriodicTerm(comp, period, th),
                                  summarize=summarize, n_tests=n_indep, lam_update={comp: lam_best},
+                                 covariance_lam={comp: lam_best},
                                  evidence=ev, variant=f"period {period:.1f} mm", extra_params=1.0, nonlinear=nonlinear,
                                  fixed_delta_bic=float(bic0 - bic2)))
         # the decision: the best screened components in the joint model
