@@ -37,10 +37,11 @@ Uncertainty: from the final joint model with the period's derivative column appe
 (linearised, :attr:`Candidate.nonlinear`), at the component's GCV smoothing (the scan's,
 :attr:`Candidate.covariance_lam`; the model's BIC smoothing is stiffer and leaves the sinusoid
 too little shape to trade with, diagnosis.core._covariance): the period's sd is its variance
-given every other column, the straightness shape (as a random effect) included. The white-noise frequency error
-sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue 1999) leaves out the shape, which
-at periods of a few target spacings trades with the sinusoid: on the simulated cases it gave
-sds up to 5 times smaller and 14 of 18 periods within 2 sd (this one: 16 of 18).
+given every other column, the straightness shape (as a random effect) included. The
+white-noise frequency error sigma_f = sqrt(6 / N) sigma / (π A T) (Montgomery & O'Donoghue
+1999) leaves out the shape, which at periods of a few target spacings trades with the sinusoid:
+on the simulated cases it gave sds up to 5 times smaller and 14 of 18 periods within 2 sd (this
+one: 16 of 18).
 """
 
 from __future__ import annotations
@@ -195,8 +196,8 @@ def _cross(p_mm, freqs, y_c) -> np.ndarray:
 
 
 def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
-    """BIC (inf where the shape carries the sinusoid itself, :data:`MAX_SHAPE_GAIN`), RSS, edf,
-    chosen lam and the BIC before that screen, for every frequency (vectorised)."""
+    """BIC (inf where the shape carries the sinusoid itself, :data:`MAX_SHAPE_GAIN`), edf and
+    lam of GCV's choice, and the BIC before that screen, for every frequency (vectorised)."""
     dr = sb.dr
     n_eff = dr.n_eff
     XtX, C, CC = design if design is not None else _design(ctx, sb, p_mm, freqs)
@@ -235,7 +236,7 @@ def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
     sigma = np.sqrt(rss[f_idx, jb] / np.maximum(n_eff - edf[f_idx, jb], 1.0))
     carried = (np.sqrt(pass2) > MAX_SHAPE_GAIN) & (left_rms < SCREEN_NOISE_SIGMAS * sigma)
     screened = np.where(carried, np.inf, bic)
-    return screened, rss[f_idx, j], edf[f_idx, j], lam[j], bic
+    return screened, edf[f_idx, j], lam[j], bic
 
 
 #: Peaks of the coarse scan refined on the fine grid: the best screened frequency and this many
@@ -379,23 +380,21 @@ class PeriodicEffect:
             sb.dr.set_y(y_c)
             lam0 = ctx.lam[comp]
             edf0 = float(sb.dr.edf(lam0))
-            n_eff = sb.dr.n_eff
             bic0 = _bic0(sb.dr, lam0)
             df = 1.0 / (OVERSAMPLE * L)
             freqs = np.arange(f_lo, f_hi + 0.5 * df, df)
             design = ctx.memo(("periodic", comp), lambda: _design(ctx, sb, p, freqs))
-            bic, _, _, _, raw = _scan(ctx, sb, y_c, p, freqs, lam0, design)
-            best = None  # (screened BIC, fine grid, its argmin k, rss, edf, lam) of the best refined peak
+            bic, _, _, raw = _scan(ctx, sb, y_c, p, freqs, lam0, design)
+            best = None  # (screened BIC, frequency, edf, lam) of the best refined peak
             for i in _peaks(bic, raw):
                 fine = np.linspace(freqs[i] - df, freqs[i] + df, REFINE_POINTS)
                 fine = fine[(fine >= f_lo) & (fine <= f_hi)]
                 fine_design = ctx.memo(("periodic", comp, i), lambda: _design(ctx, sb, p, fine))
-                bic_f, rss_f, edf_f, lam_f, _ = _scan(ctx, sb, y_c, p, fine, lam0, fine_design)
+                bic_f, edf_f, lam_f, _ = _scan(ctx, sb, y_c, p, fine, lam0, fine_design)
                 k = int(np.argmin(bic_f))
                 if best is None or bic_f[k] < best[0]:
-                    best = (float(bic_f[k]), fine, k, rss_f, edf_f, lam_f)
-            bic2, fine, k, _, edf2, lam2 = best
-            f_best, lam_best = float(fine[k]), float(lam2[k])
+                    best = (float(bic_f[k]), float(fine[k]), float(edf_f[k]), float(lam_f[k]))
+            bic2, f_best, edf2, lam_best = best
             period = 1.0 / f_best
             n_indep = max((f_hi - f_lo) * L, 1.0)
             term0 = PeriodicTerm(comp, period, [0.0, 0.0])
@@ -415,7 +414,7 @@ class PeriodicEffect:
 
             ev = {"period_mm": period, "search_delta_bic": float(bic0 - bic2), "independent_frequencies": float(n_indep),
                   "period_range_mm": [1.0 / f_hi, 1.0 / f_lo], "shape_edf_before": edf0,
-                  "shape_edf_after": float(edf2[k] - 2.0)}
+                  "shape_edf_after": edf2 - 2.0}
             if not np.isfinite(bic2):
                 continue  # every frequency is one the shape carries itself
             out.append(Candidate("periodic", {"component": comp}, X,
