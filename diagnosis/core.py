@@ -843,7 +843,7 @@ def _covariance(state: FitState, f: FoundEffect, cov: np.ndarray, shapes=None, l
     if f.candidate.nonlinear is None:
         return lin
     meas = state.meas
-    J = np.atleast_2d(f.candidate.nonlinear(theta).T).T  # (n, e)
+    J = np.asarray(f.candidate.nonlinear(theta), dtype=float).reshape(meas.n, -1)  # (n, e)
     idx = meas.runs_of(np.any(J != 0.0, axis=1))
     Jp = meas.project_rows(J[idx], idx)
     C = state.Xp[idx].T @ Jp

@@ -771,3 +771,21 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
         assert covered >= share * len(z_k), (case, kind, f"{covered}/{len(z_k)} within {COVER_SD} sd", z_k)
     if hits < need:
         pytest.xfail(f"{hits}/{N_SEEDS} < {need}/{N_SEEDS}: {gap}")
+
+
+def test_targets_per_pass_counts_one_cycle_of_a_run_on_negative_coordinates():
+    """A pass is one cycle's rows moving one way (time order) up to where the position steps back
+    by over half their span: 3 bidirectional cycles of 11 targets on an axis from -1000 to -500 mm
+    are 11 targets, not 33; one cycle of 11 and a scatter of +-0.3 mm around the targets too."""
+    from types import SimpleNamespace
+
+    from diagnosis.effects.periodic import targets_per_pass
+
+    t = np.linspace(-1000.0, -500.0, 11)
+    for cycles, jitter in ((3, 0.0), (1, 0.3)):
+        p = np.concatenate([np.r_[t, t[::-1]] for _ in range(cycles)])
+        p = p + np.random.default_rng(0).uniform(-jitter, jitter, p.size)
+        sign = np.tile(np.r_[np.ones(11), -np.ones(11)], cycles)
+        meas = SimpleNamespace(run=np.zeros(p.size, dtype=np.int64), motion=np.c_[sign, 0 * sign, 0 * sign],
+                               pos_mm=np.c_[p, 0 * p, 0 * p])
+        assert targets_per_pass(meas, np.ones(p.size, dtype=bool), 0) == 11

@@ -126,11 +126,10 @@ def targets_per_pass(meas, rows: np.ndarray, axis: int) -> int:
     order = np.argsort(key, kind="stable")
     k, p, g = key[order], meas.pos_mm[idx[order], axis], sign[order]
     n_key = int(k.max()) + 1
-    span = np.zeros(n_key)
-    np.maximum.at(span, k, p)
-    lo = np.full(n_key, np.inf)
+    hi, lo = np.full(n_key, -np.inf), np.full(n_key, np.inf)
+    np.maximum.at(hi, k, p)
     np.minimum.at(lo, k, p)
-    span = span - np.where(np.isfinite(lo), lo, 0.0)
+    span = np.where(np.isfinite(hi), hi - lo, 0.0)
     restart = (k[1:] == k[:-1]) & (np.diff(p) * g[1:] < -0.5 * span[k[1:]])
     passes = 1 + np.bincount(k[1:][restart], minlength=n_key)
     points = np.bincount(k, minlength=n_key)
