@@ -725,13 +725,10 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
             cv_now = state.cv_residual()
             r_now = state.residual()
             sig = float(np.sqrt(state.sigma2))
-            kept = {id(f): state.information_kept_in_folds(np.arange(f.cols.start, f.cols.stop)) for f in accepted}
             # rows whose held-out prediction extrapolates the prior for *some* effect (the one
             # run at another Abbe offset): their CV residual is that effect's, large whatever
             # the others do, and must not judge them (as in the report's errors below)
-            untestable = np.zeros(meas.n, dtype=bool)
-            for f in accepted:
-                untestable |= f.rows & (kept[id(f)] < CV_INFORMATION_FRAC)[state.row_fold]
+            untestable = _untestable_rows(state, accepted)
             for f in accepted:
                 if f.candidate.lam_update:
                     continue
@@ -775,15 +772,8 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
     cv_base = state0.cv_residual()
-    # a held-out run tests an effect only if its fold keeps most of the data's information
-    # about it (CV_INFORMATION_FRAC); where it does not (e.g. the one run at another Abbe
-    # offset), its cross-validated residual is an extrapolation of the prior: such rows are
-    # left out of every before / after error
-    untestable = np.zeros(meas.n, dtype=bool)
-    for f in accepted:
-        kept = state.information_kept_in_folds(np.arange(f.cols.start, f.cols.stop))
-        untestable |= f.rows & (kept < CV_INFORMATION_FRAC)[state.row_fold]
-    cv_final = np.where(untestable, np.nan, cv_final)
+    # rows untestable for some effect are left out of every before / after error
+    cv_final = np.where(_untestable_rows(state, accepted), np.nan, cv_final)
     cov = state.Ainv * state.sigma2
     aliases = _aliases(state, accepted, last_cands, meas, Xsp)
     for f in accepted:
@@ -818,6 +808,18 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
                      unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
                      validated_rows=ok, rejected=rejected, coverage=coverage)
+
+
+def _untestable_rows(state: FitState, accepted: list) -> np.ndarray:
+    """(n,) bool: rows of an accepted effect whose fold keeps under :data:`CV_INFORMATION_FRAC`
+    of the data's information about it. A held-out run tests an effect only if its fold keeps
+    most of that information; where it does not (e.g. the one run at another Abbe offset), its
+    cross-validated residual is an extrapolation of the prior."""
+    out = np.zeros(state.meas.n, dtype=bool)
+    for f in accepted:
+        kept = state.information_kept_in_folds(np.arange(f.cols.start, f.cols.stop))
+        out |= f.rows & (kept < CV_INFORMATION_FRAC)[state.row_fold]
+    return out
 
 
 def _covariance(state: FitState, f: FoundEffect, cov: np.ndarray, shapes=None, lam=None) -> np.ndarray:

@@ -40,11 +40,11 @@ class LoadEffect:
             if not np.any(cut) or np.all(m.cutting[sb.rows]):
                 continue
             ip = axis_index(comp[0])
-            n_t = distinct_positions(m.pos_mm[cut, ip]).size
+            ps = m.pos_mm[cut, ip]  # the cutting straightness runs
+            n_t = distinct_positions(ps).size
             # every cutting row that sees ΔQ while P moves (a run with P fixed sees h at one point only)
             p = m.pos_mm[m.cutting & (m.u[:, axis_index(comp[1])] != 0.0) & (m.motion[:, ip] != 0.0), ip]
             lo, hi = float(p.min()), float(p.max())
-            ps = m.pos_mm[cut, ip]
             c = shape_candidate("load", {"component": comp}, ctx, lo, hi, n_t,
                                 lambda spline, th, comp=comp: LoadTerm(comp, spline, th), "um",
                                 size_range_mm=(float(ps.min()), float(ps.max())))
