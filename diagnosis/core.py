@@ -27,6 +27,10 @@
    of the final residual's signs along each pass, pooled per run kind, Bonferroni over kinds),
    not forced into an effect; an accepted effect seen on such runs names them in its evidence
    (``unexplained_on_its_runs``): it may stand in for part of an effect outside the vocabulary.
+0. Isolated reading errors (a point that disagrees with its run's other passes at the same
+   target, :func:`fitting.outliers.screen_outliers`) are left out before anything is fitted, and
+   reported in ``outliers``: one 15 um reading is worth a BIC gain of hundreds to any term that
+   can bend toward it.
 5. Measurement drift: one drift rate per run measured both ways is tested against the final
    model (:func:`_drift_test`). If the runs drift in time, the rates join every run's nuisance
    and steps 1-4 run once more; ``measurement_drift`` reports the rates the final model leaves
@@ -41,7 +45,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy import stats as sst
 
-from .data import AXES, Measurements
+from .data import AXES, MIN_RUN_POINTS, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, make_folds, whitener
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
@@ -122,8 +126,10 @@ class Diagnosis:
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
                  base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=(),
-                 validated_rows=None, rejected=(), coverage=None, drift=None):
+                 validated_rows=None, rejected=(), coverage=None, drift=None, outliers=None):
         self._columns = columns
+        #: isolated reading errors left out of every fit (:func:`_screened`), or None
+        self.outliers = outliers
         #: the drift test's result when the runs drifted in time (:func:`_drift_test`), else None
         self.drift = drift
         self.coverage = dict(coverage or {"tested": {}, "not_testable": {}})
@@ -291,7 +297,7 @@ class Diagnosis:
         return {"machine_id": machine_id, "model_version": model_version, "effects": effects,
                 "error_before_um": self.error_before_um, "error_after_um": self.error_after_um,
                 "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
-                "measurement_drift": self.drift,
+                "measurement_drift": self.drift, "outliers": self.outliers,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
                            "runs_not_cross_validated": self.not_cross_validated, **self.coverage}}
@@ -630,11 +636,56 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     unknown = [e for e in names if e not in EFFECTS]
     if unknown:
         raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
-    return _diagnose(columns, Measurements.from_columns(columns), names, base_method, folds, max_effects)
+    meas, outliers = _screened(columns)
+    return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers)
+
+
+def _screened(columns) -> tuple[Measurements, dict]:
+    """The rows arranged without their isolated reading errors, and the report's ``outliers``:
+    ``{"alpha", "threshold_z", "n_points_tested", "n_runs_tested", "not_isolated_runs",
+    "points": [{"row", "run_id", "travel", "x_mm", "y_mm", "z_mm", "error_um", "deviation_um",
+    "z"}, ...]}`` (``row`` indexes the caller's columns; ``measured_at`` too when given)."""
+    from fitting.outliers import ALPHA, screen_outliers
+
+    meas = Measurements.from_columns(columns)
+    sc = screen_outliers(meas.run, meas.s_mm, meas.y_um, meas.travel == "forward", group=meas.run_line[meas.run])
+    flagged = sc.flagged.copy()
+    # a run keeps enough points for its nuisance whatever is flagged (MIN_RUN_POINTS)
+    left = meas.counts - np.bincount(meas.run[flagged], minlength=meas.R)
+    flagged &= (left >= MIN_RUN_POINTS + 2)[meas.run]
+    idx = np.flatnonzero(flagged)
+    rows = meas.order[idx]
+    t = columns.get("measured_at") if hasattr(columns, "get") else None
+    points = []
+    for i, row in zip(idx, rows):
+        d = {"row": int(row), "run_id": str(meas.run_ids[meas.run[i]]), "travel": str(meas.travel[i]),
+             **{c: float(meas.pos_mm[i, k]) for k, c in enumerate(("x_mm", "y_mm", "z_mm"))},
+             "error_um": float(meas.y_um[i]), "deviation_um": float(sc.deviation_um[i]), "z": float(sc.z[i])}
+        if t is not None:
+            d["measured_at"] = _iso(np.asarray(t)[row])
+        points.append(d)
+    report = {"alpha": ALPHA, "threshold_z": sc.threshold_z, "n_points_tested": sc.n_tested,
+              "n_runs_tested": sc.n_runs_tested, "not_isolated_runs": [str(meas.run_ids[r]) for r in sc.not_isolated_runs],
+              "points": points}
+    if idx.size:
+        exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
+        exclude[rows] = True
+        meas = Measurements.from_columns(columns, exclude=exclude)
+    return meas, report
+
+
+def _iso(v) -> str:
+    """A measured_at value (microseconds since the epoch, as table_columns gives it, or a
+    datetime64 / string) as ISO 8601 UTC."""
+    if isinstance(v, (int, float, np.integer, np.floating)):
+        return str(np.datetime64(int(v), "us")) + "Z"
+    if isinstance(v, np.datetime64):
+        return str(v.astype("datetime64[us]")) + "Z"
+    return str(v)
 
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
-              drift: dict | None = None) -> "Diagnosis":
+              drift: dict | None = None, outliers: dict | None = None) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance."""
     yp = meas.project(meas.y_um)
@@ -823,7 +874,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         if found is not None and found[0]["delta_bic"] > found[0]["threshold_bic"]:
             runs = np.zeros(meas.R, dtype=bool)
             runs[found[1]] = True
-            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, drift=found[0])
+            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, drift=found[0],
+                             outliers=outliers)
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
         drift = {**drift, **_drift_summary(meas, runs, rate, np.sqrt(state.sigma2 / tt))}
@@ -831,7 +883,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok]), _err_stats(cv_final[ok]),
                      unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
-                     validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift)
+                     validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers)
 
 
 def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] | None:

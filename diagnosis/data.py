@@ -117,8 +117,9 @@ class Measurements:
 
     # -------------------------------------------------------------- construction
     @classmethod
-    def from_columns(cls, columns: Mapping[str, np.ndarray]) -> "Measurements":
-        """Arrange v1 columns (contracts §1) of ONE machine.
+    def from_columns(cls, columns: Mapping[str, np.ndarray], exclude: np.ndarray | None = None) -> "Measurements":
+        """Arrange v1 columns (contracts §1) of ONE machine; ``exclude`` (n,) bool: rows left out
+        (isolated reading errors, :func:`fitting.outliers.screen_outliers`), still checked.
 
         Raises ValueError naming the row (0-based index into ``columns``), column and value for
         a missing column, a non-finite position/error, an unknown test/axis/direction/travel, a
@@ -175,6 +176,8 @@ class Measurements:
 
         run_ids, rid = np.unique(run_id, return_inverse=True)
         order = np.lexsort((np.arange(n), tkey, rid))  # by run, then time, then row
+        if exclude is not None:
+            order = order[~np.asarray(exclude, dtype=bool)[order]]
         rid = rid[order]
         R = run_ids.size
         counts = np.bincount(rid, minlength=R)

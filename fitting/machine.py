@@ -103,7 +103,10 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     Component ``axis + direction`` (e.g. X moving, Z direction -> ``'XZ'``), position = the
     moving axis' coordinate column, runs = distinct ``run_id`` within the component. A run with
     only one pass (forward or reverse) is accepted, since its line is still estimable, and is
-    listed in ``warnings``.
+    listed in ``warnings``. Isolated reading errors (a point that disagrees with its run's other
+    passes at the same target, :func:`fitting.outliers.screen_outliers`; runs in ``measured_at``
+    order when given) are left out, each named in ``warnings``, their count in
+    ``stats["n_outliers"]``.
 
     Raises
     ------
@@ -126,6 +129,7 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     if sel.size == 0:
         raise ValueError("fit_machine: no straightness rows"
                          + (f" with condition {condition!r}" if condition else ""))
+    sel, outlier_notes = _without_reading_errors(columns, sel, n)
     axis = _col(columns, "axis", n).astype(str)[sel]
     direc = _col(columns, "direction", n).astype(str)[sel]
     run_id = _col(columns, "run_id", n).astype(str)[sel]
@@ -143,7 +147,7 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     run_num = np.array([run_index[r] for r in run_id], dtype=np.int64)
 
     fits: dict[str, ComponentFit] = {}
-    warnings: list[str] = []
+    warnings: list[str] = list(outlier_notes)
     for c in COMPONENTS:
         idx = np.flatnonzero(comp == c)
         if idx.size == 0:
@@ -181,5 +185,50 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     noise = float(np.sqrt(s2 / wsum)) if wsum else float("nan")
     used_runs = sorted({run_ids[int(l)] for f in fits.values() for l in f.run_labels})
     stats.update({"n_points": float(sum(f.stats["n_points"] for f in fits.values())),
-                  "n_runs": float(len(used_runs)), "n_components": float(len(fits)), "noise_um": noise})
+                  "n_runs": float(len(used_runs)), "n_components": float(len(fits)), "noise_um": noise,
+                  "n_outliers": float(len(outlier_notes))})
     return MachineFit(str(machines[0]), method, model, model.components, noise, stats, run_ids, warnings)
+
+
+def _without_reading_errors(columns, sel: np.ndarray, n: int) -> tuple[np.ndarray, list[str]]:
+    """``sel`` (straightness rows) less the isolated reading errors among them, and one warning
+    per point left out. Positions and errors must be finite for the screen; if any is not, the
+    rows are returned as they are and the component loop names the bad row."""
+    from .outliers import screen_outliers
+
+    run_id = _col(columns, "run_id", n).astype(str)[sel]
+    axis = _col(columns, "axis", n).astype(str)[sel]
+    err = _col(columns, "error_um", n).astype(float)[sel]
+    fw = _col(columns, "travel", n).astype(str)[sel] == "forward"
+    pos = np.full(sel.size, np.nan)
+    for a, c in _POS.items():
+        m = axis == a
+        pos[m] = _col(columns, c, n).astype(float)[sel[m]]
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(err))):
+        return sel, []
+    runs, rid = np.unique(run_id, return_inverse=True)
+    t = np.arange(sel.size, dtype=float)
+    if "measured_at" in columns:
+        tm = np.asarray(columns["measured_at"])[sel]
+        try:
+            tk = tm.astype("datetime64[us]").astype(np.int64).astype(float) if np.issubdtype(tm.dtype, np.datetime64) \
+                else tm.astype(float)
+            if np.all(np.isfinite(tk)):
+                t = tk
+        except (TypeError, ValueError):
+            pass
+    order = np.lexsort((np.arange(sel.size), t, rid))
+    sc = screen_outliers(rid[order], pos[order], err[order], fw[order])
+    flagged = np.zeros(sel.size, dtype=bool)
+    flagged[order[sc.flagged]] = True
+    # every run keeps enough points for its set-up line and a shape (3 + 2)
+    left = np.bincount(rid, minlength=runs.size) - np.bincount(rid[flagged], minlength=runs.size)
+    flagged &= (left >= 5)[rid]
+    notes = []
+    dev, z = np.full(sel.size, np.nan), np.full(sel.size, np.nan)
+    dev[order], z[order] = sc.deviation_um, sc.z
+    for i in np.flatnonzero(flagged):
+        notes.append(f"row {int(sel[i])}: run {str(run_id[i])!r} ({'forward' if fw[i] else 'reverse'}) at "
+                     f"{axis[i].lower()} = {pos[i]:.3f} mm: {dev[i]:+.2f} um from its run's other passes "
+                     f"at that target ({abs(z[i]):.1f} sd, bound {sc.threshold_z:.1f}); left out as a reading error")
+    return sel[~flagged], notes

@@ -215,6 +215,7 @@ def report_text(report: dict) -> str:
             "(left in, a drift of one sign looks like a reversal). Check the laser's environmental compensation "
             "and the machine's warm-up (ISO 230-3) before the next campaign."
         )
+    lines += _outlier_lines(report.get("outliers"))
     lines += [
         f"Error of the straightness-only model: {_fmt_err(report['error_before_um'])}",
         f"Error with the effects found:        {_fmt_err(report['error_after_um'])}",
@@ -311,3 +312,29 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
                      travel[w.rows], travel[a.rows])
         written.append(path)
     return written
+
+
+def _outlier_lines(outliers: dict | None, shown: int = 10) -> list[str]:
+    """Text lines for the report's ``outliers`` (isolated reading errors left out)."""
+    if not outliers:
+        return []
+    lines = []
+    pts = outliers.get("points") or []
+    if pts:
+        lines.append(
+            f"Reading errors left out: {len(pts)} point(s) that disagree with their run's other passes at the same "
+            f"target by more than {outliers['threshold_z']:.1f} sd (a beam cut or a knocked optic; the bound is "
+            f"Bonferroni's over the {outliers['n_points_tested']} points tested, at {outliers['alpha']:g}). With two "
+            "passes both readings of the target are left out, since either may be the wrong one. Re-measure the "
+            "target if it matters:")
+        for p in pts[:shown]:
+            where = ", ".join(f"{c[0]} {p[c]:.1f}" for c in ("x_mm", "y_mm", "z_mm"))
+            when = f" at {p['measured_at']}" if p.get("measured_at") else ""
+            lines.append(f"  run {p['run_id']} {p['travel']}{when} ({where} mm): {p['error_um']:.2f} um, "
+                         f"{p['deviation_um']:+.2f} um from its other passes ({abs(p['z']):.1f} sd)")
+        if len(pts) > shown:
+            lines.append(f"  ... and {len(pts) - shown} more (JSON report, outliers.points)")
+    if outliers.get("not_isolated_runs"):
+        lines.append("Runs whose passes disagree at many targets, not at isolated readings (kept; check the set-up): "
+                     + ", ".join(outliers["not_isolated_runs"]))
+    return lines

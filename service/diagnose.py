@@ -82,7 +82,7 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
         order = result.meas.order
         evidence = []
         for effect in result.effects:
-            rows = np.zeros(len(order), bool)
+            rows = np.zeros(len(columns["error_um"]), bool)
             rows[order[effect.rows]] = True
             evidence.append((result.extended_model(without=[effect.candidate.key]), rows))
         files = write_report(report_dir, report, columns, result.base_model(), result.extended_model(), evidence)

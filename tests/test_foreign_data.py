@@ -999,3 +999,57 @@ def test_one_time_stamp_per_pass_carries_no_drift_and_keeps_the_reversal(tmp_pat
     assert rep["measurement_drift"] is None
     (rev,) = [e for e in rep["effects"] if e["effect"] == "reversal" and e["component"] == "XZ"]
     assert rev["parameters"]["um"] == pytest.approx(5.0, rel=0.15)
+
+
+def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path):
+    """Three readings 9-18 um off (a beam cut) in a campaign of this tool with one reversal and
+    nothing else: before the screen (fitting.outliers) an Abbe term of 10.8 urad on ZY and a
+    positioning error on Z took them and the noise estimate was 0.57 um. Now the six readings of
+    the three targets are named (row, run, size), the reversal alone is found, the noise is the
+    instrument's 0.4 um, and the fit leaves the straightness ones out too, saying so."""
+    from diagnosis import diagnose
+    from fitting import fit_machine
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    rng = np.random.default_rng([77, 7])
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("SPK", tr, shapes, noise_um=0.4, reversal_um={"XZ": 5.0})
+    runs = full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0)
+    offset = np.cumsum([0] + [len(r["error_um"]) for r in runs])
+    spikes = {}
+    for _ in range(3):
+        k, j = int(rng.integers(len(runs))), None
+        j = int(rng.integers(len(runs[k]["error_um"])))
+        v = float(rng.choice([-1, 1]) * rng.uniform(8, 20))
+        runs[k]["error_um"] = np.array(runs[k]["error_um"], float)
+        runs[k]["error_um"][j] += v
+        spikes[int(offset[k] + j)] = (runs[k]["run_id"][0], v)
+    assert sorted(r for r, _ in spikes.values()) == ["D2", "S036", "S038"]  # a diagonal and two straightness
+    write_csv(concat(runs), tmp_path / "spk.csv")
+    cols = table_columns(read_v1(tmp_path / "spk.csv").table)
+    rep = diagnose(cols).to_report("SPK", 1)
+
+    assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", "XZ")]
+    assert rep["effects"][0]["parameters"]["um"] == pytest.approx(5.0, rel=0.05)
+    assert rep["noise_um"] == pytest.approx(0.4, rel=0.05)
+    pts = rep["outliers"]["points"]
+    assert len(pts) == 6 and rep["outliers"]["not_isolated_runs"] == []
+    by_row = {p["row"]: p for p in pts}
+    for row, (run_id, v) in spikes.items():
+        p = by_row[row]  # the wrong reading itself, and its target's other pass
+        assert p["run_id"] == run_id and p["deviation_um"] == pytest.approx(v, abs=4 * 0.4 * np.sqrt(2))
+        twin = [q for q in pts if q["run_id"] == run_id and q["row"] != row]
+        assert len(twin) == 1 and twin[0]["deviation_um"] == pytest.approx(-v, abs=4 * 0.4 * np.sqrt(2))
+    assert "Reading errors left out: 6 point(s)" in report_text(rep)
+
+    fit = fit_machine(cols)
+    assert fit.stats["n_outliers"] == 4  # the two straightness targets
+    notes = [w for w in fit.warnings if "reading error" in w]
+    assert len(notes) == 4 and {w.split("run ")[1].split()[0].strip("'") for w in notes} == {"S036", "S038"}
+    clean = fit_machine({**cols, "error_um": np.asarray(cols["error_um"]) - np.array(
+        [spikes.get(i, (None, 0.0))[1] for i in range(len(cols["error_um"]))])})
+    assert clean.stats["n_outliers"] == 0
+    assert fit.noise_um == pytest.approx(clean.noise_um, rel=0.03)

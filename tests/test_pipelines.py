@@ -125,6 +125,9 @@ def test_diagnosis_asset_metadata_are_the_reports_numbers(tmp_path, small_fleet)
     assert 0.0 < report["error_after_um"]["rms"] <= report["error_before_um"]["rms"]
     assert meta["noise_um"].value == pytest.approx(report["noise_um"]) and 0.1 < meta["noise_um"].value < 2.0
     assert meta["n_unexplained"].value == len(report["unexplained"])
+    # the simulator writes no reading errors: the screen tested every point of its bidirectional runs
+    assert meta["n_outliers"].value == len(report["outliers"]["points"]) == 0
+    assert report["outliers"]["n_points_tested"] == report["method"]["n_points"]
     # a full simulated campaign: every effect can be tested
     assert meta["n_effects_not_testable"].value == 0 and meta["not_testable"].value == "none"
 

@@ -53,6 +53,8 @@ def machine_diagnosis(
         # median drift rate of the runs while measured, um/h (NaN: no drift in the runs)
         "measurement_drift_um_per_h": dg.MetadataValue.float(
             _num((report.get("measurement_drift") or {}).get("rate_um_per_h", {}).get("median"))),
+        # isolated reading errors left out of the fits (a run's passes disagree at one target)
+        "n_outliers": dg.MetadataValue.int(len((report.get("outliers") or {}).get("points") or [])),
         "n_not_identifiable": dg.MetadataValue.int(
             sum(not e["evidence"].get("identifiable", True) for e in report["effects"])
         ),

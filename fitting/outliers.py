@@ -1,0 +1,310 @@
+"""Isolated reading errors: points that disagree with the same run's other passes at one target.
+
+A laser reading can be wrong at one point (the beam cut by a passing hand or a chip, an optic
+knocked, the air sensor's update mid-reading) while the rest of the run is good. Such a point
+is many noise standard deviations off, and a least-squares model of any kind bends toward it: a
+15 um reading error in one of the six runs of a component moves the fitted shape there by up to
+2.5 um, and in the closed loop a term that can follow one run alone (an Abbe shape seen only by
+the run at the other offset) takes it as an effect of 10 urad (the other tool's campaigns with
+three such readings: false Abbe terms on 3 of 48 machines).
+
+Every machine error in the contract's vocabulary is the same at a target in every pass of a run
+but for a constant (reversal) and a slow change in time (drift, warm-up: a line along the pass).
+So a point is tested against the other passes of its own run at the same target, and nowhere
+else:
+
+1. passes: rows of one ``travel`` of a run in time order, split where the position steps back
+   by more than half the pass's span (ISO 230-2's repeated cycles in one set-up);
+2. targets: the points of the run's fullest pass; a point of another pass is at the nearest of
+   them if within :data:`TARGET_TOL_FRAC` of that target's distance to its neighbours; only
+   targets that two or more passes visit are tested;
+3. deviation: the point less the median of the other passes' points at its target, less its
+   pass's own line in s (started at the pass's median, then least squares over the rows within
+   :data:`FIT_CUT_Z`); then once more with each target's worst flagged point left out of the
+   others' medians (with three passes a wrong reading moves the other two's medians by half
+   its size);
+4. scale: 1.4826 x the median absolute deviation over the runs of the row's group (runs of one
+   instrument), or over its own run where that is significantly larger (a noisier run); never
+   a run's own when smaller, so that a run whose few points happen to agree is not held to a
+   scale below the instrument's; at least the data's rounding step / sqrt(12);
+5. flagged: |deviation| / scale above the two-sided Bonferroni bound for the points tested at a
+   family-wise rate :data:`ALPHA` (5.3 for 8 000 points): a clean machine has a flagged point
+   in 0.25-1.5 % of campaigns.
+
+With two passes both points of a target deviate by their whole difference: the screen cannot
+tell which reading is wrong and flags both (one target of one run is lost). With three or more,
+only the odd one. Runs measured once at their targets (one pass) are not tested. A run where more
+than :data:`MAX_RUN_SHARE` of its tested points would be flagged is not a run with a reading
+error but one whose passes differ in a way the screen does not model: nothing in it is flagged
+and it is listed in ``not_isolated_runs``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import norm
+
+__all__ = ["OutlierScreen", "screen_outliers", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
+
+#: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
+#: each): 0.5 % with two passes per run, 0.25-1.5 % with 3-10 (the others' median and the pass
+#: lines make the tails a little heavier than Gaussian; at 0.01 it was 2-8 %).
+ALPHA = 0.001
+#: A point is at a target if closer than this fraction of the target's distance to its nearest
+#: neighbour target: recorded positions scatter around a target (0.3 mm) by far less than the
+#: targets are apart, however unevenly ISO 230-2 spaces them.
+TARGET_TOL_FRAC = 0.25
+#: Largest share of a run's tested points that may be flagged (at least 2, the two passes of one
+#: target); beyond it the run's passes disagree systematically, not at isolated readings.
+MAX_RUN_SHARE = 0.1
+#: A run's own scale replaces its group's when larger by this many sampling sds of the MAD.
+NOISIER_RUN_SDS = 3.0
+#: Relative sampling sd of the MAD scale of n normal values, times sqrt(n) (asymptotic
+#: efficiency 37 %: sqrt(1 / 0.37 / 2) = 1.17, Rousseeuw & Croux 1993).
+MAD_REL_SD = 1.17
+#: Rows beyond this |z| are left out of their pass's line (Gaussian rows: 0.3 % of them).
+FIT_CUT_Z = 3.0
+#: Refits of the pass lines after the median start.
+LINE_ITERATIONS = 2
+#: Normal consistency constant of the median absolute deviation (1 / Phi^-1(3/4)).
+MAD_TO_SD = 1.482602218505602
+
+
+@dataclass(frozen=True)
+class OutlierScreen:
+    """Result of :func:`screen_outliers` for n rows.
+
+    flagged : (n,) bool, isolated reading errors.
+    deviation_um : (n,) the point less the other passes' median at its target and its pass's
+        line, um (nan where not tested).
+    z : (n,) deviation / the run's scale (nan where not tested).
+    threshold_z : float, the bound |z| must exceed.
+    n_tested : int, points tested (at targets that two or more passes visit).
+    n_runs_tested : int.
+    not_isolated_runs : (k,) int run codes with more than :data:`MAX_RUN_SHARE` of their tested
+        points above the bound (none of them flagged).
+    """
+
+    flagged: np.ndarray
+    deviation_um: np.ndarray
+    z: np.ndarray
+    threshold_z: float
+    n_tested: int
+    n_runs_tested: int
+    not_isolated_runs: np.ndarray
+
+
+def _group_median(key: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndarray:
+    """(n_groups,) median of ``values`` per integer ``key`` in [0, n_groups) (nan if empty)."""
+    order = np.lexsort((values, key))
+    k, v = key[order], values[order]
+    cnt = np.bincount(k, minlength=n_groups)
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+    out = np.full(n_groups, np.nan)
+    has = cnt > 0
+    lo = start[has] + (cnt[has] - 1) // 2
+    hi = start[has] + cnt[has] // 2
+    out[has] = 0.5 * (v[lo] + v[hi])
+    return out
+
+
+def _pass_line(pass_id: np.ndarray, s: np.ndarray, d: np.ndarray, w: np.ndarray, n_pass: int) -> np.ndarray:
+    """(n,) each row's pass least-squares line in s of ``d``, over the rows with weight w (0/1)."""
+    sw = np.bincount(pass_id, w, n_pass)
+    ok = sw > 0
+    sw1 = np.where(ok, sw, 1.0)
+    sm = np.bincount(pass_id, w * s, n_pass) / sw1
+    dm = np.bincount(pass_id, w * d, n_pass) / sw1
+    sc = s - sm[pass_id]
+    sss = np.bincount(pass_id, w * sc * sc, n_pass)
+    slope = np.divide(np.bincount(pass_id, w * sc * (d - dm[pass_id]), n_pass), sss,
+                      out=np.zeros(n_pass), where=sss > 1e-12 * np.maximum(sw, 1.0))
+    return dm[pass_id] + slope[pass_id] * sc
+
+
+def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward: np.ndarray,
+                    group: np.ndarray | None = None, alpha: float = ALPHA) -> OutlierScreen:
+    """Flag isolated reading errors (module docstring).
+
+    Parameters
+    ----------
+    run : (n,) int
+        Run code of each row (any integers).
+    s_mm : (n,) float
+        Position along the run's path, mm (the moving axis' coordinate, or the distance along a
+        diagonal).
+    y_um : (n,) float
+        Measured error, um.
+    forward : (n,) bool
+        ``travel == 'forward'``.
+    group : (n,) int, optional
+        Instrument group of each row's run (e.g. straightness optics vs diagonal laser), whose
+        runs share a pooled noise scale; default one group.
+    alpha : float
+        Family-wise false-flag rate.
+
+    Rows must be in time order within each run (rows of different runs may interleave).
+    """
+    run = np.asarray(run)
+    s = np.asarray(s_mm, dtype=float)
+    y = np.asarray(y_um, dtype=float)
+    fw = np.asarray(forward, dtype=bool)
+    n = y.size
+    nan = np.full(n, np.nan)
+    empty = OutlierScreen(np.zeros(n, dtype=bool), nan, nan.copy(), float("inf"), 0, 0, np.zeros(0, dtype=np.int64))
+    if n == 0:
+        return empty
+    run_codes, rid = np.unique(run, return_inverse=True)
+    R = run_codes.size
+    grp = np.zeros(n, dtype=np.int64) if group is None else np.unique(np.asarray(group), return_inverse=True)[1]
+
+    # 1. passes: (run, travel) in time order, split at a step back of more than half the span
+    order = np.lexsort((np.arange(n), fw, rid))  # stable: time order kept within (run, travel)
+    key = rid[order] * 2 + fw[order]
+    so = s[order]
+    n_key = 2 * R
+    hi, lo = np.full(n_key, -np.inf), np.full(n_key, np.inf)
+    np.maximum.at(hi, key, so)
+    np.minimum.at(lo, key, so)
+    span = np.where(np.isfinite(hi), hi - lo, 0.0)
+    first = np.concatenate([[True], key[1:] != key[:-1]])
+    kstart = np.flatnonzero(first)
+    sign = np.sign(so[np.r_[kstart[1:], so.size] - 1] - so[kstart])  # each key's net direction
+    sgn = np.repeat(sign, np.diff(np.r_[kstart, so.size]))
+    step = np.r_[0.0, np.diff(so)]
+    restart = ~first & (step * np.where(sgn == 0, 1.0, sgn) < -0.5 * span[key])
+    pass_o = np.cumsum(first | restart) - 1
+    pass_id = np.empty(n, dtype=np.int64)
+    pass_id[order] = pass_o
+    n_pass = int(pass_o[-1]) + 1
+    pass_run = np.zeros(n_pass, dtype=np.int64)
+    pass_run[pass_id] = rid
+
+    # 2. targets: the points of the run's fullest pass; another pass's point belongs to the
+    # nearest of them if within TARGET_TOL_FRAC of that target's gap to its neighbours
+    per_pass = np.bincount(pass_id, minlength=n_pass)
+    best = np.full(R, -1, dtype=np.int64)
+    most = np.zeros(R, dtype=np.int64)
+    np.maximum.at(most, pass_run, per_pass)
+    full = np.flatnonzero(per_pass == most[pass_run])
+    best[pass_run[full[::-1]]] = full[::-1]  # the first fullest pass of each run
+    is_ref = pass_id == best[rid]
+    lift = (np.nanmax(s) - np.nanmin(s) + 1.0) * rid  # runs apart on one line: s + lift
+    sg = s - np.nanmin(s) + lift
+    ref = np.flatnonzero(is_ref)
+    ref = ref[np.argsort(sg[ref], kind="stable")]
+    rs, rr = sg[ref], rid[ref]
+    same_l = np.r_[False, rr[1:] == rr[:-1]]
+    same_r = np.r_[rr[1:] == rr[:-1], False]
+    gl = np.where(same_l, np.r_[np.inf, np.diff(rs)], np.inf)
+    gr = np.where(same_r, np.r_[np.diff(rs), np.inf], np.inf)
+    gap = np.minimum(gl, gr)
+    j = np.clip(np.searchsorted(rs, sg), 1, max(rs.size - 1, 1))
+    left = np.clip(j - 1, 0, rs.size - 1)
+    right = np.clip(j, 0, rs.size - 1)
+    near = np.where(np.abs(sg - rs[left]) <= np.abs(rs[right] - sg), left, right)
+    ok = (rr[near] == rid) & (np.abs(sg - rs[near]) <= TARGET_TOL_FRAC * gap[near])
+    ok |= is_ref
+    near[is_ref] = np.searchsorted(rs, sg[is_ref])  # a reference point is its own target
+    target = np.where(ok, near, -1)
+    n_target = rs.size
+    # a target is tested if two or more passes visit it
+    has = target >= 0
+    tp = np.unique(target[has] * n_pass + pass_id[has])
+    passes_at = np.bincount(tp // n_pass, minlength=n_target)
+    tested = has & (passes_at[np.maximum(target, 0)] >= 2)
+    if not tested.any():
+        return empty
+
+    # 3. deviation from the other passes' median at the target, less the pass's line; then again
+    # with each target's worst flagged reading out of the others' median (with three passes a
+    # wrong reading pulls the other two's medians by half its size)
+    step_q = _rounding_step(y)
+    t_z = float(norm.isf(alpha / (2.0 * tested.sum())))
+    tgt = np.where(tested, target, -1)
+    d0 = y - _others_median(tgt, y, tested, n_target)
+    dev, z = _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q)
+    over = tested & (np.abs(np.nan_to_num(z)) > t_z)
+    if over.any():
+        cand = np.flatnonzero(over)
+        cand = cand[np.argsort(-np.abs(z[cand]), kind="stable")]
+        worst = cand[np.unique(tgt[cand], return_index=True)[1]]
+        member = tested.copy()
+        member[worst] = False
+        d1 = y - _others_median(tgt, y, member, n_target)
+        d0 = np.where(np.isfinite(d1), d1, d0)  # a target with no other reading keeps its first
+        dev, z = _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q)
+    over = tested & (np.abs(z) > t_z)
+    n_over = np.bincount(rid[over], minlength=R)
+    n_test = np.bincount(rid[tested], minlength=R)
+    crowded = n_over > np.maximum(2, MAX_RUN_SHARE * n_test)
+    flagged = over & ~crowded[rid]
+    return OutlierScreen(flagged, dev, z, t_z, int(tested.sum()), int(np.count_nonzero(n_test)),
+                         run_codes[np.flatnonzero(crowded)])
+
+
+def _others_median(key: np.ndarray, v: np.ndarray, member: np.ndarray, n_groups: int) -> np.ndarray:
+    """(n,) per row, the median of ``v`` over the *other* member rows of its group ``key`` (rows
+    with key < 0: nan; a group with no other member: nan). Member rows leave themselves out;
+    non-member rows get the median of all members."""
+    n = v.size
+    out = np.full(n, np.nan)
+    idx = np.flatnonzero(member & (key >= 0))
+    if idx.size == 0:
+        return out
+    order = idx[np.lexsort((v[idx], key[idx]))]
+    k, vals = key[order], v[order]
+    cnt = np.bincount(k, minlength=n_groups)
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+    rank = np.arange(order.size) - start[k]
+    m = cnt[k]
+    ok = m >= 2
+    lo, hi = (m - 2) // 2, (m - 1) // 2  # the middle of the m - 1 others, by their own rank
+    olo, ohi = lo + (lo >= rank), hi + (hi >= rank)  # the same rows by rank among all m
+    out[order[ok]] = 0.5 * (vals[(start[k] + olo)[ok]] + vals[(start[k] + ohi)[ok]])
+    rest = np.flatnonzero(~member & (key >= 0))
+    if rest.size:
+        out[rest] = _group_median(k, vals, n_groups)[key[rest]]
+    return out
+
+
+def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
+    """``(dev, z)`` (n,): ``d0`` less its pass's line (started at the pass's median, then least
+    squares over the rows within :data:`FIT_CUT_Z`), and that over its scale (:func:`_scale`)."""
+    d0 = np.where(tested, d0, 0.0)
+    line = np.nan_to_num(_group_median(pass_id[tested], d0[tested], n_pass))[pass_id]
+    for it in range(LINE_ITERATIONS + 1):
+        dev = np.where(tested, d0 - line, np.nan)
+        z = dev / _scale(rid, grp, dev, tested, R, step_q)
+        if it < LINE_ITERATIONS:
+            w = (tested & (np.abs(np.nan_to_num(z)) <= FIT_CUT_Z)).astype(float)
+            line = _pass_line(pass_id, s, d0, w, n_pass)
+    return dev, z
+
+
+def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray, R: int, step_q: float) -> np.ndarray:
+    """(n,) each row's noise scale of ``dev``: its group's MAD scale, or its run's own where that
+    is larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not one
+    whose few points scatter a little more by chance); at least the rounding step / sqrt(12)."""
+    a = np.abs(np.where(tested, dev, 0.0))
+    own = MAD_TO_SD * _group_median(rid[tested], a[tested], R)
+    n_own = np.bincount(rid[tested], minlength=R)
+    pooled = MAD_TO_SD * _group_median(grp[tested], a[tested], int(grp.max()) + 1)
+    base = np.nan_to_num(pooled[grp])
+    o = np.nan_to_num(own[rid])
+    noisier = o > base * (1.0 + NOISIER_RUN_SDS * MAD_REL_SD / np.sqrt(np.maximum(n_own[rid], 1)))
+    return np.maximum(np.where(noisier, o, base), max(step_q / np.sqrt(12.0), 1e-12))
+
+
+def _rounding_step(y: np.ndarray) -> float:
+    """The data's resolution, um: the smallest positive difference between distinct values (a
+    file that writes errors to 0.1 um has steps of 0.1), or 0 for unrounded data."""
+    u = np.unique(y)
+    if u.size < 2:
+        return 0.0
+    d = np.diff(u)
+    q = float(d.min())
+    # unrounded floats have tiny, irregular differences; a rounding step repeats exactly
+    return q if q >= 1e-4 and np.mean(np.isclose(d / q, np.round(d / q), atol=1e-6)) > 0.99 else 0.0

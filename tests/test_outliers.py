@@ -1,0 +1,99 @@
+"""The isolated-reading-error screen (fitting.outliers): what it flags, and what it must not."""
+
+import numpy as np
+import pytest
+
+from fitting.outliers import screen_outliers
+
+
+def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, jitter_mm=0.0):
+    """(run, s_mm, y_um, forward) of bidirectional runs in time order: each run a random smooth
+    shape over uneven targets, its passes alternating forward / reverse (``passes`` of them)."""
+    run, s, y, fw = [], [], [], []
+    for r in range(n_runs):
+        t = np.sort(rng.uniform(0, span_mm, n_targets))
+        a, w, ph = rng.uniform(2, 20), rng.uniform(200, 900), rng.uniform(0, 6)
+        for p in range(passes):
+            tt = t if p % 2 == 0 else t[::-1]
+            tt = tt + rng.uniform(-jitter_mm, jitter_mm, tt.size)
+            run.append(np.full(tt.size, r))
+            s.append(tt)
+            y.append(a * np.sin(tt / w + ph) + rng.normal(0, noise_um, tt.size))
+            fw.append(np.full(tt.size, p % 2 == 0))
+    return np.concatenate(run), np.concatenate(s), np.concatenate(y), np.concatenate(fw)
+
+
+@pytest.mark.parametrize("passes,n_runs", [(2, 40), (3, 25), (10, 12)])
+def test_clean_machines_flag_nothing_at_the_stated_rate(passes, n_runs):
+    """200 clean machines (2 000-3 000 points each, 0.3 mm scatter about the targets): at the
+    measured rate of 1.5 % (fitting.outliers.ALPHA) more than 8 with a flag has probability
+    0.4 % (binomial)."""
+    rng = np.random.default_rng(0)
+    hit = sum(screen_outliers(*_runs(rng, n_runs=n_runs, passes=passes, jitter_mm=0.3)).flagged.any()
+              for _ in range(200))
+    assert hit <= 8
+
+
+def test_reading_errors_are_flagged_with_their_size_and_nothing_else():
+    """Three reading errors of 3-15 um at 0.4 um noise: with two passes both points of each
+    target are flagged, each deviating from the other by the error (within 4 noise sd); no other point."""
+    rng = np.random.default_rng(1)
+    run, s, y, fw = _runs(rng)
+    idx = np.array([17, 613, 1405])
+    size = np.array([15.0, -6.0, 3.5])
+    y[idx] += size
+    sc = screen_outliers(run, s, y, fw)
+    flagged = np.flatnonzero(sc.flagged)
+    assert flagged.size == 6
+    for i, v in zip(idx, size):
+        twin = np.flatnonzero((run == run[i]) & (fw != fw[i]) & (np.abs(s - s[i]) < 1e-9))
+        assert set(flagged) >= {i, int(twin[0])}
+        assert sc.deviation_um[i] == pytest.approx(v, abs=4 * 0.4 * np.sqrt(2))
+        assert sc.deviation_um[twin[0]] == pytest.approx(-v, abs=4 * 0.4 * np.sqrt(2))
+    assert sc.n_tested == y.size and sc.n_runs_tested == 40
+    assert 5.0 < sc.threshold_z < 5.3  # two-sided Bonferroni over 2 000 points at 0.1 %
+
+
+def test_with_five_cycles_only_the_wrong_reading_is_flagged():
+    """ISO 230-2's five bidirectional cycles in one set-up (ten passes): the target's median is
+    the other nine readings, so only the wrong one is flagged, at its full size."""
+    rng = np.random.default_rng(2)
+    run, s, y, fw = _runs(rng, n_runs=12, passes=10, jitter_mm=0.3)
+    i = 1234
+    y[i] -= 4.0
+    sc = screen_outliers(run, s, y, fw)
+    assert np.flatnonzero(sc.flagged).tolist() == [i]
+    assert sc.deviation_um[i] == pytest.approx(-4.0, abs=0.6)
+
+
+def test_reversal_drift_and_rounding_are_not_reading_errors():
+    """What a pass may carry as a whole is no reading error: a reversal of 8 um (a constant per
+    pass), a drift of 3 um over the run (a line in time), errors written to 0.1 um at 0.05 um
+    noise (most pairs agree exactly, the MAD is 0)."""
+    rng = np.random.default_rng(3)
+    run, s, y, fw = _runs(rng, noise_um=0.05)
+    order_in_run = np.concatenate([np.arange(50)] * 40)
+    y = y + np.where(fw, 4.0, -4.0) + 3.0 * order_in_run / 49
+    y = np.round(y, 1)
+    sc = screen_outliers(run, s, y, fw)
+    assert not sc.flagged.any()
+
+
+def test_passes_that_differ_systematically_are_not_reading_errors_and_one_pass_runs_are_not_tested():
+    """A run whose reverse pass differs from its forward one along the whole travel (a hysteresis
+    that changes with position, outside the vocabulary) has its own, larger scale and nothing
+    flagged; one whose passes differ over a stretch of five targets (20 % of its points) is
+    listed as not isolated, nothing flagged; runs measured forward only are not tested."""
+    rng = np.random.default_rng(4)
+    run, s, y, fw = _runs(rng)
+    everywhere = (run == 7) & ~fw
+    y[everywhere] += 6.0 * np.sin(s[everywhere] / 80.0)
+    r9 = np.flatnonzero(run == 9)
+    stretch = r9[np.argsort(s[r9])][20:30]  # five targets, both passes
+    y[stretch] += np.where(fw[stretch], 3.0, -3.0)
+    sc = screen_outliers(run, s, y, fw)
+    assert not sc.flagged.any()
+    assert sc.not_isolated_runs.tolist() == [9]
+    keep = fw
+    one = screen_outliers(run[keep], s[keep], y[keep] + 50.0 * (np.arange(keep.sum()) == 10), fw[keep])
+    assert one.n_tested == 0 and not one.flagged.any()
