@@ -91,12 +91,19 @@ def cmd_fit(home: str, args: argparse.Namespace) -> int:
                 round(r.noise_um, 3),
                 _fmt(r.figures.get("holdout_before_rms_um")),
                 _fmt(r.figures.get("holdout_after_rms_um")),
+                len(p.outliers),
             ]
         )
     output.table(
-        ["machine_id", "version", "method", "n_runs", "noise_um", "diag_before_rms_um", "diag_after_rms_um"],
+        ["machine_id", "version", "method", "n_runs", "noise_um", "diag_before_rms_um", "diag_after_rms_um",
+         "reading_errors_left_out"],
         rows,
     )
+    for p in pending:
+        for note in p.outliers[:MAX_WARNINGS_SHOWN]:
+            print(f"  {p.machine_id}: {note}")
+        if len(p.outliers) > MAX_WARNINGS_SHOWN:
+            print(f"  {p.machine_id}: ... and {len(p.outliers) - MAX_WARNINGS_SHOWN} more reading errors left out")
     return 0
 
 

@@ -208,13 +208,14 @@ def _without_reading_errors(columns, sel: np.ndarray, n: int) -> tuple[np.ndarra
         return sel, []
     runs, rid = np.unique(run_id, return_inverse=True)
     t = np.arange(sel.size, dtype=float)
+    timed = False
     if "measured_at" in columns:
         tm = np.asarray(columns["measured_at"])[sel]
         try:
             tk = tm.astype("datetime64[us]").astype(np.int64).astype(float) if np.issubdtype(tm.dtype, np.datetime64) \
                 else tm.astype(float)
             if np.all(np.isfinite(tk)):
-                t = tk
+                t, timed = tk, True
         except (TypeError, ValueError):
             pass
     order = np.lexsort((np.arange(sel.size), t, rid))
@@ -228,7 +229,8 @@ def _without_reading_errors(columns, sel: np.ndarray, n: int) -> tuple[np.ndarra
     dev, z = np.full(sel.size, np.nan), np.full(sel.size, np.nan)
     dev[order], z[order] = sc.deviation_um, sc.z
     for i in np.flatnonzero(flagged):
-        notes.append(f"row {int(sel[i])}: run {str(run_id[i])!r} ({'forward' if fw[i] else 'reverse'}) at "
+        when = f"measured_at {np.datetime64(int(t[i]), 'us')}Z" if timed else f"row {int(sel[i])}"
+        notes.append(f"run {str(run_id[i])!r} ({'forward' if fw[i] else 'reverse'}, {when}) at "
                      f"{axis[i].lower()} = {pos[i]:.3f} mm: {dev[i]:+.2f} um from its run's other passes "
                      f"at that target ({abs(z[i]):.1f} sd, bound {sc.threshold_z:.1f}); left out as a reading error")
     return sel[~flagged], notes

@@ -51,6 +51,8 @@ class PendingFit:
     run_ids: list
     noise_um: float
     figures: dict
+    #: the fit's notes on what it left out (isolated reading errors, fitting.fit_machine)
+    outliers: tuple = ()
 
 
 def fit_model(wh, machine_id: str, method: str | None = None) -> PendingFit:
@@ -72,7 +74,8 @@ def fit_model(wh, machine_id: str, method: str | None = None) -> PendingFit:
     holdout = diagonal_holdout(columns, fit.model.predict)
     if holdout:
         figures.update(holdout)
-    return PendingFit(machine_id, fit.method, fit.model.to_dict(), list(fit.run_ids), float(fit.noise_um), figures)
+    return PendingFit(machine_id, fit.method, fit.model.to_dict(), list(fit.run_ids), float(fit.noise_um), figures,
+                      tuple(w for w in fit.warnings if "reading error" in w))
 
 
 def _component_measured_until(columns) -> dict[str, float]:

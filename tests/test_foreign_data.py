@@ -1001,7 +1001,7 @@ def test_one_time_stamp_per_pass_carries_no_drift_and_keeps_the_reversal(tmp_pat
     assert rev["parameters"]["um"] == pytest.approx(5.0, rel=0.15)
 
 
-def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path):
+def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path, capsys):
     """Three readings 9-18 um off (a beam cut) in a campaign of this tool with one reversal and
     nothing else: before the screen (fitting.outliers) an Abbe term of 10.8 urad on ZY and a
     positioning error on Z took them and the noise estimate was 0.57 um. Now the six readings of
@@ -1053,3 +1053,16 @@ def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path):
         [spikes.get(i, (None, 0.0))[1] for i in range(len(cols["error_um"]))])})
     assert clean.stats["n_outliers"] == 0
     assert fit.noise_um == pytest.approx(clean.noise_um, rel=0.03)
+
+    # the command line says the same
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(tmp_path / "spk.csv")]) == 0
+    capsys.readouterr()
+    code, out, err = _run(capsys, "--home", home, "fit", "--machine", "SPK")
+    assert code == 0, err
+    assert out.splitlines()[2].split()[-1] == "4"  # reading_errors_left_out
+    assert sum("reading error" in line for line in out.splitlines()) == 4
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "SPK", "--json")
+    assert code == 0, err
+    cli = json.loads(out)
+    assert len(cli["outliers"]["points"]) == 6 and [e["effect"] for e in cli["effects"]] == ["reversal"]
