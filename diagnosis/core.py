@@ -1,5 +1,9 @@
 """The closed loop: what the straightness-only model misses, found, tested and measured.
 
+0. Isolated reading errors (a point that disagrees with its run's other passes at the same
+   target, :func:`fitting.outliers.screen_outliers`) are left out before anything is fitted, and
+   reported in ``outliers``: one 15 um reading is worth a BIC gain of hundreds to any term that
+   can bend toward it.
 1. The straightness-only model is the joint penalised spline model of all six components over
    every run (:mod:`diagnosis.joint`, :mod:`diagnosis.shapes`).
 2. Forward selection: every registered effect proposes candidates at every place it can be seen
@@ -27,10 +31,6 @@
    of the final residual's signs along each pass, pooled per run kind, Bonferroni over kinds),
    not forced into an effect; an accepted effect seen on such runs names them in its evidence
    (``unexplained_on_its_runs``): it may stand in for part of an effect outside the vocabulary.
-0. Isolated reading errors (a point that disagrees with its run's other passes at the same
-   target, :func:`fitting.outliers.screen_outliers`) are left out before anything is fitted, and
-   reported in ``outliers``: one 15 um reading is worth a BIC gain of hundreds to any term that
-   can bend toward it.
 5. Measurement drift: one drift rate per run measured both ways is tested against the final
    model (:func:`_drift_test`). If the runs drift in time, the rates join every run's nuisance
    and steps 1-4 run once more; ``measurement_drift`` reports the rates the final model leaves

@@ -2,11 +2,12 @@
 
 A laser reading can be wrong at one point (the beam cut by a passing hand or a chip, an optic
 knocked, the air sensor's update mid-reading) while the rest of the run is good. Such a point
-is many noise standard deviations off, and a least-squares model of any kind bends toward it: a
-15 um reading error in one of the six runs of a component moves the fitted shape there by up to
-2.5 um, and in the closed loop a term that can follow one run alone (an Abbe shape seen only by
-the run at the other offset) takes it as an effect of 10 urad (the other tool's campaigns with
-three such readings: false Abbe terms on 3 of 48 machines).
+is many noise standard deviations off, and a least-squares model of any kind bends toward it:
+readings 9 and 19 um off in two of the six runs of a component bent its fitted shape by 0.85 um
+(``fit_machine``, the test campaign of tests/test_foreign_data.py), and in the closed loop a term
+that can follow one run alone (an Abbe shape seen only by the run at the other offset) took them
+as an effect of 10.8 urad (the other tool's campaigns with three such readings: false Abbe
+terms on 3 of 48 machines).
 
 Every machine error in the contract's vocabulary is the same at a target in every pass of a run
 but for a constant (reversal) and a slow change in time (drift, warm-up: a line along the pass).

@@ -1053,6 +1053,10 @@ def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path, capsys):
         [spikes.get(i, (None, 0.0))[1] for i in range(len(cols["error_um"]))])})
     assert clean.stats["n_outliers"] == 0
     assert fit.noise_um == pytest.approx(clean.noise_um, rel=0.03)
+    # the shape they were in (ZY) is the clean data's within 0.2 um (unscreened: 0.85 um off)
+    p = np.linspace(*clean.components["ZY"].travel_mm, 2001)
+    d = fit.components["ZY"](p) - clean.components["ZY"](p)
+    assert np.abs(d - np.polyval(np.polyfit(p, d, 1), p)).max() < 0.2
 
     # the command line says the same
     home = str(tmp_path / "home")
