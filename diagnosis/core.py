@@ -45,7 +45,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy import stats as sst
 
-from .data import AXES, MIN_RUN_POINTS, Measurements
+from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, make_folds, whitener
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
@@ -645,24 +645,21 @@ def _screened(columns) -> tuple[Measurements, dict]:
     ``{"alpha", "threshold_z", "n_points_tested", "n_runs_tested", "not_isolated_runs",
     "points": [{"row", "run_id", "travel", "x_mm", "y_mm", "z_mm", "error_um", "deviation_um",
     "z"}, ...]}`` (``row`` indexes the caller's columns; ``measured_at`` too when given)."""
+    from fitting.campaigns import iso_utc, measured_at_us
     from fitting.outliers import ALPHA, screen_outliers
 
     meas = Measurements.from_columns(columns)
     sc = screen_outliers(meas.run, meas.s_mm, meas.y_um, meas.travel == "forward", group=meas.run_line[meas.run])
-    flagged = sc.flagged.copy()
-    # a run keeps enough points for its nuisance whatever is flagged (MIN_RUN_POINTS)
-    left = meas.counts - np.bincount(meas.run[flagged], minlength=meas.R)
-    flagged &= (left >= MIN_RUN_POINTS + 2)[meas.run]
-    idx = np.flatnonzero(flagged)
+    idx = np.flatnonzero(sc.flagged)
     rows = meas.order[idx]
-    t = columns.get("measured_at") if hasattr(columns, "get") else None
+    t = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
     points = []
     for i, row in zip(idx, rows):
         d = {"row": int(row), "run_id": str(meas.run_ids[meas.run[i]]), "travel": str(meas.travel[i]),
              **{c: float(meas.pos_mm[i, k]) for k, c in enumerate(("x_mm", "y_mm", "z_mm"))},
              "error_um": float(meas.y_um[i]), "deviation_um": float(sc.deviation_um[i]), "z": float(sc.z[i])}
-        if t is not None:
-            d["measured_at"] = _iso(np.asarray(t)[row])
+        if t is not None and np.isfinite(t[row]):
+            d["measured_at"] = iso_utc(t[row])
         points.append(d)
     report = {"alpha": ALPHA, "threshold_z": sc.threshold_z, "n_points_tested": sc.n_tested,
               "n_runs_tested": sc.n_runs_tested, "not_isolated_runs": [str(meas.run_ids[r]) for r in sc.not_isolated_runs],
@@ -672,16 +669,6 @@ def _screened(columns) -> tuple[Measurements, dict]:
         exclude[rows] = True
         meas = Measurements.from_columns(columns, exclude=exclude)
     return meas, report
-
-
-def _iso(v) -> str:
-    """A measured_at value (microseconds since the epoch, as table_columns gives it, or a
-    datetime64 / string) as ISO 8601 UTC."""
-    if isinstance(v, (int, float, np.integer, np.floating)):
-        return str(np.datetime64(int(v), "us")) + "Z"
-    if isinstance(v, np.datetime64):
-        return str(v.astype("datetime64[us]")) + "Z"
-    return str(v)
 
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,

@@ -21,6 +21,8 @@ from typing import Mapping
 
 import numpy as np
 
+from fitting.campaigns import measured_at_us
+
 __all__ = ["Measurements", "AXES", "COMPONENTS", "PLANES", "REQUIRED_COLUMNS", "REFERENCE_TEMPERATURE_C"]
 
 AXES = ("X", "Y", "Z")
@@ -159,19 +161,10 @@ class Measurements:
                 i = int(np.flatnonzero(bad)[0])
                 raise ValueError(f"diagnose: row {i}, column {name}: invalid value {arr[i]!r} "
                                  f"(test {test[i]!r}, axis {axis[i]!r}, direction {direc[i]!r})")
-        time_known = "measured_at" in columns
-        if time_known:
-            t = np.asarray(columns["measured_at"])
-            if np.issubdtype(t.dtype, np.datetime64):
-                tkey = t.astype("datetime64[us]").astype(np.int64).astype(float)
-            else:
-                try:
-                    tkey = t.astype(float)  # microseconds since the epoch (table_columns)
-                except (TypeError, ValueError):
-                    tkey, time_known = np.arange(n, dtype=float), False
-        else:
+        tkey = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
+        time_known = tkey is not None and bool(np.all(np.isfinite(tkey)))
+        if tkey is None:
             tkey = np.arange(n, dtype=float)
-        time_known = time_known and bool(np.all(np.isfinite(tkey)))
         tkey = np.where(np.isfinite(tkey), tkey, np.arange(n, dtype=float))
 
         run_ids, rid = np.unique(run_id, return_inverse=True)

@@ -26,6 +26,25 @@ CAMPAIGN_GAP_DAYS = 14.0
 _US_PER_DAY = 86_400e6
 
 
+def measured_at_us(values) -> np.ndarray | None:
+    """(n,) float microseconds since the epoch (UTC) of a ``measured_at`` column given as
+    datetime64 or as numbers (``table_columns``' microseconds); NaN where missing; None when the
+    values are neither."""
+    t = np.asarray(values)
+    if np.issubdtype(t.dtype, np.datetime64):
+        us = t.astype("datetime64[us]")
+        return np.where(np.isnat(us), np.nan, us.astype(np.int64).astype(float))
+    try:
+        return t.astype(float)
+    except (TypeError, ValueError):
+        return None
+
+
+def iso_utc(us: float) -> str:
+    """ISO 8601 UTC text of a time in microseconds since the epoch."""
+    return f"{np.datetime64(int(us), 'us')}Z"
+
+
 def campaign_of_rows(measured_at_us: np.ndarray, run: np.ndarray) -> np.ndarray:
     """Campaign index (0 = earliest) of every row.
 

@@ -194,6 +194,7 @@ def _without_reading_errors(columns, sel: np.ndarray, n: int) -> tuple[np.ndarra
     """``sel`` (straightness rows) less the isolated reading errors among them, and one warning
     per point left out. Positions and errors must be finite for the screen; if any is not, the
     rows are returned as they are and the component loop names the bad row."""
+    from .campaigns import iso_utc, measured_at_us
     from .outliers import screen_outliers
 
     run_id = _col(columns, "run_id", n).astype(str)[sel]
@@ -206,30 +207,19 @@ def _without_reading_errors(columns, sel: np.ndarray, n: int) -> tuple[np.ndarra
         pos[m] = _col(columns, c, n).astype(float)[sel[m]]
     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(err))):
         return sel, []
-    runs, rid = np.unique(run_id, return_inverse=True)
-    t = np.arange(sel.size, dtype=float)
-    timed = False
-    if "measured_at" in columns:
-        tm = np.asarray(columns["measured_at"])[sel]
-        try:
-            tk = tm.astype("datetime64[us]").astype(np.int64).astype(float) if np.issubdtype(tm.dtype, np.datetime64) \
-                else tm.astype(float)
-            if np.all(np.isfinite(tk)):
-                t, timed = tk, True
-        except (TypeError, ValueError):
-            pass
+    rid = np.unique(run_id, return_inverse=True)[1]
+    tk = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
+    timed = tk is not None and bool(np.all(np.isfinite(tk[sel])))
+    t = tk[sel] if timed else np.arange(sel.size, dtype=float)
     order = np.lexsort((np.arange(sel.size), t, rid))
     sc = screen_outliers(rid[order], pos[order], err[order], fw[order])
     flagged = np.zeros(sel.size, dtype=bool)
     flagged[order[sc.flagged]] = True
-    # every run keeps enough points for its set-up line and a shape (3 + 2)
-    left = np.bincount(rid, minlength=runs.size) - np.bincount(rid[flagged], minlength=runs.size)
-    flagged &= (left >= 5)[rid]
     notes = []
     dev, z = np.full(sel.size, np.nan), np.full(sel.size, np.nan)
     dev[order], z[order] = sc.deviation_um, sc.z
     for i in np.flatnonzero(flagged):
-        when = f"measured_at {np.datetime64(int(t[i]), 'us')}Z" if timed else f"row {int(sel[i])}"
+        when = f"measured_at {iso_utc(t[i])}" if timed else f"row {int(sel[i])}"
         notes.append(f"run {str(run_id[i])!r} ({'forward' if fw[i] else 'reverse'}, {when}) at "
                      f"{axis[i].lower()} = {pos[i]:.3f} mm: {dev[i]:+.2f} um from its run's other passes "
                      f"at that target ({abs(z[i]):.1f} sd, bound {sc.threshold_z:.1f}); left out as a reading error")

@@ -37,7 +37,7 @@ tell which reading is wrong and flags both (one target of one run is lost). With
 only the odd one. Runs measured once at their targets (one pass) are not tested. A run where more
 than :data:`MAX_RUN_SHARE` of its tested points would be flagged is not a run with a reading
 error but one whose passes differ in a way the screen does not model: nothing in it is flagged
-and it is listed in ``not_isolated_runs``.
+and it is listed in ``not_isolated_runs``. A run keeps at least :data:`MIN_POINTS_LEFT` points.
 """
 
 from __future__ import annotations
@@ -60,6 +60,9 @@ TARGET_TOL_FRAC = 0.25
 #: Largest share of a run's tested points that may be flagged (at least 2, the two passes of one
 #: target); beyond it the run's passes disagree systematically, not at isolated readings.
 MAX_RUN_SHARE = 0.1
+#: Points a run keeps whatever is flagged: its set-up line (2) and a shape over ISO 230-2's
+#: minimum of five targets; a run that would keep fewer keeps its flagged points.
+MIN_POINTS_LEFT = 5
 #: A run's own scale replaces its group's when larger by this many sampling sds of the MAD.
 NOISIER_RUN_SDS = 3.0
 #: Relative sampling sd of the MAD scale of n normal values, times sqrt(n) (asymptotic
@@ -242,6 +245,9 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
     n_test = np.bincount(rid[tested], minlength=R)
     crowded = n_over > np.maximum(2, MAX_RUN_SHARE * n_test)
     flagged = over & ~crowded[rid]
+    # a run keeps what a fit needs of it, whatever is flagged
+    left = np.bincount(rid, minlength=R) - np.bincount(rid[flagged], minlength=R)
+    flagged &= (left >= MIN_POINTS_LEFT)[rid]
     return OutlierScreen(flagged, dev, z, t_z, int(tested.sum()), int(np.count_nonzero(n_test)),
                          run_codes[np.flatnonzero(crowded)])
 
