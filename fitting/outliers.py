@@ -34,7 +34,10 @@ else:
 
 With two passes both points of a target deviate by their whole difference: the screen cannot
 tell which reading is wrong and flags both (one target of one run is lost). With three or more,
-only the odd one. Runs measured once at their targets (one pass) are not tested. A run where more
+only the odd one. Runs measured once at their targets (one pass) are not tested: across runs
+the differences are the effects themselves (a load's support point one target wide between the
+cutting and the no-load runs, an Abbe error's bump between two offsets), and a screen there
+would take their evidence away. A run where more
 than :data:`MAX_RUN_SHARE` of its tested points would be flagged is not a run with a reading
 error but one whose passes differ in a way the screen does not model: nothing in it is flagged
 and it is listed in ``not_isolated_runs``. A run keeps at least :data:`MIN_POINTS_LEFT` points.

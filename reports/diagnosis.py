@@ -41,7 +41,10 @@ def _passes(res, travel: np.ndarray, mask: np.ndarray):
                 yield idx[np.argsort(res.s_mm[idx])], t
 
 
-def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.ndarray, noise_um: float) -> None:
+def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.ndarray, noise_um: float,
+                    marked: np.ndarray | None = None) -> None:
+    """One panel per kind of run, each pass a line; ``marked`` (m,) bool rows drawn as red crosses
+    (the reading errors the fits left out)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -55,6 +58,8 @@ def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.n
         m = kinds == label
         for idx, t in _passes(res, travel, m):
             ax.plot(res.s_mm[idx], res.residual_um[idx], lw=0.7, marker=".", ms=2, ls="-" if t == "forward" else "--")
+        if marked is not None and (marked & m).any():
+            ax.plot(res.s_mm[marked & m], res.residual_um[marked & m], "x", color="red", ms=5)
         ax.axhspan(-2 * noise_um, 2 * noise_um, color="0.85", zorder=0)
         rms = float(np.sqrt(np.mean(res.residual_um[m] ** 2)))
         ax.set_title(f"{label}  (RMS {rms:.2f} um)", fontsize=8)
@@ -299,10 +304,12 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
     after = measurement_residuals(columns, extended_model.predict)
     kinds = _kind_labels(columns, before.rows)
     travel = np.asarray(columns["travel"]).astype(str)
+    left_out = [p["row"] for p in (report.get("outliers") or {}).get("points") or []]
     for name, res, title in (("residual_before.png", before, "straightness-only model"),
-                             ("residual_after.png", after, "with the effects found")):
-        _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title} (dashed: reverse passes)",
-                        res, kinds, travel[res.rows], noise)
+                             ("residual_after.png", after, "model with the effects found")):
+        _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title} (dashed: reverse passes"
+                        + (", x: reading errors left out)" if left_out else ")"),
+                        res, kinds, travel[res.rows], noise, np.isin(res.rows, left_out))
         written.append(out / name)
     for i, (effect, (without_model, rows)) in enumerate(zip(report.get("effects", []), evidence or []), 1):
         w = measurement_residuals(columns, without_model.predict, rows)

@@ -1066,7 +1066,10 @@ def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path, capsys):
     assert code == 0, err
     assert out.splitlines()[2].split()[-1] == "4"  # reading_errors_left_out
     assert sum("reading error" in line for line in out.splitlines()) == 4
-    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "SPK", "--json")
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "SPK", "--json",
+                          "--report", str(tmp_path / "rep"))
     assert code == 0, err
     cli = json.loads(out)
     assert len(cli["outliers"]["points"]) == 6 and [e["effect"] for e in cli["effects"]] == ["reversal"]
+    assert "Reading errors left out: 6 point(s)" in (tmp_path / "rep" / "diagnosis.txt").read_text()
+    assert (tmp_path / "rep" / "residual_before.png").stat().st_size > 10_000  # the crosses mark them
