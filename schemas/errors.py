@@ -32,6 +32,8 @@ RULES: dict[str, str] = {
     # warnings (the file is still accepted)
     "extra_columns": "WARNING: columns beyond v1 are dropped",
     "both_travels": "WARNING: a run has both a forward and a reverse pass",
+    "reading_error": "WARNING: a reading disagrees with its run's other passes at the same target "
+                     "(fitting.outliers; fit and diagnose leave it out)",
     "suspect_mm": "WARNING: a run's error_um span is implausibly small (values in mm?)",
 }
 

@@ -310,6 +310,8 @@ def _line_fit(P: np.ndarray, inv: np.ndarray, counts: np.ndarray, starts: np.nda
         The perpendicular vectors.
     length : (n_runs,) float, mm
         Each run's extent along ``u``.
+    s : (n,) float, mm
+        Each point's coordinate along ``u`` from the centroid.
     """
     n_runs = counts.size
     c = np.stack([np.bincount(inv, weights=P[:, a], minlength=n_runs) for a in range(3)], 1)
@@ -325,7 +327,7 @@ def _line_fit(P: np.ndarray, inv: np.ndarray, counts: np.ndarray, starts: np.nda
     perp = Q - s[:, None] * u[inv]
     d = np.sqrt(np.einsum("ij,ij->i", perp, perp))
     lo, hi, _ = _group_stats(s, inv, counts, starts)
-    return d, perp, hi - lo
+    return d, perp, hi - lo, s
 
 
 def _check_runs(
@@ -460,6 +462,10 @@ def _check_runs(
             f"(no {lack}); reversal cannot be estimated for it [rule both_travels]"
         )
 
+    # isolated reading errors: the file lands, and the engineer learns where the fits will not look
+    warnings.extend(_reading_error_warnings(path, P, num["error_um"], inv, counts, starts, trav, t_us,
+                                            codes["direction"] == v1.DIRECTIONS.index("path"), label))
+
     # error spans too small for um
     e = num["error_um"]
     elo, ehi, _ = _group_stats(e, inv, counts, starts)
@@ -473,6 +479,33 @@ def _check_runs(
     return warnings
 
 
+#: Reading-error warnings listed one by one per file; beyond, one line counts the rest.
+MAX_READING_ERRORS_LISTED = 10
+
+
+def _reading_error_warnings(path, P, e, inv, counts, starts, trav, t_us, is_path, label) -> list[str]:
+    """One warning per reading that disagrees with its run's other passes at the same target
+    (:func:`fitting.outliers.screen_outliers`, runs in time order, straightness and lateral runs
+    pooled apart from path diagonals): ``fit`` and ``diagnose`` leave such readings out."""
+    from fitting.outliers import screen_outliers
+
+    s = _line_fit(P, inv, counts, starts)[3]
+    order = np.lexsort((np.arange(inv.size), t_us, inv))
+    forward = trav[order] == v1.TRAVELS.index("forward")
+    sc = screen_outliers(inv[order], s[order], e[order], forward, group=is_path[order].astype(np.int64))
+    rows = order[sc.flagged]
+    dev, z = sc.deviation_um[sc.flagged], sc.z[sc.flagged]
+    out = []
+    for i, d, zz in list(zip(rows, dev, z))[:MAX_READING_ERRORS_LISTED]:
+        out.append(f"{path}: row {int(i) + 1}: {label(int(inv[i]))} ({v1.TRAVELS[trav[i]]} pass): error_um "
+                   f"{e[i]:.4g} is {d:+.3g} um off the run's other passes at this target ({abs(zz):.1f} sd, "
+                   f"bound {sc.threshold_z:.1f}): a reading error? fit and diagnose leave it out "
+                   "[rule reading_error]")
+    if rows.size > MAX_READING_ERRORS_LISTED:
+        out.append(f"{path}: {rows.size - MAX_READING_ERRORS_LISTED} more readings like these [rule reading_error]")
+    return out
+
+
 def _check_collinear(path, P, inv, counts, starts, first_idx, run_diag, label) -> None:
     """Diagonal runs: every point within the line tolerance of the run's principal line.
 
@@ -481,7 +514,7 @@ def _check_collinear(path, P, inv, counts, starts, first_idx, run_diag, label) -
     Perpendicular distance of point p: ``|(p - c) - ((p - c).u) u|``, mm. Tolerance:
     ``FIXED_AXIS_TOL_MM + DIAGONAL_LINE_TOL_REL * L`` with L the run's extent along u.
     """
-    d, perp, length = _line_fit(P, inv, counts, starts)
+    d, perp, length, _ = _line_fit(P, inv, counts, starts)
     allowed = v1.FIXED_AXIS_TOL_MM + v1.DIAGONAL_LINE_TOL_REL * length
     bad = run_diag[inv] & (d > allowed[inv])
     hit = _first(bad)
@@ -578,7 +611,7 @@ def run_summary(table: pa.Table) -> pa.Table:
     ratio = np.zeros(n_runs)
     diag_run = c_test[first_idx] == v1.TESTS.index("diagonal")
     if diag_run.any() and np.isfinite(P).all():
-        d, _, length = _line_fit(P, inv, counts, starts)
+        d, _, length, _ = _line_fit(P, inv, counts, starts)
         allowed = v1.FIXED_AXIS_TOL_MM + v1.DIAGONAL_LINE_TOL_REL * length
         r = np.zeros(n_runs)
         np.maximum.at(r, inv, d / allowed[inv])

@@ -1029,8 +1029,13 @@ def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path, capsys):
         spikes[int(offset[k] + j)] = (runs[k]["run_id"][0], v)
     assert sorted(r for r, _ in spikes.values()) == ["D2", "S036", "S038"]  # a diagonal and two straightness
     write_csv(concat(runs), tmp_path / "spk.csv")
-    cols = table_columns(read_v1(tmp_path / "spk.csv").table)
+    read = read_v1(tmp_path / "spk.csv")
+    cols = table_columns(read.table)
     rep = diagnose(cols).to_report("SPK", 1)
+    # the file lands with a warning per reading, naming its row (1-based, as every message does)
+    warned = [w for w in read.warnings if "[rule reading_error]" in w]
+    assert len(warned) == 6
+    assert {row + 1 for row in spikes} <= {int(w.split(": row ")[1].split(":")[0]) for w in warned}
 
     assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", "XZ")]
     assert rep["effects"][0]["parameters"]["um"] == pytest.approx(5.0, rel=0.05)
