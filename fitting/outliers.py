@@ -27,7 +27,9 @@ else:
 4. scale: 1.4826 x the median absolute deviation over the runs of the row's group (runs of one
    instrument), or over its own run where that is significantly larger (a noisier run); never
    a run's own when smaller, so that a run whose few points happen to agree is not held to a
-   scale below the instrument's; at least the data's rounding step / sqrt(12);
+   scale below the instrument's; with the rounding of a difference of two values (step^2 / 6)
+   added in quadrature, since a MAD of values that mostly agree to the digit is 0 (a file written
+   to 1 um from a 0.3 um laser had false flags on 94 of 100 clean machines without it);
 5. flagged: |deviation| / scale above the two-sided Bonferroni bound for the points tested at a
    family-wise rate :data:`ALPHA` (5.3 for 8 000 points): a clean machine has a flagged point
    in 0.25-1.5 % of campaigns.
@@ -75,6 +77,8 @@ MAD_REL_SD = 1.17
 FIT_CUT_Z = 3.0
 #: Refits of the pass lines after the median start.
 LINE_ITERATIONS = 2
+#: Variance of the difference of two values rounded to a step q is q^2 / 6 (each q^2 / 12).
+ROUNDING_VAR_DIVISOR = 6.0
 #: Normal consistency constant of the median absolute deviation (1 / Phi^-1(3/4)).
 MAD_TO_SD = 1.482602218505602
 
@@ -297,7 +301,8 @@ def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
 def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray, R: int, step_q: float) -> np.ndarray:
     """(n,) each row's noise scale of ``dev``: its group's MAD scale, or its run's own where that
     is larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not one
-    whose few points scatter a little more by chance); at least the rounding step / sqrt(12)."""
+    whose few points scatter a little more by chance), with the rounding step's variance of a
+    difference (step^2 / 6) added."""
     a = np.abs(np.where(tested, dev, 0.0))
     own = MAD_TO_SD * _group_median(rid[tested], a[tested], R)
     n_own = np.bincount(rid[tested], minlength=R)
@@ -305,7 +310,9 @@ def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray
     base = np.nan_to_num(pooled[grp])
     o = np.nan_to_num(own[rid])
     noisier = o > base * (1.0 + NOISIER_RUN_SDS * MAD_REL_SD / np.sqrt(np.maximum(n_own[rid], 1)))
-    return np.maximum(np.where(noisier, o, base), max(step_q / np.sqrt(12.0), 1e-12))
+    # a deviation is a difference of rounded values: their rounding adds q^2 / 6 to its variance,
+    # which a MAD of mostly equal values (0 when most passes agree to the digit) does not see
+    return np.maximum(np.sqrt(np.where(noisier, o, base) ** 2 + step_q**2 / ROUNDING_VAR_DIVISOR), 1e-12)
 
 
 def _rounding_step(y: np.ndarray) -> float:

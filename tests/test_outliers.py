@@ -97,3 +97,20 @@ def test_passes_that_differ_systematically_are_not_reading_errors_and_one_pass_r
     keep = fw
     one = screen_outliers(run[keep], s[keep], y[keep] + 50.0 * (np.arange(keep.sum()) == 10), fw[keep])
     assert one.n_tested == 0 and not one.flagged.any()
+
+
+@pytest.mark.parametrize("step_um,noise_um", [(1.0, 0.3), (0.1, 0.03)])
+def test_errors_rounded_coarser_than_the_noise_are_not_reading_errors(step_um, noise_um):
+    """A tool that writes error_um to 1 um (or 0.1 um) from a laser three times finer: most
+    passes agree to the digit (MAD 0) and some differ by two steps. That is rounding, not a
+    reading error: before the rounding term in the scale, 94 of 100 such clean machines had
+    flags; now at most 3. A reading five steps off is still found in most of them."""
+    rng = np.random.default_rng(9)
+    hit = found = 0
+    for _ in range(100):
+        run, s, y, fw = _runs(rng, noise_um=noise_um)
+        y = np.round(y / step_um) * step_um
+        hit += screen_outliers(run, s, y, fw).flagged.any()
+        y[100] += 5 * step_um
+        found += screen_outliers(run, s, y, fw).flagged[100]
+    assert hit <= 3 and found >= 70
