@@ -100,10 +100,13 @@ def _stamp(t0: dt.datetime, seconds: np.ndarray) -> list[str]:
 
 def straightness_run(mach: ForeignMachine, rng, run_id: str, axis: str, direction: str, targets_mm: np.ndarray,
                      fixed_mm: dict, t0: dt.datetime, bidirectional: bool = True, jitter_mm: float = 0.0,
-                     temperature_c: float | None = None, condition: str | None = None, cycles: int = 1) -> dict:
+                     temperature_c: float | None = None, condition: str | None = None, cycles: int = 1,
+                     ramp_c: float = 0.0) -> dict:
     """Rows (column -> list) of one straightness run: forward then (optionally) reverse pass,
     ``cycles`` times in the one set-up (ISO 230-2 measures five bidirectional cycles), with the
-    run's own set-up line a + b*s (s from the first point) and white noise."""
+    run's own set-up line a + b*s (s from the first point) and white noise. ``ramp_c``: the
+    temperature rises by this much over the run, linearly in time about ``temperature_c`` (a
+    warm-up), each point at its own temperature."""
     fwd = np.asarray(targets_mm, float)
     passes = ([(fwd, True)] + ([(fwd[::-1], False)] if bidirectional else [])) * cycles
     p = np.concatenate([x for x, _ in passes]) + rng.uniform(-jitter_mm, jitter_mm, sum(x.size for x, _ in passes))
@@ -116,7 +119,8 @@ def straightness_run(mach: ForeignMachine, rng, run_id: str, axis: str, directio
     line = rng.normal(0, 20.0) + rng.normal(0, 5e-3) * s
     motion = np.zeros((p.size, 3))
     motion[:, AXES.index(axis)] = np.where(forward == (fwd[-1] >= fwd[0]), 1.0, -1.0)
-    e = (mach.field_um(pos, motion, 20.0 if temperature_c is None else temperature_c, condition == "cutting")[:, q]
+    temp = (20.0 if temperature_c is None else temperature_c) + ramp_c * (np.linspace(0.0, 1.0, p.size) - 0.5)
+    e = (mach.field_um(pos, motion, temp, condition == "cutting")[:, q]
          + line + rng.normal(0, mach.noise_um, p.size))
     n = p.size
     rows = {"machine_id": [mach.machine_id] * n, "run_id": [run_id] * n,
@@ -125,7 +129,7 @@ def straightness_run(mach: ForeignMachine, rng, run_id: str, axis: str, directio
             "x_mm": pos[:, 0], "y_mm": pos[:, 1], "z_mm": pos[:, 2], "error_um": e,
             "travel": ["forward" if f else "reverse" for f in forward]}
     if temperature_c is not None:
-        rows["temperature_c"] = np.full(n, temperature_c)
+        rows["temperature_c"] = temp
     if condition is not None:
         rows["condition"] = [condition] * n
     return rows
@@ -202,12 +206,13 @@ def uneven_targets(rng, lo: float, hi: float, n: int) -> np.ndarray:
 
 
 def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime, cycles: int = 1,
-              face_diagonals: bool = False) -> list[dict]:
+              face_diagonals: bool = False, ramp_c: float = 0.0) -> list[dict]:
     """This tool's campaign (not the simulator's): per component two runs at mid-travel of the
     other axes, one each at 20 % of either other axis, two more at mid (24.5 °C and 16.8 °C), all
     bidirectional (``cycles`` times each); two ``cutting`` runs of the X components; four body
     diagonals at 20.1 °C; with ``face_diagonals`` also both diagonals of each face (ISO 230-6) at
-    mid-travel of the third axis, 30 points each."""
+    mid-travel of the third axis, 30 points each; ``ramp_c``: each straightness run warms by this
+    much while measured (:func:`straightness_run`)."""
     tr = mach.travel_mm
     T = {a: uneven_targets(rng, *tr[a], n_targets[a]) for a in AXES}
     mid = {a: 0.5 * sum(tr[a]) for a in AXES}
@@ -221,7 +226,7 @@ def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime, cycle
             k += 1
             runs.append(straightness_run(mach, rng, f"S{k:03d}", c[0], c[1], T[c[0]], {a: fx[a] for a in others},
                                          t0 + dt.timedelta(minutes=25 * cycles * k), temperature_c=temp + rng.normal(0, 0.1),
-                                         cycles=cycles))
+                                         cycles=cycles, ramp_c=ramp_c))
         if c[0] == "X":
             for _ in range(2):
                 k += 1

@@ -1078,3 +1078,29 @@ def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path, capsys):
     assert len(cli["outliers"]["points"]) == 6 and [e["effect"] for e in cli["effects"]] == ["reversal"]
     assert "Reading errors left out: 6 point(s)" in (tmp_path / "rep" / "diagnosis.txt").read_text()
     assert (tmp_path / "rep" / "residual_before.png").stat().st_size > 10_000  # the crosses mark them
+
+
+def test_thermal_change_with_every_run_warming_while_measured(tmp_path):
+    """Each straightness run warms by 1.6 °C while it is measured (per-point temperature_c). The
+    thermal term is then also a change in time within every run that measures its direction (a
+    Y run sees the XZ term at its fixed x drift with the temperature), which is not a drift of
+    the measurement and not a reversal: on 6 machines, one thermal change of 1.5-3 um/°C on a
+    different component each, it is found on its component within 20 %, and nothing else, no
+    measurement drift, the noise the instrument's."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    for k, comp in enumerate(("XY", "XZ", "YX", "YZ", "ZX", "ZY")):
+        rng = np.random.default_rng([99, k])
+        shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+        g = _smooth(rng, *tr[comp[0]], rng.uniform(1.5, 3.0))
+        m = ForeignMachine("WARM", tr, shapes, noise_um=0.4, thermal={comp: g})
+        write_csv(concat(full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0, ramp_c=1.6)), tmp_path / "w.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "w.csv").table)).to_report("WARM", 1)
+        size = float(np.max(np.abs(g(np.linspace(*tr[comp[0]], 2001)))))
+        assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("thermal", comp)], (comp, rep["effects"])
+        assert rep["effects"][0]["parameters"]["um_per_c"] == pytest.approx(size, rel=0.2)
+        assert rep["measurement_drift"] is None
+        assert rep["noise_um"] == pytest.approx(0.4, rel=0.1)
