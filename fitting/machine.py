@@ -129,7 +129,6 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     if sel.size == 0:
         raise ValueError("fit_machine: no straightness rows"
                          + (f" with condition {condition!r}" if condition else ""))
-    sel, outlier_notes = _without_reading_errors(columns, sel, n)
     axis = _col(columns, "axis", n).astype(str)[sel]
     direc = _col(columns, "direction", n).astype(str)[sel]
     run_id = _col(columns, "run_id", n).astype(str)[sel]
@@ -142,6 +141,10 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
         i = int(np.flatnonzero(badname)[0])
         raise ValueError(f"fit_machine: row {int(sel[i])}: straightness with axis {axis[i]!r} and "
                          f"direction {direc[i]!r} is not a straightness component {list(COMPONENTS)}")
+    keep, outlier_notes = _reading_errors(columns, sel, run_id, axis, err, travel, pos_all)
+    if not keep.all():
+        sel, axis, direc, run_id, travel, err, comp = (a[keep] for a in (sel, axis, direc, run_id, travel, err, comp))
+        pos_all = {a: v[keep] for a, v in pos_all.items()}
     run_ids = sorted(set(run_id.tolist()))
     run_index = {r: i for i, r in enumerate(run_ids)}
     run_num = np.array([run_index[r] for r in run_id], dtype=np.int64)
@@ -190,23 +193,21 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     return MachineFit(str(machines[0]), method, model, model.components, noise, stats, run_ids, warnings)
 
 
-def _without_reading_errors(columns, sel: np.ndarray, n: int) -> tuple[np.ndarray, list[str]]:
-    """``sel`` (straightness rows) less the isolated reading errors among them, and one warning
-    per point left out. Positions and errors must be finite for the screen; if any is not, the
-    rows are returned as they are and the component loop names the bad row."""
+def _reading_errors(columns, sel: np.ndarray, run_id: np.ndarray, axis: np.ndarray, err: np.ndarray,
+                    travel: np.ndarray, pos_all: dict) -> tuple[np.ndarray, list[str]]:
+    """``(keep (m,) bool, notes)``: the straightness rows ``sel`` (m,) that are not isolated
+    reading errors, and one warning per row left out. Positions and errors must be finite for
+    the screen; if any is not, every row is kept and the component loop names the bad row."""
     from .campaigns import iso_utc, measured_at_us
     from .outliers import screen_outliers
 
-    run_id = _col(columns, "run_id", n).astype(str)[sel]
-    axis = _col(columns, "axis", n).astype(str)[sel]
-    err = _col(columns, "error_um", n).astype(float)[sel]
-    fw = _col(columns, "travel", n).astype(str)[sel] == "forward"
+    fw = travel == "forward"
     pos = np.full(sel.size, np.nan)
-    for a, c in _POS.items():
+    for a in _POS:
         m = axis == a
-        pos[m] = _col(columns, c, n).astype(float)[sel[m]]
+        pos[m] = pos_all[a][m]
     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(err))):
-        return sel, []
+        return np.ones(sel.size, dtype=bool), []
     rid = np.unique(run_id, return_inverse=True)[1]
     tk = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
     timed = tk is not None and bool(np.all(np.isfinite(tk[sel])))
@@ -223,4 +224,4 @@ def _without_reading_errors(columns, sel: np.ndarray, n: int) -> tuple[np.ndarra
         notes.append(f"run {str(run_id[i])!r} ({'forward' if fw[i] else 'reverse'}, {when}) at "
                      f"{axis[i].lower()} = {pos[i]:.3f} mm: {dev[i]:+.2f} um from its run's other passes "
                      f"at that target ({abs(z[i]):.1f} sd, bound {sc.threshold_z:.1f}); left out as a reading error")
-    return sel[~flagged], notes
+    return ~flagged, notes

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import norm
 
-__all__ = ["OutlierScreen", "screen_outliers", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
+__all__ = ["OutlierScreen", "screen_outliers", "split_passes", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
 
 #: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
 #: each): 0.5 % with two passes per run, 0.25-1.5 % with 3-10 (the others' median and the pass
@@ -175,18 +175,10 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
     order = np.lexsort((np.arange(n), fw, rid))  # stable: time order kept within (run, travel)
     key = rid[order] * 2 + fw[order]
     so = s[order]
-    n_key = 2 * R
-    hi, lo = np.full(n_key, -np.inf), np.full(n_key, np.inf)
-    np.maximum.at(hi, key, so)
-    np.minimum.at(lo, key, so)
-    span = np.where(np.isfinite(hi), hi - lo, 0.0)
-    first = np.concatenate([[True], key[1:] != key[:-1]])
-    kstart = np.flatnonzero(first)
+    kstart = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     sign = np.sign(so[np.r_[kstart[1:], so.size] - 1] - so[kstart])  # each key's net direction
-    sgn = np.repeat(sign, np.diff(np.r_[kstart, so.size]))
-    step = np.r_[0.0, np.diff(so)]
-    restart = ~first & (step * np.where(sgn == 0, 1.0, sgn) < -0.5 * span[key])
-    pass_o = np.cumsum(first | restart) - 1
+    sgn = np.repeat(np.where(sign == 0, 1.0, sign), np.diff(np.r_[kstart, so.size]))
+    pass_o = split_passes(key, so, sgn)
     pass_id = np.empty(n, dtype=np.int64)
     pass_id[order] = pass_o
     n_pass = int(pass_o[-1]) + 1
@@ -257,6 +249,26 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
     flagged &= (left >= MIN_POINTS_LEFT)[rid]
     return OutlierScreen(flagged, dev, z, t_z, int(tested.sum()), int(np.count_nonzero(n_test)),
                          run_codes[np.flatnonzero(crowded)])
+
+
+def split_passes(key: np.ndarray, s_mm: np.ndarray, sign: np.ndarray) -> np.ndarray:
+    """(n,) int pass index (0, 1, ... in row order) of rows grouped by ``key`` (each key's rows
+    contiguous, in time order). A key's rows start a new pass where the position ``s_mm`` steps
+    back against ``sign`` (each row's direction of motion, +1 / -1; 0 never restarts) by more
+    than half the key's span: ISO 230-2's repeated cycles in one set-up start again at the first
+    target. The key's span is taken over its own rows (max and min from +-inf, so that negative
+    coordinates count)."""
+    key = np.asarray(key, dtype=np.int64)
+    s_mm = np.asarray(s_mm, dtype=float)
+    n_key = int(key.max()) + 1
+    hi, lo = np.full(n_key, -np.inf), np.full(n_key, np.inf)
+    np.maximum.at(hi, key, s_mm)
+    np.minimum.at(lo, key, s_mm)
+    span = np.where(np.isfinite(hi), hi - lo, 0.0)
+    first = np.r_[True, key[1:] != key[:-1]]
+    step = np.r_[0.0, np.diff(s_mm)]
+    restart = ~first & (step * sign < -0.5 * span[key])
+    return np.cumsum(first | restart) - 1
 
 
 def _others_median(key: np.ndarray, v: np.ndarray, member: np.ndarray, n_groups: int) -> np.ndarray:

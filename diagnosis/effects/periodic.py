@@ -48,6 +48,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from fitting.outliers import split_passes
+
 from ..data import COMPONENTS
 from ..terms import PeriodicTerm
 from .base import Candidate, Context, axis_index, columns_of
@@ -126,12 +128,9 @@ def targets_per_pass(meas, rows: np.ndarray, axis: int) -> int:
     order = np.argsort(key, kind="stable")
     k, p, g = key[order], meas.pos_mm[idx[order], axis], sign[order]
     n_key = int(k.max()) + 1
-    hi, lo = np.full(n_key, -np.inf), np.full(n_key, np.inf)
-    np.maximum.at(hi, k, p)
-    np.minimum.at(lo, k, p)
-    span = np.where(np.isfinite(hi), hi - lo, 0.0)
-    restart = (k[1:] == k[:-1]) & (np.diff(p) * g[1:] < -0.5 * span[k[1:]])
-    passes = 1 + np.bincount(k[1:][restart], minlength=n_key)
+    pid = split_passes(k, p, g)
+    starts = np.r_[True, pid[1:] != pid[:-1]]
+    passes = np.maximum(np.bincount(k[starts], minlength=n_key), 1)
     points = np.bincount(k, minlength=n_key)
     return int(np.max(np.ceil(points / passes)))
 
