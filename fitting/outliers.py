@@ -50,9 +50,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.stats import norm
 
-__all__ = ["OutlierScreen", "screen_outliers", "split_passes", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
+__all__ = ["OutlierScreen", "screen_outliers", "Repeatability", "repeatability", "split_passes", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
 
 #: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
 #: each): 0.5 % with two passes per run, 0.25-1.5 % with 3-10 (the others' median and the pass
@@ -77,8 +78,16 @@ MAD_REL_SD = 1.17
 FIT_CUT_Z = 3.0
 #: Refits of the pass lines after the median start.
 LINE_ITERATIONS = 2
+#: Order of the repeatability's pseudo-residuals (divided differences of DIFF_ORDER + 1
+#: neighbouring readings of a pass): what differs between passes smoothly along them (a thermal
+#: change while the run warms, times the component's shape) leaks in through its DIFF_ORDER-th
+#: derivative. Order 2 let a 3 °C warm-up of every run raise a vertical component's estimate
+#: from 0.40 to 0.74 um (17 targets); order 3 to 0.61, for ~20 % fewer degrees of freedom.
+DIFF_ORDER = 3
 #: Variance of the difference of two values rounded to a step q is q^2 / 6 (each q^2 / 12).
 ROUNDING_VAR_DIVISOR = 6.0
+#: ... and of one rounded value about the unrounded, q^2 / 12 (uniform over one step).
+ROUNDING_VAR_READING = 12.0
 #: Normal consistency constant of the median absolute deviation (1 / Phi^-1(3/4)).
 MAD_TO_SD = 1.482602218505602
 
@@ -167,9 +176,196 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
     empty = OutlierScreen(np.zeros(n, dtype=bool), nan, nan.copy(), float("inf"), 0, 0, np.zeros(0, dtype=np.int64))
     if n == 0:
         return empty
+    grp = np.zeros(n, dtype=np.int64) if group is None else np.unique(np.asarray(group), return_inverse=True)[1]
+    tg = _passes_and_targets(run, s, fw)
+    run_codes, rid, R, pass_id, n_pass, target, n_target, tested = (
+        tg.run_codes, tg.rid, tg.R, tg.pass_id, tg.n_pass, tg.target, tg.n_target, tg.tested)
+    if not tested.any():
+        return empty
+
+    # 3. deviation from the other passes' median at the target, less the pass's line; then again
+    # with each target's worst flagged reading out of the others' median (with three passes a
+    # wrong reading pulls the other two's medians by half its size)
+    step_q = _rounding_step(y)
+    t_z = float(norm.isf(alpha / (2.0 * tested.sum())))
+    tgt = np.where(tested, target, -1)
+    d0 = y - _others_median(tgt, y, tested, n_target)
+    dev, z = _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q)
+    over = tested & (np.abs(np.nan_to_num(z)) > t_z)
+    if over.any():
+        cand = np.flatnonzero(over)
+        cand = cand[np.argsort(-np.abs(z[cand]), kind="stable")]
+        worst = cand[np.unique(tgt[cand], return_index=True)[1]]
+        member = tested.copy()
+        member[worst] = False
+        d1 = y - _others_median(tgt, y, member, n_target)
+        d0 = np.where(np.isfinite(d1), d1, d0)  # a target with no other reading keeps its first
+        dev, z = _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q)
+    over = tested & (np.abs(z) > t_z)
+    n_over = np.bincount(rid[over], minlength=R)
+    n_test = np.bincount(rid[tested], minlength=R)
+    crowded = n_over > np.maximum(2, MAX_RUN_SHARE * n_test)
+    flagged = over & ~crowded[rid]
+    # a run keeps what a fit needs of it, whatever is flagged
+    left = np.bincount(rid, minlength=R) - np.bincount(rid[flagged], minlength=R)
+    flagged &= (left >= MIN_POINTS_LEFT)[rid]
+    return OutlierScreen(flagged, dev, z, t_z, int(tested.sum()), int(np.count_nonzero(n_test)),
+                         run_codes[np.flatnonzero(crowded)])
+
+
+@dataclass(frozen=True)
+class Repeatability:
+    """Result of :func:`repeatability` for G groups.
+
+    sigma_um : (G,) sd of one reading about its run's other passes at the same target, um (nan
+        where the group has no target visited twice).
+    dof : (G,) degrees of freedom of ``sigma_um`` (0 where nan): its relative sampling sd is
+        ~ 1 / sqrt(2 dof) for Gaussian noise.
+    n_points : (G,) readings that enter it.
+    n_runs : (G,) runs that enter it.
+    """
+
+    sigma_um: np.ndarray
+    dof: np.ndarray
+    n_points: np.ndarray
+    n_runs: np.ndarray
+
+
+def repeatability(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward: np.ndarray,
+                  group: np.ndarray, n_groups: int, skip_runs: np.ndarray | None = None) -> Repeatability:
+    """Noise of one reading per instrument group, from the runs' own repeated passes, with no model.
+
+    Every machine error is the same at a target in every pass of a run but for what changes with
+    the direction of motion or in time while the run is measured: a reversal (a constant per
+    pass), a drift (a line), and a thermal change while the run warms (the temperature's change
+    times the component's shape, smooth along the pass). A reading less its target's mean over
+    the run's passes holds the noise and those; what the straight line through its two
+    neighbours of the same pass leaves of it (the pseudo-residual of Gasser, Sroka &
+    Jennen-Steinmetz 1986, for uneven spacing) holds the noise alone, up to the curvature of the
+    passes' smooth differences over two target gaps. ``sigma^2 = sum e^2 / sum E[e^2 / sigma^2]``,
+    pooled over a group's runs, with each reading's target mean over P_t passes (variance factor
+    1 - 1 / P_t) taken into account; never below the rounding's variance of one reading
+    (step^2 / 12: a file rounded coarser than the noise repeats its values exactly). A squared
+    pseudo-residual, not a MAD: a least-squares weight needs the variance, tails included; only
+    targets that every pass of the run visits enter (with one missing, the target's mean would
+    lack that pass's constant and line, a step along the others);
+    isolated reading errors are to be left out before (:func:`screen_outliers`), and runs whose
+    passes differ in a way no smooth function does (``not_isolated_runs``) passed as
+    ``skip_runs``. ``dof`` is the estimate's effective degrees of freedom: the independent
+    target-mean residuals (sum of 1 - 1 / P_t) times :data:`GSJ_EFFICIENCY`.
+
+    Parameters
+    ----------
+    run, s_mm, y_um, forward : (n,) as for :func:`screen_outliers` (rows in time order per run).
+    group : (n,) int in [0, n_groups), the instrument group of each row's run.
+    n_groups : int
+    skip_runs : (k,) run codes (values of ``run``) that do not enter, optional.
+    """
+    run = np.asarray(run)
+    s = np.asarray(s_mm, dtype=float)
+    y = np.asarray(y_um, dtype=float)
+    grp = np.asarray(group, dtype=np.int64)
+    zeros = np.zeros(n_groups)
+    none = Repeatability(np.full(n_groups, np.nan), zeros, zeros.astype(np.int64), zeros.astype(np.int64))
+    if y.size == 0:
+        return none
+    tg = _passes_and_targets(run, s, np.asarray(forward, dtype=bool))
+    use = tg.tested.copy()
+    if skip_runs is not None and len(skip_runs):
+        use &= ~np.isin(tg.run_codes, np.asarray(skip_runs))[tg.rid]
+    idx = np.flatnonzero(use)
+    if idx.size == 0:
+        return none
+    # targets that every pass of the run visits once: at one that a pass misses, the target mean
+    # would lack that pass's constant, line and thermal change, a step along the others' passes
+    t, pid, rid = tg.target[idx], tg.pass_id[idx], tg.rid[idx]
+    p_run = np.zeros(tg.R, dtype=np.int64)
+    np.add.at(p_run, rid[np.unique(pid, return_index=True)[1]], 1)
+    reads = np.bincount(t, minlength=tg.n_target)
+    visits = np.bincount(np.unique(t * tg.n_pass + pid) // tg.n_pass, minlength=tg.n_target)
+    idx = idx[(reads[t] == p_run[rid]) & (visits[t] == p_run[rid]) & (p_run[rid] >= 2)]
+    if idx.size == 0:
+        return none
+    # each pass in order along s; a reading less its target's mean over the run's passes
+    idx = idx[np.lexsort((s[idx], tg.pass_id[idx]))]
+    t, pid, rid, st, yt = tg.target[idx], tg.pass_id[idx], tg.rid[idx], s[idx], y[idx]
+    cnt_t = np.maximum(np.bincount(t, minlength=tg.n_target), 1)
+    r = yt - (np.bincount(t, yt, tg.n_target) / cnt_t)[t]
+    # pseudo-residuals of DIFF_ORDER + 1 neighbours of one pass: their divided difference of that
+    # order, scaled to unit variance for white noise (order 2 is Gasser, Sroka & Jennen-Steinmetz
+    # 1986: what the straight line through the outer two leaves at the middle one)
+    m = DIFF_ORDER
+    i = np.arange(max(idx.size - m, 0))
+    same = np.ones(i.size, dtype=bool)
+    for k in range(1, m + 1):
+        same &= (pid[i + k] == pid[i]) & (st[i + k] > st[i + k - 1])
+    i = i[same]
+    if i.size == 0:
+        return none
+    pos = np.stack([st[i + k] for k in range(m + 1)], axis=1)  # (q, m + 1)
+    W = np.ones_like(pos)
+    for k in range(m + 1):
+        for j in range(m + 1):
+            if j != k:
+                W[:, k] /= pos[:, k] - pos[:, j]
+    W /= np.sqrt(np.sum(W * W, axis=1, keepdims=True))
+    e = np.sum(W * np.stack([r[i + k] for k in range(m + 1)], axis=1), axis=1)
+    # e = A K y, A (q, u) the weights on the used readings and K = I - (target means): its
+    # covariance is sigma^2 A K A' =: sigma^2 S, so E[sum e^2] = sigma^2 tr S and, for Gaussian
+    # noise, var = 2 sigma^4 ||S||_F^2: Satterthwaite's degrees of freedom tr(S)^2 / ||S||_F^2
+    q, u = i.size, idx.size
+    A = sparse.csr_matrix((W.ravel(), (np.repeat(np.arange(q), m + 1), (i[:, None] + np.arange(m + 1)).ravel())),
+                          shape=(q, u))
+    AT = A @ sparse.csr_matrix((np.ones(u), (np.arange(u), t)), shape=(u, tg.n_target))  # (q, targets)
+    S = (A @ A.T - AT @ sparse.diags(1.0 / cnt_t) @ AT.T).tocoo()  # A K A', K = I - T D T'
+    g_q = grp[idx[i + m // 2]]  # every pseudo-residual lies in one run, so in one group
+    diag = S.row == S.col
+    vv = np.bincount(g_q[S.row[diag]], S.data[diag], n_groups)  # tr S per group
+    ff = np.bincount(g_q[S.row], S.data**2, n_groups)  # ||S||_F^2 per group
+    ss = np.bincount(g_q, e * e, n_groups)
+    dof = np.divide(vv**2, ff, out=np.zeros(n_groups), where=ff > 0)
+    i = i + m // 2  # the pseudo-residual's middle reading, for the runs that enter
+    has = vv > 0
+    # a file rounded coarser than the noise repeats its values exactly (e ~ 0), but each reading
+    # is still off the truth by its rounding: at least step^2 / 12 (uniform error of one step)
+    g_idx = grp[idx]
+    floor = np.array([_rounding_step(yt[g_idx == g]) ** 2 / ROUNDING_VAR_READING for g in range(n_groups)])
+    sigma = np.where(has, np.sqrt(np.maximum(ss / np.where(has, vv, 1.0), floor)), np.nan)
+    in_run = np.zeros(tg.R, dtype=bool)
+    in_run[rid[i]] = True
+    n_run = np.bincount(rid, minlength=tg.R)
+    dof_run = np.where(in_run, n_run, 0)
+    g_run = np.zeros(tg.R, dtype=np.int64)
+    g_run[tg.rid] = grp
+    n_pts = np.bincount(g_run, np.where(dof_run > 0, n_run, 0), n_groups).astype(np.int64)
+    n_runs = np.bincount(g_run, (dof_run > 0).astype(float), n_groups).astype(np.int64)
+    return Repeatability(sigma, np.where(has, dof, 0.0), n_pts, n_runs)
+
+
+@dataclass(frozen=True)
+class _Targets:
+    """Passes and targets of the rows of :func:`screen_outliers` (its steps 1 and 2).
+
+    run_codes (R,), rid (n,) run index; pass_id (n,) in [0, n_pass); target (n,) in
+    [0, n_target) or -1 (a point at no target of its run's fullest pass); tested (n,) bool: at a
+    target two or more passes visit.
+    """
+
+    run_codes: np.ndarray
+    rid: np.ndarray
+    R: int
+    pass_id: np.ndarray
+    n_pass: int
+    target: np.ndarray
+    n_target: int
+    tested: np.ndarray
+
+
+def _passes_and_targets(run: np.ndarray, s: np.ndarray, fw: np.ndarray) -> _Targets:
+    """Steps 1 and 2 of the module docstring: each row's pass and target (:class:`_Targets`)."""
     run_codes, rid = np.unique(run, return_inverse=True)
     R = run_codes.size
-    grp = np.zeros(n, dtype=np.int64) if group is None else np.unique(np.asarray(group), return_inverse=True)[1]
+    n = s.size
 
     # 1. passes: (run, travel) in time order, split at a step back of more than half the span
     order = np.lexsort((np.arange(n), fw, rid))  # stable: time order kept within (run, travel)
@@ -218,38 +414,7 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
     tp = np.unique(target[has] * n_pass + pass_id[has])
     passes_at = np.bincount(tp // n_pass, minlength=n_target)
     tested = has & (passes_at[np.maximum(target, 0)] >= 2)
-    if not tested.any():
-        return empty
-
-    # 3. deviation from the other passes' median at the target, less the pass's line; then again
-    # with each target's worst flagged reading out of the others' median (with three passes a
-    # wrong reading pulls the other two's medians by half its size)
-    step_q = _rounding_step(y)
-    t_z = float(norm.isf(alpha / (2.0 * tested.sum())))
-    tgt = np.where(tested, target, -1)
-    d0 = y - _others_median(tgt, y, tested, n_target)
-    dev, z = _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q)
-    over = tested & (np.abs(np.nan_to_num(z)) > t_z)
-    if over.any():
-        cand = np.flatnonzero(over)
-        cand = cand[np.argsort(-np.abs(z[cand]), kind="stable")]
-        worst = cand[np.unique(tgt[cand], return_index=True)[1]]
-        member = tested.copy()
-        member[worst] = False
-        d1 = y - _others_median(tgt, y, member, n_target)
-        d0 = np.where(np.isfinite(d1), d1, d0)  # a target with no other reading keeps its first
-        dev, z = _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q)
-    over = tested & (np.abs(z) > t_z)
-    n_over = np.bincount(rid[over], minlength=R)
-    n_test = np.bincount(rid[tested], minlength=R)
-    crowded = n_over > np.maximum(2, MAX_RUN_SHARE * n_test)
-    flagged = over & ~crowded[rid]
-    # a run keeps what a fit needs of it, whatever is flagged
-    left = np.bincount(rid, minlength=R) - np.bincount(rid[flagged], minlength=R)
-    flagged &= (left >= MIN_POINTS_LEFT)[rid]
-    return OutlierScreen(flagged, dev, z, t_z, int(tested.sum()), int(np.count_nonzero(n_test)),
-                         run_codes[np.flatnonzero(crowded)])
-
+    return _Targets(run_codes, rid, R, pass_id, n_pass, target, n_target, tested)
 
 def split_passes(key: np.ndarray, s_mm: np.ndarray, sign: np.ndarray) -> np.ndarray:
     """(n,) int pass index (0, 1, ... in row order) of rows grouped by ``key`` (each key's rows

@@ -114,3 +114,38 @@ def test_errors_rounded_coarser_than_the_noise_are_not_reading_errors(step_um, n
         y[100] += 5 * step_um
         found += screen_outliers(run, s, y, fw).flagged[100]
     assert hit <= 3 and found >= 70
+
+
+@pytest.mark.parametrize("passes,n_targets,jitter_mm", [(2, 25, 0.0), (5, 11, 0.3), (10, 8, 0.0)])
+def test_repeatability_of_each_group_is_its_noise_whatever_the_passes_reversal_drift_and_warm_up(
+        passes, n_targets, jitter_mm):
+    """Two groups of runs at 0.5 and 0.1 um on smooth shapes of 2-20 um, each pass with its own
+    reversal (up to 3 um), drift (a line of up to 2 um along it) and thermal change (a smooth
+    wave of up to 2 um, as when the run warms while measured): 100 machines, the mean estimate
+    within 3 % of each group's noise (sampling sd of the mean ~1 %) and its spread within 25 % of
+    1 / sqrt(2 dof) (Satterthwaite's); one-pass runs enter no group, whose sigma is then nan."""
+    from fitting.outliers import repeatability
+
+    rng = np.random.default_rng(5)
+    est, dofs = [], []
+    for _ in range(100):
+        run, s, y, fw = _runs(rng, n_runs=12, n_targets=n_targets, passes=passes, noise_um=1.0, jitter_mm=jitter_mm)
+        grp = (run >= 6).astype(int)
+        pid = np.cumsum(np.r_[True, (fw[1:] != fw[:-1]) | (run[1:] != run[:-1])])
+        k = pid.max() + 1
+        y = y * np.where(grp == 0, 0.5, 0.1)  # the shapes scale too: what matters is that they cancel
+        y = (y + rng.uniform(-3, 3, k)[pid] + rng.uniform(-1e-3, 1e-3, k)[pid] * s
+             + rng.uniform(-2, 2, k)[pid] * np.sin(s / 700.0 + rng.uniform(0, 6, 12)[run]))
+        rp = repeatability(run, s, y, fw, grp, 3)
+        est.append(rp.sigma_um[:2])
+        dofs.append(rp.dof[:2])
+        assert np.isnan(rp.sigma_um[2]) and rp.dof[2] == 0 and rp.n_runs.tolist() == [6, 6, 0]
+    est, dof = np.array(est), np.array(dofs)
+    assert est.mean(axis=0) == pytest.approx([0.5, 0.1], rel=0.03)
+    # the degrees of freedom say how far one estimate strays: its sd is ~1 / sqrt(2 dof); they
+    # are fewer than the (n_targets - 2) (passes - 1) per run of independent residuals
+    assert np.all(dof < 6 * (n_targets - 2) * (passes - 1))
+    rel_sd = est.std(axis=0) / est.mean(axis=0)
+    assert rel_sd == pytest.approx(1.0 / np.sqrt(2.0 * dof.mean(axis=0)), rel=0.25)
+    one = repeatability(np.zeros(5), np.arange(5.0), np.zeros(5), np.ones(5, bool), np.zeros(5, int), 1)
+    assert np.isnan(one.sigma_um[0]) and one.n_points[0] == 0
