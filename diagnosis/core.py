@@ -109,7 +109,8 @@ class Diagnosis:
     effects : list[FoundEffect]
         Accepted effects in the order found.
     noise_um : float
-        Noise standard deviation of the final model, sqrt(RSS / (n - nuisance - edf)).
+        Noise standard deviation of the final model, sqrt(RSS / (n - nuisance - edf)), um: of
+        the reference instrument group when the groups are weighted (``noise_by_instrument``).
     error_before_um, error_after_um : dict
         ``{"rms", "max"}`` of cross-validated residuals, straightness-only and final model.
     unexplained : list[dict]
@@ -126,8 +127,10 @@ class Diagnosis:
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
                  base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=(),
-                 validated_rows=None, rejected=(), coverage=None, drift=None, outliers=None):
+                 validated_rows=None, rejected=(), coverage=None, drift=None, outliers=None, noise=None):
         self._columns = columns
+        #: noise per instrument group and the weights of its rows (:func:`diagnosis.noise.noise_weights`)
+        self.noise_by_instrument = list(noise or [])
         #: isolated reading errors left out of every fit (:func:`_screened`), or None
         self.outliers = outliers
         #: the drift test's result when the runs drifted in time (:func:`_drift_test`), else None
@@ -235,7 +238,7 @@ class Diagnosis:
         without = set(without)
         drop = [f for f in self.effects if f.candidate.key in without]
         st = ablate(self.final_state, self.effects, drop, self.shapes, self.lam)[0]
-        cv = st.cv_residual()
+        cv = st.cv_residual() / self.meas.row_weight
         rows = np.isfinite(cv) if self._validated_rows is None else self._validated_rows & np.isfinite(cv)
         return _err_stats(cv[rows])
 
@@ -273,21 +276,23 @@ class Diagnosis:
             r = z - setup[g, 0] - setup[g, 1] * p
             shape = b.spline.to_piecewise(th[b.cols])
             ft = b.spline.evaluate(th[b.cols], distinct_positions(p))
+            sigma_c = sigma / float(np.median(m.row_weight[rows]))  # the noise of its instrument, um
             stats = {"n_points": int(rows.size), "n_runs": int(runs.size), "n_targets": int(b.n_targets),
                      "n_params": float(edf_rows[b.cols].sum()), "n_knots": int(shape.breaks_mm.size),
                      "rms_residual_um": float(np.sqrt(np.mean(r**2))), "max_residual_um": float(np.max(np.abs(r))),
-                     "residual_sd_um": sigma, "straightness_um": float(ft.max() - ft.min()), "warnings": []}
+                     "residual_sd_um": sigma_c, "straightness_um": float(ft.max() - ft.min()), "warnings": []}
             comps[b.comp] = ComponentFit(
                 name=b.comp, method=f"{JOINT_METHOD}-joint",
                 params={"lam": float(lam[b.comp]), "breaks_mm": b.spline.breaks_mm.tolist(),
                         "effects": [f.candidate.key for f, _ in effects]},
                 shape=shape, travel_mm=(b.spline.lo, b.spline.hi), setup_lines=setup,
-                run_labels=labels[runs], noise_um=sigma, stats=stats)
+                run_labels=labels[runs], noise_um=sigma_c, stats=stats)
         return SpatialModel(comps, terms=terms)
 
     # ------------------------------------------------------------------ report
     def to_report(self, machine_id: str, model_version) -> dict:
-        """The contracts §3 JSON object (plus ``noise_um``, ``unexplained``, ``method``)."""
+        """The contracts §3 JSON object (plus ``noise_um``, ``noise_by_instrument``, ``unexplained``,
+        ``outliers``, ``method``)."""
         effects = []
         for f in self.effects:
             d = {"effect": f.candidate.effect, **f.candidate.place, "parameters": f.parameters,
@@ -298,6 +303,7 @@ class Diagnosis:
                 "error_before_um": self.error_before_um, "error_after_um": self.error_after_um,
                 "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
                 "measurement_drift": self.drift, "outliers": self.outliers,
+                "noise_by_instrument": self.noise_by_instrument,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
                            "runs_not_cross_validated": self.not_cross_validated, **self.coverage}}
@@ -551,11 +557,13 @@ def _touched_rows(meas: Measurements, Ep: np.ndarray) -> np.ndarray:
 
 def _run_kinds(meas: Measurements) -> np.ndarray:
     """(R,) kind of every run, e.g. ``"straightness X Y"`` or ``"diagonal XYZ path"``."""
-    return np.char.add(np.char.add(np.char.add(meas.run_test, " "), meas.run_axis), np.char.add(" ", meas.run_direction))
+    return meas.run_kind
 
 
 def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
-    """Residual structure per run kind: pooled Wald-Wolfowitz runs test of signs along each pass."""
+    """Residual structure per run kind: pooled Wald-Wolfowitz runs test of signs along each pass.
+    ``r`` (n,) the fit's residual (weighted rows, :meth:`Measurements.with_weights`), ``sigma``
+    its noise."""
     kind = _run_kinds(meas)
     kind_r = kind[meas.run]
     fwd = meas.travel == "forward"
@@ -591,7 +599,8 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
         p = float(sst.norm.cdf(z))  # too few sign runs = structure
         rk = r[rows]
         rho = float(prod[np.isin(ps, np.flatnonzero(sel))].sum() / max(np.sum(rk**2), 1e-300))
-        out.append({"runs": k, "n_points": int(rows.sum()), "rms_um": float(np.sqrt(np.mean(rk**2))),
+        rk_um = rk / meas.row_weight[rows]  # r is in units of the reference noise (weighted rows)
+        out.append({"runs": k, "n_points": int(rows.sum()), "rms_um": float(np.sqrt(np.mean(rk_um**2))),
                     "rms_over_noise": float(np.sqrt(np.mean(rk**2)) / sigma), "lag1_autocorrelation": rho,
                     "runs_test_z": z, "p_value": p})
     return out
@@ -636,17 +645,21 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     unknown = [e for e in names if e not in EFFECTS]
     if unknown:
         raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
-    meas, outliers = _screened(columns)
-    return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers)
+    meas, outliers, noise = _screened(columns)
+    return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
 
 
-def _screened(columns) -> tuple[Measurements, dict]:
-    """The rows arranged without their isolated reading errors, and the report's ``outliers``:
-    ``{"alpha", "threshold_z", "n_points_tested", "n_runs_tested", "not_isolated_runs",
-    "points": [{"row", "run_id", "travel", "x_mm", "y_mm", "z_mm", "error_um", "deviation_um",
-    "z"}, ...]}`` (``row`` indexes the caller's columns; ``measured_at`` too when given)."""
+def _screened(columns) -> tuple[Measurements, dict, list]:
+    """The rows arranged without their isolated reading errors and weighted by their instrument's
+    noise (:mod:`diagnosis.noise`), the report's ``outliers``: ``{"alpha", "threshold_z",
+    "n_points_tested", "n_runs_tested", "not_isolated_runs", "points": [{"row", "run_id",
+    "travel", "x_mm", "y_mm", "z_mm", "error_um", "deviation_um", "z"}, ...]}`` (``row`` indexes
+    the caller's columns; ``measured_at`` too when given), and the noise per instrument group
+    (:func:`diagnosis.noise.noise_weights`)."""
     from fitting.campaigns import iso_utc, measured_at_us
     from fitting.outliers import ALPHA, screen_outliers
+
+    from .noise import noise_weights
 
     meas = Measurements.from_columns(columns)
     sc = screen_outliers(meas.run, meas.s_mm, meas.y_um, meas.travel == "forward", group=meas.run_line[meas.run])
@@ -668,11 +681,33 @@ def _screened(columns) -> tuple[Measurements, dict]:
         exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
         exclude[rows] = True
         meas = Measurements.from_columns(columns, exclude=exclude)
-    return meas, report
+    weight, noise = noise_weights(meas, columns, skip_runs=sc.not_isolated_runs)
+    if weight is not None:
+        meas = meas.with_weights(weight)
+    return meas, report, noise
+
+
+def _fitted_noise(noise: list | None, meas: Measurements, state: FitState, columns) -> list:
+    """``noise`` (:func:`diagnosis.noise.noise_weights`' report) with, per group, the final
+    model's noise there (``noise_um``: its sigma over the group's weight) and the RMS of its
+    residual (``rms_residual_um``)."""
+    from .noise import instrument_groups
+
+    if not noise:
+        return []
+    gid = instrument_groups(meas, columns)[0][meas.run]
+    r_um = state.residual() / meas.row_weight
+    sigma = float(np.sqrt(state.sigma2))
+    out = []
+    for g, grp in enumerate(noise):
+        rows = gid == g
+        rms = float(np.sqrt(np.mean(r_um[rows] ** 2))) if rows.any() else None
+        out.append({**grp, "noise_um": sigma / grp["weight"], "rms_residual_um": rms})
+    return out
 
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
-              drift: dict | None = None, outliers: dict | None = None) -> "Diagnosis":
+              drift: dict | None = None, outliers: dict | None = None, noise: list | None = None) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance."""
     yp = meas.project(meas.y_um)
@@ -828,6 +863,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     # rows untestable for some effect are left out of every before / after error
     cv_final = np.where(_untestable_rows(state, accepted), np.nan, cv_final)
     cov = state.Ainv * state.sigma2
+    w_row = meas.row_weight  # fits are in weighted units; errors are reported in um
     aliases = _aliases(state, accepted, last_cands, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]
@@ -837,8 +873,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         abl = ablate(state, accepted, [f], shapes, lam)[0]
         cv_abl = abl.cv_residual()
         ok = f.rows & _validated(cv_abl, cv_final)
-        f.error_before_um = _err_stats(cv_abl[ok])
-        f.error_after_um = _err_stats(cv_final[ok])
+        f.error_before_um = _err_stats(cv_abl[ok] / w_row[ok])
+        f.error_after_um = _err_stats(cv_final[ok] / w_row[ok])
         f.evidence = {"delta_bic": f.delta_bic, "threshold_bic": f.threshold,
                       "f_statistic": f.f_stat, "p_value": f.p_value,
                       "z_score": float(params_z(params, unc)), "variant": f.candidate.variant,
@@ -862,15 +898,16 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             runs = np.zeros(meas.R, dtype=bool)
             runs[found[1]] = True
             return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, drift=found[0],
-                             outliers=outliers)
+                             outliers=outliers, noise=noise)
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
-        drift = {**drift, **_drift_summary(meas, runs, rate, np.sqrt(state.sigma2 / tt))}
+        drift = {**drift, **_drift_summary(meas, runs, rate, np.sqrt(state.sigma2 / tt) / meas.weight_of_run[runs])}
     ok = _validated(cv_base, cv_final)
-    return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok]), _err_stats(cv_final[ok]),
-                     unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
+    return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok] / w_row[ok]),
+                     _err_stats(cv_final[ok] / w_row[ok]), unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
-                     validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers)
+                     validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers,
+                     noise=_fitted_noise(noise, meas, state, columns))
 
 
 def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] | None:

@@ -108,6 +108,9 @@ class Measurements:
     #: (R,) bool: runs whose nuisance also holds a drift in time, rate * (t - its run mean),
     #: besides their set-up line (:meth:`with_drift`); None: no run
     drift_runs: np.ndarray | None = None
+    #: (R,) weight of each run's rows in every fit, reference noise / the run's instrument noise
+    #: (:meth:`with_weights`); None: every row alike
+    run_weight: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -282,6 +285,36 @@ class Measurements:
             raise ValueError("with_drift: the rows carry no measured_at")
         return replace(self, drift_runs=np.asarray(runs, dtype=bool).copy())
 
+    def with_weights(self, run_weight: np.ndarray) -> "Measurements":
+        """The same rows weighted: :meth:`project` (and so every design column and the data of
+        every fit) multiplies each run's rows by ``run_weight`` (R,) > 0 after its nuisance is
+        removed, so that least squares weights a row by 1 / its instrument's noise variance
+        (weighted least squares as ordinary least squares on scaled rows). The nuisance commutes
+        with the weight, which is constant over a run. Residuals of a fit are then in units of
+        the reference noise; :attr:`row_weight` turns them back into um."""
+        w = np.asarray(run_weight, dtype=float)
+        if w.shape != (self.R,) or not np.all(np.isfinite(w) & (w > 0)):
+            raise ValueError(f"with_weights: need {self.R} finite weights > 0, got shape {w.shape}")
+        return replace(self, run_weight=w.copy())
+
+    @property
+    def row_weight(self) -> np.ndarray:
+        """(n,) each row's weight (:meth:`with_weights`; ones when unweighted)."""
+        if self.run_weight is None:
+            return np.ones(self.n)
+        return self.run_weight[self.run]
+
+    @property
+    def run_kind(self) -> np.ndarray:
+        """(R,) str kind of every run, e.g. ``"straightness X Y"`` or ``"diagonal XYZ path"``."""
+        return np.char.add(np.char.add(np.char.add(self.run_test, " "), self.run_axis),
+                           np.char.add(" ", self.run_direction))
+
+    @property
+    def weight_of_run(self) -> np.ndarray:
+        """(R,) each run's weight (:meth:`with_weights`; ones when unweighted)."""
+        return np.ones(self.R) if self.run_weight is None else self.run_weight
+
     def drift_columns(self) -> tuple[np.ndarray, np.ndarray]:
         """``(runs (k,), E (n, k))``: the drift columns that :meth:`with_drift` would add for
         every run, with the set-up line (or laser zero) already projected out, one per run where
@@ -292,7 +325,7 @@ class Measurements:
         col = np.full(self.R, -1)
         col[runs] = np.arange(runs.size)
         rows = np.flatnonzero(col[self.run] >= 0)
-        E[rows, col[self.run[rows]]] = t_perp[rows]
+        E[rows, col[self.run[rows]]] = t_perp[rows] * self.row_weight[rows]
         return runs, E
 
     def drift_fit(self, r_um: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -337,7 +370,7 @@ class Measurements:
     # -------------------------------------------------------------- nuisance projection
     def project(self, Y: np.ndarray) -> np.ndarray:
         """Remove each run's nuisance from Y (n,) or (n, k): its LS line in s (line runs) or its
-        mean (path runs)."""
+        mean (path runs); then weight the rows (:meth:`with_weights`)."""
         Y = np.asarray(Y, dtype=float)
         one = Y.ndim == 1
         out = self._without_line(Y[:, None] if one else Y)
@@ -346,6 +379,8 @@ class Measurements:
             tp, tt, kept = dr
             rate = np.add.reduceat(tp[:, None] * out, self.starts, axis=0) / np.where(kept, tt, 1.0)[:, None]
             out = out - rate[self.run] * tp[:, None]
+        if self.run_weight is not None:
+            out = out * self.run_weight[self.run][:, None]
         return out[:, 0] if one else out
 
     def _without_line(self, Y2: np.ndarray) -> np.ndarray:
@@ -391,6 +426,8 @@ class Measurements:
             tp = tp_all[idx][:, None]
             rate = np.add.reduceat(tp * out, st, axis=0) / np.where(kept[runs], tt[runs], 1.0)[:, None]
             out = out - rate[g] * tp
+        if self.run_weight is not None:
+            out = out * self.run_weight[runs][g][:, None]
         return out[:, 0] if one else out
 
     @property

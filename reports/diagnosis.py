@@ -41,10 +41,11 @@ def _passes(res, travel: np.ndarray, mask: np.ndarray):
                 yield idx[np.argsort(res.s_mm[idx])], t
 
 
-def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.ndarray, noise_um: float,
+def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.ndarray, noise_um,
                     marked: np.ndarray | None = None) -> None:
     """One panel per kind of run, each pass a line; ``marked`` (m,) bool rows drawn as red crosses
-    (the reading errors the fits left out)."""
+    (the reading errors the fits left out). ``noise_um``: float, or (m,) each row's instrument
+    noise (:func:`_row_noise`; a panel's band is at its rows' median)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -60,7 +61,8 @@ def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.n
             ax.plot(res.s_mm[idx], res.residual_um[idx], lw=0.7, marker=".", ms=2, ls="-" if t == "forward" else "--")
         if marked is not None and (marked & m).any():
             ax.plot(res.s_mm[marked & m], res.residual_um[marked & m], "x", color="red", ms=5)
-        ax.axhspan(-2 * noise_um, 2 * noise_um, color="0.85", zorder=0)
+        sig = float(np.median(np.broadcast_to(noise_um, m.shape)[m]))
+        ax.axhspan(-2 * sig, 2 * sig, color="0.85", zorder=0)
         rms = float(np.sqrt(np.mean(res.residual_um[m] ** 2)))
         ax.set_title(f"{label}  (RMS {rms:.2f} um)", fontsize=8)
         ax.tick_params(labelsize=7)
@@ -70,7 +72,9 @@ def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.n
         ax.set_xlabel("distance along run, mm", fontsize=8)
     for ax in axes[:, 0]:
         ax.set_ylabel("residual, um", fontsize=8)
-    fig.suptitle(f"{title}  (grey band: +-2 sigma noise, sigma = {noise_um:.2f} um)", fontsize=10)
+    one = np.ndim(noise_um) == 0 or np.ptp(noise_um) == 0.0
+    what = f"sigma = {float(np.max(noise_um)):.2f} um" if one else "sigma of each panel's instrument"
+    fig.suptitle(f"{title}  (grey band: +-2 sigma noise, {what})", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -210,6 +214,7 @@ def report_text(report: dict) -> str:
             )
     if "noise_um" in report:
         lines.append(f"Measurement noise (estimated from the data): {report['noise_um']:.2f} um")
+    lines += _instrument_lines(report.get("noise_by_instrument"))
     drift = report.get("measurement_drift")
     if drift:
         r = drift["rate_um_per_h"]
@@ -299,7 +304,6 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
     written.append(text)
     (out / "diagnosis.json").write_text(json.dumps(report, indent=2, default=float) + "\n")
     written.append(out / "diagnosis.json")
-    noise = float(report.get("noise_um", 1.0))
     before = measurement_residuals(columns, base_model.predict)
     after = measurement_residuals(columns, extended_model.predict)
     kinds = _kind_labels(columns, before.rows)
@@ -309,7 +313,7 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
                              ("residual_after.png", after, "model with the effects found")):
         _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title} (dashed: reverse passes"
                         + (", x: reading errors left out)" if left_out else ")"),
-                        res, kinds, travel[res.rows], noise, np.isin(res.rows, left_out))
+                        res, kinds, travel[res.rows], _row_noise(report, columns, res.rows), np.isin(res.rows, left_out))
         written.append(out / name)
     for i, (effect, (without_model, rows)) in enumerate(zip(report.get("effects", []), evidence or []), 1):
         w = measurement_residuals(columns, without_model.predict, rows)
@@ -319,6 +323,45 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
                      travel[w.rows], travel[a.rows])
         written.append(path)
     return written
+
+
+def _row_noise(report: dict, columns, rows: np.ndarray):
+    """The noise of each of ``rows`` (m,) (indices into ``columns``): its group's in the final
+    model (``noise_by_instrument``: by run kind and ``instrument``, diagnosis.noise), or the
+    report's one ``noise_um`` when no group is weighted."""
+    noise = float(report.get("noise_um", 1.0))
+    groups = report.get("noise_by_instrument") or []
+    if all(g["weight"] == 1.0 for g in groups):
+        return noise
+    from diagnosis.noise import instrument_labels
+
+    kind = np.char.add(np.char.add(np.char.add(np.asarray(columns["test"]).astype(str)[rows], " "),
+                                   np.asarray(columns["axis"]).astype(str)[rows]),
+                       np.char.add(" ", np.asarray(columns["direction"]).astype(str)[rows]))
+    inst = instrument_labels(np.asarray(columns["instrument"], dtype=object)[rows]) if "instrument" in columns \
+        else np.full(rows.size, "")
+    out = np.full(rows.size, noise)
+    for g in groups:
+        out[(kind == g["runs_kind"]) & (inst == (g["instrument"] or ""))] = g["noise_um"]
+    return out
+
+
+def _group_name(g: dict) -> str:
+    return g["runs_kind"] + (f" ({g['instrument']})" if g.get("instrument") else "")
+
+
+def _instrument_lines(groups) -> list[str]:
+    """The noise of each instrument group, when their rows are weighted (diagnosis.noise)."""
+    if not groups or all(g["weight"] == 1.0 for g in groups):
+        return []
+    parts = []
+    for g in groups:
+        rep = g.get("repeatability_um")
+        rep_s = f"repeatability {rep:.2f} um" if rep is not None else "no repeated target"
+        parts.append(f"{_group_name(g)}: {rep_s}, {g['runs']} runs, weight {g['weight']:.2f}, "
+                     f"noise in the final model {g['noise_um']:.2f} um")
+    return ["The instruments differ in noise, so each row is weighted by 1 / its instrument's noise "
+            "variance (the repeatability of its runs' passes at the same target):"] + [f"  - {p}" for p in parts]
 
 
 def _outlier_lines(outliers: dict | None, shown: int = 10) -> list[str]:

@@ -1104,3 +1104,132 @@ def test_thermal_change_with_every_run_warming_while_measured(tmp_path):
         assert rep["effects"][0]["parameters"]["um_per_c"] == pytest.approx(size, rel=0.2)
         assert rep["measurement_drift"] is None
         assert rep["noise_um"] == pytest.approx(0.4, rel=0.1)
+
+
+def _two_instrument_campaign(seed: int, straightness_noise_um: float, diagonal_noise_um: float, kind: str):
+    """This tool's campaign of a 3000 x 1500 x 800 mm machine, its body diagonals measured by
+    another instrument (40 points both ways, noise ``diagonal_noise_um``) than its straightness
+    runs (``straightness_noise_um``); ``kind``: 'none', 'squareness' (30 urad on a plane by the
+    seed) or 'reversal' (5 um on YZ). Returns (machine, runs)."""
+    import dataclasses
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    rng = np.random.default_rng([55, seed])
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("HET", tr, shapes, noise_um=straightness_noise_um)
+    if kind == "squareness":
+        m.squareness_urad[("XY", "YZ", "ZX")[seed % 3]] = 30.0
+    elif kind == "reversal":
+        m.reversal_um["YZ"] = 5.0
+    runs = [r for r in full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0) if r["test"][0] != "diagonal"]
+    m_d = dataclasses.replace(m, noise_um=diagonal_noise_um)
+    lo, hi = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
+    for k, (a, b) in enumerate(BODY_DIAGONALS):
+        runs.append(diagonal_path_run(m_d, rng, f"D{k + 1}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b),
+                                      40, T0 + dt.timedelta(days=3, minutes=30 * k), "XYZ", temperature_c=20.1))
+    return m, runs
+
+
+@pytest.mark.parametrize("straightness_noise_um,diagonal_noise_um", [(0.8, 0.1), (0.3, 1.2)])
+def test_instruments_of_different_noise_are_weighted_by_their_repeatability(tmp_path, straightness_noise_um,
+                                                                            diagonal_noise_um):
+    """Body diagonals by a linear interferometer 8x finer than the straightness optics, or 4x
+    noisier: with every row weighted alike the first reported "diagonal XYZ path" as unexplained
+    structure on 9 of 9 machines (the shapes' own estimation error, which the fine diagonals see)
+    and the second a noise of 0.53-0.55 um, a blend of the two instruments. Now each group's
+    noise is its runs' repeatability, its rows are weighted by it, and on three machines (none,
+    squareness, reversal): the effect alone within 3 %, nothing unexplained, ``noise_um`` the
+    straightness optics' (the group with the most points) within 8 %, each group's repeatability
+    and the diagonals' weight (the noise ratio) within 4 of their sampling sds, and the text
+    report says so."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    ratio = straightness_noise_um / diagonal_noise_um
+    for seed, kind in enumerate(("none", "squareness", "reversal")):
+        m, runs = _two_instrument_campaign(seed, straightness_noise_um, diagonal_noise_um, kind)
+        write_csv(concat(runs), tmp_path / "h.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "h.csv").table)).to_report("HET", 1)
+        found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
+        if kind == "none":
+            assert found == [], found
+        elif kind == "squareness":
+            plane = ("XY", "YZ", "ZX")[seed % 3]
+            assert found == [("squareness", plane)], found
+            assert rep["effects"][0]["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad(plane), rel=0.03)
+        else:
+            assert found == [("reversal", "YZ")], found
+            assert rep["effects"][0]["parameters"]["um"] == pytest.approx(5.0, rel=0.03)
+        assert rep["unexplained"] == [], rep["unexplained"]
+        assert rep["noise_um"] == pytest.approx(straightness_noise_um, rel=0.08)
+        groups = {g["runs_kind"]: g for g in rep["noise_by_instrument"]}
+        assert len(groups) == 7  # six components and the body diagonals
+        path = groups.pop("diagonal XYZ path")
+        ref = max(groups.values(), key=lambda g: g["n_points"])
+        for g in groups.values():  # each estimate within 4 of its sampling sds, 1 / sqrt(2 dof)
+            assert g["weight"] == 1.0 and g["instrument"] is None
+            assert g["repeatability_um"] == pytest.approx(straightness_noise_um, rel=4.0 / np.sqrt(2.0 * g["dof"]))
+        assert (path["runs"], path["n_points"]) == (4, 320)
+        assert 0.3 * 4 * 38 < path["dof"] < 4 * 38  # 4 runs of 40 targets, 2 passes: 38 residuals each
+        assert path["repeatability_um"] == pytest.approx(diagonal_noise_um, rel=4.0 / np.sqrt(2.0 * path["dof"]))
+        assert path["noise_um"] == pytest.approx(diagonal_noise_um, rel=0.15)
+        assert path["weight"] == pytest.approx(ratio, rel=4.0 * np.sqrt(0.5 / path["dof"] + 0.5 / ref["dof"]))
+        assert "each row is weighted by 1 / its instrument's noise variance" in report_text(rep)
+
+
+@pytest.mark.parametrize("named", [False, True])
+def test_a_component_measured_noisier_is_weighted_not_taken_for_effects(tmp_path, named):
+    """The vertical axis's straightness (ZX, ZY) measured 5x noisier (1.5 um, a granite square
+    and a probe) than everything else (0.3 um), with or without an ``instrument`` column saying
+    so. With one noise for all, 1 of 6 machines took the noise for a thermal change of
+    0.44 um/°C on ZX, another reported structure left on the Y runs, and ``noise_um`` was
+    0.71-0.76 um. Now each of the six machines (none, a 25 urad ZX squareness, a 4 um ZY
+    reversal) gives its effect alone within 3 %, nothing unexplained, the laser's noise within
+    10 %, and the Z groups weighted by the noise ratio (within 4 sampling sds)."""
+    from diagnosis import diagnose
+    from reports.diagnosis import _row_noise
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    for seed in range(6):
+        kind = ("none", "squareness", "reversal")[seed % 3]
+        rng = np.random.default_rng([56, seed])
+        shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+        m = ForeignMachine("INS", tr, shapes, noise_um=0.3,
+                           squareness_urad={"ZX": 25.0} if kind == "squareness" else {},
+                           reversal_um={"ZY": 4.0} if kind == "reversal" else {})
+        runs = full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0)
+        for r in runs:
+            z = r["test"][0] == "straightness" and r["axis"][0] == "Z"
+            if z:  # the square and probe's noise on top of the laser's: 1.5 um in all
+                r["error_um"] = np.asarray(r["error_um"], float) + rng.normal(0, np.sqrt(1.5**2 - 0.3**2), len(r["error_um"]))
+            if named:
+                r["instrument"] = ["granite square + probe" if z else "laser"] * len(r["error_um"])
+        write_csv(concat(runs), tmp_path / "z.csv")
+        cols = table_columns(read_v1(tmp_path / "z.csv").table)
+        rep = diagnose(cols).to_report("INS", 1)
+        found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
+        expected = {"none": [], "squareness": [("squareness", "ZX")], "reversal": [("reversal", "ZY")]}[kind]
+        assert found == expected, (seed, rep["effects"])
+        if kind == "squareness":
+            assert rep["effects"][0]["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad("ZX"), rel=0.03)
+        if kind == "reversal":
+            assert rep["effects"][0]["parameters"]["um"] == pytest.approx(4.0, rel=0.03)
+        assert rep["unexplained"] == [], rep["unexplained"]
+        assert rep["noise_um"] == pytest.approx(0.3, rel=0.1)
+        ref = max(rep["noise_by_instrument"], key=lambda g: g["n_points"])
+        for g in rep["noise_by_instrument"]:
+            z = g["runs_kind"].startswith("straightness Z")
+            assert g["instrument"] == (("granite square + probe" if z else "laser") if named else None)
+            if z:  # within 4 sampling sds of the ratio's
+                assert g["weight"] == pytest.approx(0.2, rel=4.0 * np.sqrt(0.5 / g["dof"] + 0.5 / ref["dof"]))
+                assert g["noise_um"] == pytest.approx(1.5, rel=4.0 / np.sqrt(2.0 * g["dof"]))
+            else:
+                assert g["weight"] == 1.0
+        # the residual plots' noise band of each row: its group's
+        band = _row_noise(rep, cols, np.arange(cols["error_um"].size))
+        z_rows = (cols["test"] == "straightness") & (cols["axis"] == "Z")
+        assert np.all(band[~z_rows] == rep["noise_um"]) and np.all(band[z_rows] > 3.0 * rep["noise_um"])

@@ -128,6 +128,10 @@ def test_diagnosis_asset_metadata_are_the_reports_numbers(tmp_path, small_fleet)
     # the simulator writes no reading errors: the screen tested every point of its bidirectional runs
     assert meta["n_outliers"].value == len(report["outliers"]["points"]) == 0
     assert report["outliers"]["n_points_tested"] == report["method"]["n_points"]
+    # one noise for every instrument of the simulator: no group weighted, every group estimated
+    assert meta["n_noise_groups_weighted"].value == 0 and meta["largest_noise_ratio"].value == 1.0
+    assert len(report["noise_by_instrument"]) >= 7  # six components and the diagonals at least
+    assert all(g["repeatability_um"] == pytest.approx(report["noise_um"], rel=0.5) for g in report["noise_by_instrument"])
     # a full simulated campaign: every effect can be tested
     assert meta["n_effects_not_testable"].value == 0 and meta["not_testable"].value == "none"
 

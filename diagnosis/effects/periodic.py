@@ -183,7 +183,8 @@ def _design(ctx: Context, sb, p_mm, freqs):
 def _cross(p_mm, freqs, y_c) -> np.ndarray:
     """(F, 2) products of the projected sin/cos columns with ``y_c`` (r,). ``y_c`` is itself
     projected (run means and set-up lines removed) and the projection is orthogonal, so
-    ``(P S)' y_c = S' P y_c = S' y_c``: the raw columns serve. Computed as one complex product
+    ``(P S)' y_c = S' P y_c = S' y_c``: the raw columns serve (with weighted rows, W P S with W
+    constant per run, pass ``W y_c``: ``(W P S)' y_c = S' W y_c``). Computed as one complex product
     ``(y_c exp(2πi p f_j))' exp(2πi p k df)`` over ~sqrt(F) blocks j of ~sqrt(F) frequencies k,
     so no (rows, frequencies) array is formed."""
     F = freqs.size
@@ -200,7 +201,7 @@ def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
     n_eff = dr.n_eff
     XtX, C, CC = design if design is not None else _design(ctx, sb, p_mm, freqs)
     K, F, _ = C.shape
-    Xty = _cross(p_mm, freqs, y_c)
+    Xty = _cross(p_mm, freqs, y_c * ctx.meas.row_weight[sb.rows])
     ay = dr.Atil.T @ y_c
     yy = float(y_c @ y_c)
     lam = lam0 * 10.0 ** LAM_LOG10_OFFSETS

@@ -55,6 +55,12 @@ def machine_diagnosis(
             _num((report.get("measurement_drift") or {}).get("rate_um_per_h", {}).get("median"))),
         # isolated reading errors left out of the fits (a run's passes disagree at one target)
         "n_outliers": dg.MetadataValue.int(len((report.get("outliers") or {}).get("points") or [])),
+        # groups of runs (kind, instrument) weighted by their own noise, and the largest ratio
+        # of a weighted group's noise to the reference group's, either way (1: none weighted)
+        "n_noise_groups_weighted": dg.MetadataValue.int(
+            sum(g["weight"] != 1.0 for g in report.get("noise_by_instrument") or [])),
+        "largest_noise_ratio": dg.MetadataValue.float(
+            max((max(g["weight"], 1.0 / g["weight"]) for g in report.get("noise_by_instrument") or []), default=1.0)),
         "n_not_identifiable": dg.MetadataValue.int(
             sum(not e["evidence"].get("identifiable", True) for e in report["effects"])
         ),

@@ -1,0 +1,109 @@
+"""Noise per instrument, and the row weights of the joint fit.
+
+One campaign often mixes instruments of different noise: straightness optics (a Wollaston
+prism, a straightedge and probe: 0.5-1 um over metres) beside a linear interferometer along the
+body diagonals (0.1-0.3 um). With every row weighted alike the shapes fit the noisier rows as
+closely as the precise ones; the precise diagonals then see the shapes' own estimation error as
+structure (the other tool's campaigns, diagonals at 0.1 um beside straightness at 0.8 um:
+"diagonal XYZ path" reported as unexplained on 9 of 9 machines), and ``noise_um`` is a blend of
+the two. Weighted least squares, each row by 1 / its instrument's variance, is the efficient
+fit (Gauss-Markov) and makes one noise the scale of every standardised residual.
+
+Groups: runs of one kind (test, axis, direction: the six straightness components, each
+diagonal path, each lateral diagonal) and, when the file names one, one ``instrument``. Noise
+differs by kind even with one instrument (the air path of a 3 m axis against a 0.8 m one, the
+optics turned for a vertical axis); with one noise for all, a component measured 5x noisier
+than the rest took its noise for effects (a thermal term of 0.4 um/°C, structure left) and
+made ``noise_um`` a blend. Each group's noise is its runs' repeatability
+(:func:`fitting.outliers.repeatability`): the scatter of a reading about the same run's other
+passes at its target, less what differs between the passes smoothly along them (a reversal, a
+drift, a warm-up's thermal change), which no other machine error makes and no model enters. A
+residual-based estimate would not do: a squareness the straightness-only model lacks makes the
+diagonals' residual large, and weighting them down by it would hide the squareness.
+
+A group is weighted only when its noise differs from the reference group's (the group with the
+most readings) by more than :data:`MIN_NOISE_RATIO` and significantly (:data:`ALPHA`); otherwise
+its rows keep weight 1. Groups with no repeated target (one-pass runs) keep
+weight 1: nothing says their noise differs.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+from scipy.stats import f as f_dist
+
+from fitting.outliers import repeatability
+
+from .data import Measurements
+
+__all__ = ["instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE_RATIO", "ALPHA"]
+
+#: Smallest noise ratio between two groups that is weighted. Equal weights on two equal groups of
+#: variance ratio rho inflate the variance of a parameter both determine by (1 + rho)^2 / (4 rho)
+#: over weighted least squares: 17 % at a noise ratio of 1.5, 56 % at 2, 3.2x at 8. On 200
+#: simulated machines of equal noise the groups' ratios to the largest reached 0.48-1.65 for
+#: groups of one run and 0.77-1.36 for the body diagonals (4 runs), as their sampling sds
+#: (1 / sqrt(2 dof) each, measured against the truth on 40 machines) allow; with the F test
+#: below alone, 1 of the 200 had a group weighted (the body diagonals at 1.36).
+MIN_NOISE_RATIO = 1.5
+#: ... and differ from 1 significantly: the two-sided F test of the variance ratio (Gaussian
+#: noise: F(dof_g, dof_ref)), Bonferroni over the groups compared, at this family-wise rate. A
+#: campaign has ~15 groups, some of one run (24 dof); at 3 sds of the log ratio for each, 5 of
+#: 200 simulated machines of equal noise had a group weighted (ratios 0.49-0.69 against 1).
+ALPHA = 0.001
+#: Separator of a group's kind and instrument in its key (a control character no v1 text holds).
+GROUP_SEP = "\x1f"
+
+
+def instrument_labels(values: np.ndarray) -> np.ndarray:
+    """(m,) str: the ``instrument`` column's values, '' where missing (None, NaN, empty)."""
+    v = np.asarray(values, dtype=object)
+    missing = np.array([x is None or (isinstance(x, float) and not np.isfinite(x)) for x in v], dtype=bool)
+    return np.where(missing, "", v.astype(str)).astype(str)
+
+
+def instrument_groups(meas: Measurements, columns: Mapping[str, np.ndarray]) -> tuple[np.ndarray, list[dict]]:
+    """``(group (R,) int, groups)``: each run's noise group and, per group, ``{"runs_kind":
+    e.g. "straightness Z X", "instrument": str | None, "runs": int}`` (module docstring; the
+    instrument is the ``instrument`` column's value at the run's first row)."""
+    inst = np.full(meas.R, "")
+    if "instrument" in columns:
+        inst = instrument_labels(np.asarray(columns["instrument"], dtype=object)[meas.order[meas.starts]])
+    keys = np.char.add(np.char.add(meas.run_kind, GROUP_SEP), inst)
+    uniq, gid = np.unique(keys, return_inverse=True)
+    groups = []
+    for g, key in enumerate(uniq):
+        kind, i = str(key).split(GROUP_SEP, 1)
+        groups.append({"runs_kind": kind, "instrument": i or None, "runs": int(np.sum(gid == g))})
+    return gid.astype(np.int64), groups
+
+
+def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
+                  skip_runs: np.ndarray | None = None) -> tuple[np.ndarray | None, list[dict]]:
+    """``(run_weight (R,) or None, report)``: the weight of each run's rows (module docstring;
+    None when every group keeps weight 1) and, per group, ``{"runs_kind", "instrument", "runs",
+    "n_points", "repeatability_um", "dof", "weight"}`` (``repeatability_um``
+    None where no target is visited twice). ``skip_runs``: run indices (R) whose passes differ
+    beyond noise (the reading-error screen's ``not_isolated_runs``), left out of the estimate."""
+    gid, groups = instrument_groups(meas, columns)
+    G = len(groups)
+    rep = repeatability(meas.run, meas.s_mm, meas.y_um, meas.travel == "forward", gid[meas.run], G,
+                        skip_runs=skip_runs)
+    weight = np.ones(G)
+    known = np.flatnonzero(np.isfinite(rep.sigma_um) & (rep.sigma_um > 0) & (rep.dof > 0))
+    if known.size >= 2:
+        ref = known[np.argmax(rep.n_points[known])]
+        other = known[known != ref]
+        ratio = rep.sigma_um[other] / rep.sigma_um[ref]
+        F = ratio**2
+        p = 2.0 * np.minimum(f_dist.sf(F, rep.dof[other], rep.dof[ref]), f_dist.cdf(F, rep.dof[other], rep.dof[ref]))
+        differs = (np.abs(np.log(ratio)) > np.log(MIN_NOISE_RATIO)) & (p < ALPHA / other.size)
+        weight[other[differs]] = 1.0 / ratio[differs]
+    report = [{**grp, "n_points": int(rep.n_points[g]),
+               "repeatability_um": float(rep.sigma_um[g]) if np.isfinite(rep.sigma_um[g]) else None,
+               "dof": float(rep.dof[g]), "weight": float(weight[g])} for g, grp in enumerate(groups)]
+    if np.all(weight == 1.0):
+        return None, report
+    return weight[gid], report
