@@ -109,8 +109,9 @@ class Diagnosis:
     effects : list[FoundEffect]
         Accepted effects in the order found.
     noise_um : float
-        Noise standard deviation of the final model, sqrt(RSS / (n - nuisance - edf)), um: of
-        the reference instrument group when the groups are weighted (``noise_by_instrument``).
+        Noise standard deviation of the final model, sqrt(RSS / (n - nuisance - edf)), um; when
+        groups of runs are weighted (``noise_by_instrument``), that of the rows of weight 1 (the
+        reference group's and those like it), their RMS residual over sqrt((n - nuisance - edf) / n).
     error_before_um, error_after_um : dict
         ``{"rms", "max"}`` of cross-validated residuals, straightness-only and final model.
     unexplained : list[dict]
@@ -687,22 +688,21 @@ def _screened(columns) -> tuple[Measurements, dict, list]:
     return meas, report, noise
 
 
-def _fitted_noise(noise: list | None, meas: Measurements, state: FitState, columns) -> list:
-    """``noise`` (:func:`diagnosis.noise.noise_weights`' report) with, per group, the final
-    model's noise there (``noise_um``: its sigma over the group's weight) and the RMS of its
-    residual (``rms_residual_um``)."""
+def _fitted_noise(noise: list | None, meas: Measurements, state: FitState, columns, sigma_um: float) -> list:
+    """``noise`` (:func:`diagnosis.noise.noise_weights`' report) with, per group, the noise the
+    final model gives its rows (``noise_um``: ``sigma_um``, the noise of the rows of weight 1,
+    over the group's weight) and the RMS of its residual there (``rms_residual_um``)."""
     from .noise import instrument_groups
 
     if not noise:
         return []
     gid = instrument_groups(meas, columns)[0][meas.run]
     r_um = state.residual() / meas.row_weight
-    sigma = float(np.sqrt(state.sigma2))
     out = []
     for g, grp in enumerate(noise):
         rows = gid == g
         rms = float(np.sqrt(np.mean(r_um[rows] ** 2))) if rows.any() else None
-        out.append({**grp, "noise_um": sigma / grp["weight"], "rms_residual_um": rms})
+        out.append({**grp, "noise_um": sigma_um / grp["weight"], "rms_residual_um": rms})
     return out
 
 
@@ -903,11 +903,15 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
         drift = {**drift, **_drift_summary(meas, runs, rate, np.sqrt(state.sigma2 / tt) / meas.weight_of_run[runs])}
     ok = _validated(cv_base, cv_final)
+    if meas.run_weight is not None:  # the rows of weight 1's own, whatever a capped weight does to the pool
+        ref = meas.row_weight == 1.0
+        sigma = float(np.sqrt(np.mean((state.residual()[ref]) ** 2) * meas.n / max(state.n_eff - state.edf, 1.0)))
+    noise = _fitted_noise(noise, meas, state, columns, sigma)
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok] / w_row[ok]),
                      _err_stats(cv_final[ok] / w_row[ok]), unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
                      validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers,
-                     noise=_fitted_noise(noise, meas, state, columns))
+                     noise=noise)
 
 
 def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] | None:

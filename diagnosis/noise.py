@@ -23,7 +23,7 @@ diagonals' residual large, and weighting them down by it would hide the squarene
 
 A group is weighted only when its noise differs from the reference group's (the group with the
 most readings) by more than :data:`MIN_NOISE_RATIO` and significantly (:data:`ALPHA`); otherwise
-its rows keep weight 1. Groups with no repeated target (one-pass runs) keep
+its rows keep weight 1. Weights stop at :data:`MAX_NOISE_RATIO` either way. Groups with no repeated target (one-pass runs) keep
 weight 1: nothing says their noise differs.
 """
 
@@ -38,7 +38,7 @@ from fitting.outliers import repeatability
 
 from .data import Measurements
 
-__all__ = ["instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE_RATIO", "ALPHA"]
+__all__ = ["instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE_RATIO", "MAX_NOISE_RATIO", "ALPHA"]
 
 #: Smallest noise ratio between two groups that is weighted. Equal weights on two equal groups of
 #: variance ratio rho inflate the variance of a parameter both determine by (1 + rho)^2 / (4 rho)
@@ -48,6 +48,13 @@ __all__ = ["instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE
 #: (1 / sqrt(2 dof) each, measured against the truth on 40 machines) allow; with the F test
 #: below alone, 1 of the 200 had a group weighted (the body diagonals at 1.36).
 MIN_NOISE_RATIO = 1.5
+#: Largest noise ratio weighted as such; beyond it the weight stays at this ratio. At 100x the
+#: information per row, fine rows resolve what the straightness-only parametrisation (knots at
+#: the straightness targets) cannot follow between the targets: with body diagonals 40x finer
+#: than the straightness optics (0.02 against 0.8 um) a free sinusoid took that on 2 of 6 of the
+#: other tool's machines and two squareness angles of 0.02-0.06 urad on a third; at 8x and 16x
+#: all 12 were right.
+MAX_NOISE_RATIO = 10.0
 #: ... and differ from 1 significantly: the two-sided F test of the variance ratio (Gaussian
 #: noise: F(dof_g, dof_ref)), Bonferroni over the groups compared, at this family-wise rate. A
 #: campaign has ~15 groups, some of one run (24 dof); at 3 sds of the log ratio for each, 5 of
@@ -84,7 +91,8 @@ def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
                   skip_runs: np.ndarray | None = None) -> tuple[np.ndarray | None, list[dict]]:
     """``(run_weight (R,) or None, report)``: the weight of each run's rows (module docstring;
     None when every group keeps weight 1) and, per group, ``{"runs_kind", "instrument", "runs",
-    "n_points", "repeatability_um", "dof", "weight"}`` (``repeatability_um``
+    "n_points", "repeatability_um", "dof", "weight", "reference"}`` (``reference``: the group the
+    others are compared with, the one with the most points among those with a repeatability) (``repeatability_um``
     None where no target is visited twice). ``skip_runs``: run indices (R) whose passes differ
     beyond noise (the reading-error screen's ``not_isolated_runs``), left out of the estimate."""
     gid, groups = instrument_groups(meas, columns)
@@ -100,10 +108,12 @@ def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
         F = ratio**2
         p = 2.0 * np.minimum(f_dist.sf(F, rep.dof[other], rep.dof[ref]), f_dist.cdf(F, rep.dof[other], rep.dof[ref]))
         differs = (np.abs(np.log(ratio)) > np.log(MIN_NOISE_RATIO)) & (p < ALPHA / other.size)
-        weight[other[differs]] = 1.0 / ratio[differs]
+        weight[other[differs]] = np.clip(1.0 / ratio[differs], 1.0 / MAX_NOISE_RATIO, MAX_NOISE_RATIO)
+    ref_g = ref if known.size >= 2 else -1
     report = [{**grp, "n_points": int(rep.n_points[g]),
                "repeatability_um": float(rep.sigma_um[g]) if np.isfinite(rep.sigma_um[g]) else None,
-               "dof": float(rep.dof[g]), "weight": float(weight[g])} for g, grp in enumerate(groups)]
+               "dof": float(rep.dof[g]), "weight": float(weight[g]), "reference": bool(g == ref_g)}
+              for g, grp in enumerate(groups)]
     if np.all(weight == 1.0):
         return None, report
     return weight[gid], report

@@ -1130,7 +1130,7 @@ def _two_instrument_campaign(seed: int, straightness_noise_um: float, diagonal_n
     return m, runs
 
 
-@pytest.mark.parametrize("straightness_noise_um,diagonal_noise_um", [(0.8, 0.1), (0.3, 1.2)])
+@pytest.mark.parametrize("straightness_noise_um,diagonal_noise_um", [(0.8, 0.1), (0.3, 1.2), (0.8, 0.02)])
 def test_instruments_of_different_noise_are_weighted_by_their_repeatability(tmp_path, straightness_noise_um,
                                                                             diagonal_noise_um):
     """Body diagonals by a linear interferometer 8x finer than the straightness optics, or 4x
@@ -1141,13 +1141,17 @@ def test_instruments_of_different_noise_are_weighted_by_their_repeatability(tmp_
     squareness, reversal): the effect alone within 3 %, nothing unexplained, ``noise_um`` the
     straightness optics' (the group with the most points) within 8 %, each group's repeatability
     and the diagonals' weight (the noise ratio) within 4 of their sampling sds, and the text
-    report says so."""
+    report says so. At 40x (0.02 um diagonals) the weight stops at MAX_NOISE_RATIO: uncapped,
+    2 of 6 machines took a free sinusoid for what the straightness shapes cannot follow between
+    their targets."""
     from diagnosis import diagnose
+    from diagnosis.noise import MAX_NOISE_RATIO
     from reports.diagnosis import report_text
     from schemas import read_v1
     from service.modeling import table_columns
 
     ratio = straightness_noise_um / diagonal_noise_um
+    capped = ratio > MAX_NOISE_RATIO
     for seed, kind in enumerate(("none", "squareness", "reversal")):
         m, runs = _two_instrument_campaign(seed, straightness_noise_um, diagonal_noise_um, kind)
         write_csv(concat(runs), tmp_path / "h.csv")
@@ -1174,8 +1178,13 @@ def test_instruments_of_different_noise_are_weighted_by_their_repeatability(tmp_
         assert (path["runs"], path["n_points"]) == (4, 320)
         assert 0.3 * 4 * 38 < path["dof"] < 4 * 38  # 4 runs of 40 targets, 2 passes: 38 residuals each
         assert path["repeatability_um"] == pytest.approx(diagonal_noise_um, rel=4.0 / np.sqrt(2.0 * path["dof"]))
-        assert path["noise_um"] == pytest.approx(diagonal_noise_um, rel=0.15)
-        assert path["weight"] == pytest.approx(ratio, rel=4.0 * np.sqrt(0.5 / path["dof"] + 0.5 / ref["dof"]))
+        if capped:  # the model follows them to what it can represent, not to their noise
+            assert path["weight"] == MAX_NOISE_RATIO
+            assert path["noise_um"] == pytest.approx(rep["noise_um"] / MAX_NOISE_RATIO)
+            assert diagonal_noise_um < path["rms_residual_um"] < path["noise_um"]
+        else:
+            assert path["noise_um"] == pytest.approx(diagonal_noise_um, rel=0.15)
+            assert path["weight"] == pytest.approx(ratio, rel=4.0 * np.sqrt(0.5 / path["dof"] + 0.5 / ref["dof"]))
         assert "each row is weighted by 1 / its instrument's noise variance" in report_text(rep)
 
 
