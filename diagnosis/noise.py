@@ -23,8 +23,8 @@ diagonals' residual large, and weighting them down by it would hide the squarene
 
 A group is weighted only when its noise differs from the reference group's (the group with the
 most readings) by more than :data:`MIN_NOISE_RATIO` and significantly (:data:`ALPHA`); otherwise
-its rows keep weight 1. Weights stop at :data:`MAX_NOISE_RATIO` either way. Groups with no repeated target (one-pass runs) keep
-weight 1: nothing says their noise differs.
+its rows keep weight 1. Weights stop at :data:`MAX_NOISE_RATIO` either way. Groups with no
+repeated target (one-pass runs) keep weight 1: nothing says their noise differs.
 """
 
 from __future__ import annotations
@@ -42,11 +42,11 @@ __all__ = ["instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE
 
 #: Smallest noise ratio between two groups that is weighted. Equal weights on two equal groups of
 #: variance ratio rho inflate the variance of a parameter both determine by (1 + rho)^2 / (4 rho)
-#: over weighted least squares: 17 % at a noise ratio of 1.5, 56 % at 2, 3.2x at 8. On 200
-#: simulated machines of equal noise the groups' ratios to the largest reached 0.48-1.65 for
-#: groups of one run and 0.77-1.36 for the body diagonals (4 runs), as their sampling sds
-#: (1 / sqrt(2 dof) each, measured against the truth on 40 machines) allow; with the F test
-#: below alone, 1 of the 200 had a group weighted (the body diagonals at 1.36).
+#: over weighted least squares: 17 % at a noise ratio of 1.5, 56 % at 2, 3.2x at 8. Below it a
+#: weight gains little; the test below decides whether a ratio is the instruments' at all (on 200
+#: simulated machines of equal noise the groups' ratios to the largest spread over 0.39-2.14 for
+#: groups of one run, 0.48-1.55 for the diagonals and 0.60-1.52 for the straightness components,
+#: as their degrees of freedom allow, and the test weighted none).
 MIN_NOISE_RATIO = 1.5
 #: Largest noise ratio weighted as such; beyond it the weight stays at this ratio. At 100x the
 #: information per row, fine rows resolve what the straightness-only parametrisation (knots at
@@ -56,9 +56,10 @@ MIN_NOISE_RATIO = 1.5
 #: all 12 were right.
 MAX_NOISE_RATIO = 10.0
 #: ... and differ from 1 significantly: the two-sided F test of the variance ratio (Gaussian
-#: noise: F(dof_g, dof_ref)), Bonferroni over the groups compared, at this family-wise rate. A
-#: campaign has ~15 groups, some of one run (24 dof); at 3 sds of the log ratio for each, 5 of
-#: 200 simulated machines of equal noise had a group weighted (ratios 0.49-0.69 against 1).
+#: noise: F(dof_g, dof_ref), the repeatability's Satterthwaite dof), Bonferroni over the groups
+#: compared, at this family-wise rate. A simulated campaign has ~15 groups, some of one run
+#: (~10-30 dof): a fixed bound of 3 sds on the log ratio (with this module's first, sum-of-squares
+#: repeatability) weighted a group on 5 of 200 machines of equal noise.
 ALPHA = 0.001
 #: Separator of a group's kind and instrument in its key (a control character no v1 text holds).
 GROUP_SEP = "\x1f"
@@ -91,10 +92,11 @@ def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
                   skip_runs: np.ndarray | None = None) -> tuple[np.ndarray | None, list[dict]]:
     """``(run_weight (R,) or None, report)``: the weight of each run's rows (module docstring;
     None when every group keeps weight 1) and, per group, ``{"runs_kind", "instrument", "runs",
-    "n_points", "repeatability_um", "dof", "weight", "reference"}`` (``reference``: the group the
-    others are compared with, the one with the most points among those with a repeatability) (``repeatability_um``
-    None where no target is visited twice). ``skip_runs``: run indices (R) whose passes differ
-    beyond noise (the reading-error screen's ``not_isolated_runs``), left out of the estimate."""
+    "n_points", "repeatability_um", "dof", "weight", "reference"}`` (``repeatability_um`` None
+    where no target is visited twice; ``reference``: the group the others are compared with, the
+    one with the most points among those with a repeatability). ``skip_runs``: run indices (R)
+    whose passes differ beyond noise (the reading-error screen's ``not_isolated_runs``), left out
+    of the estimate."""
     gid, groups = instrument_groups(meas, columns)
     G = len(groups)
     rep = repeatability(meas.run, meas.s_mm, meas.y_um, meas.travel == "forward", gid[meas.run], G,
