@@ -650,13 +650,13 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
 
 
-def _screened(columns) -> tuple[Measurements, dict, list]:
+def _screened(columns) -> tuple[Measurements, dict, tuple]:
     """The rows arranged without their isolated reading errors and weighted by their instrument's
     noise (:mod:`diagnosis.noise`), the report's ``outliers``: ``{"alpha", "threshold_z",
     "n_points_tested", "n_runs_tested", "not_isolated_runs", "points": [{"row", "run_id",
     "travel", "x_mm", "y_mm", "z_mm", "error_um", "deviation_um", "z"}, ...]}`` (``row`` indexes
-    the caller's columns; ``measured_at`` too when given), and the noise per instrument group
-    (:func:`diagnosis.noise.noise_weights`)."""
+    the caller's columns; ``measured_at`` too when given), and ``(noise report, group (R,))``
+    of the instrument groups (:func:`diagnosis.noise.noise_weights`)."""
     from fitting.campaigns import iso_utc, measured_at_us
     from fitting.outliers import ALPHA, screen_outliers
 
@@ -682,24 +682,23 @@ def _screened(columns) -> tuple[Measurements, dict, list]:
         exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
         exclude[rows] = True
         meas = Measurements.from_columns(columns, exclude=exclude)
-    weight, noise = noise_weights(meas, columns, skip_runs=sc.not_isolated_runs)
+    weight, group, noise = noise_weights(meas, columns, skip_runs=sc.not_isolated_runs)
     if weight is not None:
         meas = meas.with_weights(weight)
-    return meas, report, noise
+    return meas, report, (noise, group)
 
 
-def _fitted_noise(noise: list | None, meas: Measurements, state: FitState, columns, sigma_um: float) -> list:
-    """``noise`` (:func:`diagnosis.noise.noise_weights`' report) with, per group, the noise the
-    final model gives its rows (``noise_um``: ``sigma_um``, the noise of the rows of weight 1,
-    over the group's weight) and the RMS of its residual there (``rms_residual_um``)."""
-    from .noise import instrument_groups
-
+def _fitted_noise(noise: tuple | None, meas: Measurements, state: FitState, sigma_um: float) -> list:
+    """The noise report of :func:`_screened` (``(report, group (R,))``, or None) with, per group,
+    the noise the final model gives its rows (``noise_um``: ``sigma_um``, the noise of the rows
+    of weight 1, over the group's weight) and the RMS of its residual there (``rms_residual_um``)."""
     if not noise:
         return []
-    gid = instrument_groups(meas, columns)[0][meas.run]
+    report, group = noise
+    gid = group[meas.run]
     r_um = state.residual() / meas.row_weight
     out = []
-    for g, grp in enumerate(noise):
+    for g, grp in enumerate(report):
         rows = gid == g
         rms = float(np.sqrt(np.mean(r_um[rows] ** 2))) if rows.any() else None
         out.append({**grp, "noise_um": sigma_um / grp["weight"], "rms_residual_um": rms})
@@ -707,7 +706,7 @@ def _fitted_noise(noise: list | None, meas: Measurements, state: FitState, colum
 
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
-              drift: dict | None = None, outliers: dict | None = None, noise: list | None = None) -> "Diagnosis":
+              drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance."""
     yp = meas.project(meas.y_um)
@@ -906,12 +905,12 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     if meas.run_weight is not None:  # the rows of weight 1's own, whatever a capped weight does to the pool
         ref = meas.row_weight == 1.0
         sigma = float(np.sqrt(np.mean((state.residual()[ref]) ** 2) * meas.n / max(state.n_eff - state.edf, 1.0)))
-    noise = _fitted_noise(noise, meas, state, columns, sigma)
+    noise_report = _fitted_noise(noise, meas, state, sigma)
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok] / w_row[ok]),
                      _err_stats(cv_final[ok] / w_row[ok]), unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
                      validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers,
-                     noise=noise)
+                     noise=noise_report)
 
 
 def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] | None:

@@ -23,7 +23,7 @@ import numpy as np
 
 from fitting.campaigns import measured_at_us
 
-__all__ = ["Measurements", "AXES", "COMPONENTS", "PLANES", "REQUIRED_COLUMNS", "REFERENCE_TEMPERATURE_C"]
+__all__ = ["Measurements", "run_kind", "AXES", "COMPONENTS", "PLANES", "REQUIRED_COLUMNS", "REFERENCE_TEMPERATURE_C"]
 
 AXES = ("X", "Y", "Z")
 #: The six straightness components (contracts §2), moving axis then direction.
@@ -49,6 +49,13 @@ DRIFT_MIN_SHARE = 1e-6
 #: in for the run to carry a drift. A steady run (forward then reverse at one speed) gives
 #: sqrt(3)/2 = 0.87; one time stamp per pass gives 1, and its "drift" is a reversal of that run.
 DRIFT_MAX_PASS_CORRELATION = 0.99
+
+
+def run_kind(test: np.ndarray, axis: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """(m,) str kind of a run from its (m,) ``test``, ``axis`` and ``direction`` values, e.g.
+    ``"straightness X Y"`` or ``"diagonal XYZ path"``."""
+    t, a, d = (np.asarray(v).astype(str) for v in (test, axis, direction))
+    return np.char.add(np.char.add(np.char.add(t, " "), a), np.char.add(" ", d))
 
 
 def _column(columns: Mapping[str, np.ndarray], name: str, n: int | None):
@@ -306,9 +313,8 @@ class Measurements:
 
     @property
     def run_kind(self) -> np.ndarray:
-        """(R,) str kind of every run, e.g. ``"straightness X Y"`` or ``"diagonal XYZ path"``."""
-        return np.char.add(np.char.add(np.char.add(self.run_test, " "), self.run_axis),
-                           np.char.add(" ", self.run_direction))
+        """(R,) str kind of every run (:func:`run_kind`)."""
+        return run_kind(self.run_test, self.run_axis, self.run_direction)
 
     @property
     def weight_of_run(self) -> np.ndarray:

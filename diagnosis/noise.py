@@ -89,9 +89,10 @@ def instrument_groups(meas: Measurements, columns: Mapping[str, np.ndarray]) -> 
 
 
 def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
-                  skip_runs: np.ndarray | None = None) -> tuple[np.ndarray | None, list[dict]]:
-    """``(run_weight (R,) or None, report)``: the weight of each run's rows (module docstring;
-    None when every group keeps weight 1) and, per group, ``{"runs_kind", "instrument", "runs",
+                  skip_runs: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray, list[dict]]:
+    """``(run_weight (R,) or None, group (R,) int, report)``: the weight of each run's rows (module
+    docstring; None when every group keeps weight 1), its group (:func:`instrument_groups`) and,
+    per group, ``{"runs_kind", "instrument", "runs",
     "n_points", "repeatability_um", "dof", "weight", "reference"}`` (``repeatability_um`` None
     where no target is visited twice; ``reference``: the group the others are compared with, the
     one with the most points among those with a repeatability). ``skip_runs``: run indices (R)
@@ -117,5 +118,5 @@ def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
                "dof": float(rep.dof[g]), "weight": float(weight[g]), "reference": bool(g == ref_g)}
               for g, grp in enumerate(groups)]
     if np.all(weight == 1.0):
-        return None, report
-    return weight[gid], report
+        return None, gid, report
+    return weight[gid], gid, report

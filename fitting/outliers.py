@@ -43,6 +43,9 @@ would take their evidence away. A run where more
 than :data:`MAX_RUN_SHARE` of its tested points would be flagged is not a run with a reading
 error but one whose passes differ in a way the screen does not model: nothing in it is flagged
 and it is listed in ``not_isolated_runs``. A run keeps at least :data:`MIN_POINTS_LEFT` points.
+
+The same passes and targets give each instrument group's noise, with no model
+(:func:`repeatability`), from which the diagnosis weights its rows (diagnosis.noise).
 """
 
 from __future__ import annotations
@@ -331,14 +334,12 @@ def repeatability(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward: 
     g_idx = grp[idx]
     floor = np.array([_rounding_step(yt[g_idx == g]) ** 2 / ROUNDING_VAR_READING for g in range(n_groups)])
     sigma = np.where(has, np.sqrt(np.maximum(ss / np.where(has, vv, 1.0), floor)), np.nan)
-    in_run = np.zeros(tg.R, dtype=bool)
-    in_run[rid[i]] = True
-    n_run = np.bincount(rid, minlength=tg.R)
-    dof_run = np.where(in_run, n_run, 0)
+    enters = np.zeros(tg.R, dtype=bool)  # runs with a pseudo-residual
+    enters[rid[i]] = True
     g_run = np.zeros(tg.R, dtype=np.int64)
     g_run[tg.rid] = grp
-    n_pts = np.bincount(g_run, np.where(dof_run > 0, n_run, 0), n_groups).astype(np.int64)
-    n_runs = np.bincount(g_run, (dof_run > 0).astype(float), n_groups).astype(np.int64)
+    n_pts = np.bincount(g_run, np.where(enters, np.bincount(rid, minlength=tg.R), 0), n_groups).astype(np.int64)
+    n_runs = np.bincount(g_run, enters.astype(float), n_groups).astype(np.int64)
     return Repeatability(sigma, np.where(has, dof, 0.0), n_pts, n_runs)
 
 

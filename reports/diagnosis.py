@@ -333,11 +333,10 @@ def _row_noise(report: dict, columns, rows: np.ndarray):
     groups = report.get("noise_by_instrument") or []
     if all(g["weight"] == 1.0 for g in groups):
         return noise
+    from diagnosis.data import run_kind
     from diagnosis.noise import instrument_labels
 
-    kind = np.char.add(np.char.add(np.char.add(np.asarray(columns["test"]).astype(str)[rows], " "),
-                                   np.asarray(columns["axis"]).astype(str)[rows]),
-                       np.char.add(" ", np.asarray(columns["direction"]).astype(str)[rows]))
+    kind = run_kind(*(np.asarray(columns[c])[rows] for c in ("test", "axis", "direction")))
     inst = instrument_labels(np.asarray(columns["instrument"], dtype=object)[rows]) if "instrument" in columns \
         else np.full(rows.size, "")
     out = np.full(rows.size, noise)
