@@ -242,20 +242,20 @@ def repeatability(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward: 
     the direction of motion or in time while the run is measured: a reversal (a constant per
     pass), a drift (a line), and a thermal change while the run warms (the temperature's change
     times the component's shape, smooth along the pass). A reading less its target's mean over
-    the run's passes holds the noise and those; what the straight line through its two
-    neighbours of the same pass leaves of it (the pseudo-residual of Gasser, Sroka &
-    Jennen-Steinmetz 1986, for uneven spacing) holds the noise alone, up to the curvature of the
-    passes' smooth differences over two target gaps. ``sigma^2 = sum e^2 / sum E[e^2 / sigma^2]``,
-    pooled over a group's runs, with each reading's target mean over P_t passes (variance factor
-    1 - 1 / P_t) taken into account; never below the rounding's variance of one reading
-    (step^2 / 12: a file rounded coarser than the noise repeats its values exactly). A squared
-    pseudo-residual, not a MAD: a least-squares weight needs the variance, tails included; only
-    targets that every pass of the run visits enter (with one missing, the target's mean would
-    lack that pass's constant and line, a step along the others);
-    isolated reading errors are to be left out before (:func:`screen_outliers`), and runs whose
-    passes differ in a way no smooth function does (``not_isolated_runs``) passed as
-    ``skip_runs``. ``dof`` is the estimate's effective degrees of freedom: the independent
-    target-mean residuals (sum of 1 - 1 / P_t) times :data:`GSJ_EFFICIENCY`.
+    the run's passes holds the noise and those; a divided difference of :data:`DIFF_ORDER` + 1
+    neighbouring such values of one pass, scaled to unit variance (a pseudo-residual: Gasser,
+    Sroka & Jennen-Steinmetz 1986 for order 2, on uneven spacing), holds the noise alone, up to
+    the DIFF_ORDER-th derivative of the passes' smooth differences. With ``e = A K y`` (A the
+    differences' weights, K the removal of the target means) the pseudo-residuals' covariance is
+    ``sigma^2 S``, ``S = A K A'``: ``sigma^2 = sum e^2 / tr S`` pooled over a group's runs, and
+    ``dof = tr(S)^2 / ||S||_F^2`` (Satterthwaite: exact variance of the estimate for Gaussian
+    noise). Never below the rounding's variance of one reading (step^2 / 12: a file rounded
+    coarser than the noise repeats its values exactly). Squared pseudo-residuals, not a MAD: a
+    least-squares weight needs the variance, tails included. Only targets that every pass of the
+    run visits enter (with one missing, the target's mean would lack that pass's constant and
+    line, a step along the others). Isolated reading errors are to be left out before
+    (:func:`screen_outliers`), and runs whose passes differ in a way no smooth function does
+    (``not_isolated_runs``) passed as ``skip_runs``.
 
     Parameters
     ----------
@@ -294,9 +294,7 @@ def repeatability(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward: 
     t, pid, rid, st, yt = tg.target[idx], tg.pass_id[idx], tg.rid[idx], s[idx], y[idx]
     cnt_t = np.maximum(np.bincount(t, minlength=tg.n_target), 1)
     r = yt - (np.bincount(t, yt, tg.n_target) / cnt_t)[t]
-    # pseudo-residuals of DIFF_ORDER + 1 neighbours of one pass: their divided difference of that
-    # order, scaled to unit variance for white noise (order 2 is Gasser, Sroka & Jennen-Steinmetz
-    # 1986: what the straight line through the outer two leaves at the middle one)
+    # pseudo-residuals of DIFF_ORDER + 1 neighbours of one pass (docstring)
     m = DIFF_ORDER
     i = np.arange(max(idx.size - m, 0))
     same = np.ones(i.size, dtype=bool)
