@@ -907,7 +907,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         sigma = float(np.sqrt(np.mean((state.residual()[ref]) ** 2) * meas.n / max(state.n_eff - state.edf, 1.0)))
     noise_report = _fitted_noise(noise, meas, state, sigma)
     return Diagnosis(columns, meas, base_method, accepted, sigma, _err_stats(cv_base[ok] / w_row[ok]),
-                     _err_stats(cv_final[ok] / w_row[ok]), unexplained, log, state0, state, shapes=shapes, X_shapes=Xs, lam=lam,
+                     _err_stats(cv_final[ok] / w_row[ok]), unexplained, log, state0, state, shapes=shapes,
+                     X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
                      validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers,
                      noise=noise_report)

@@ -56,7 +56,8 @@ import numpy as np
 from scipy import sparse
 from scipy.stats import norm
 
-__all__ = ["OutlierScreen", "screen_outliers", "Repeatability", "repeatability", "split_passes", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
+__all__ = ["OutlierScreen", "screen_outliers", "Repeatability", "repeatability", "split_passes", "ALPHA",
+           "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
 
 #: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
 #: each): 0.5 % with two passes per run, 0.25-1.5 % with 3-10 (the others' median and the pass

@@ -313,7 +313,8 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
                              ("residual_after.png", after, "model with the effects found")):
         _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title} (dashed: reverse passes"
                         + (", x: reading errors left out)" if left_out else ")"),
-                        res, kinds, travel[res.rows], _row_noise(report, columns, res.rows), np.isin(res.rows, left_out))
+                        res, kinds, travel[res.rows], _row_noise(report, columns, res.rows),
+                        np.isin(res.rows, left_out))
         written.append(out / name)
     for i, (effect, (without_model, rows)) in enumerate(zip(report.get("effects", []), evidence or []), 1):
         w = measurement_residuals(columns, without_model.predict, rows)
