@@ -10,11 +10,14 @@ the two. Weighted least squares, each row by 1 / its instrument's variance, is t
 fit (Gauss-Markov) and makes one noise the scale of every standardised residual.
 
 Groups: runs of one kind (test, axis, direction: the six straightness components, each
-diagonal path, each lateral diagonal) and, when the file names one, one ``instrument``. Noise
+diagonal path, each lateral diagonal), one ``condition`` (a cutting run is read from a machined
+surface, not along the laser) and, when the file names one, one ``instrument``. Noise
 differs by kind even with one instrument (the air path of a 3 m axis against a 0.8 m one, the
 optics turned for a vertical axis); with one noise for all, a component measured 5x noisier
 than the rest took its noise for effects (a thermal term of 0.4 um/°C, structure left) and
-made ``noise_um`` a blend. Each group's noise is its runs' repeatability
+made ``noise_um`` a blend; two cutting runs 5x noisier inside the X components' groups made
+those the reference at a blended 0.7-1.1 um and ``noise_um`` 0.8-0.9 against the laser's 0.3.
+Each group's noise is its runs' repeatability
 (:func:`fitting.outliers.repeatability`): the scatter of a reading about the same run's other
 passes at its target, less what differs between the passes smoothly along them (a reversal, a
 drift, a warm-up's thermal change), which no other machine error makes and no model enters. A
@@ -74,17 +77,18 @@ def instrument_labels(values: np.ndarray) -> np.ndarray:
 
 def instrument_groups(meas: Measurements, columns: Mapping[str, np.ndarray]) -> tuple[np.ndarray, list[dict]]:
     """``(group (R,) int, groups)``: each run's noise group and, per group, ``{"runs_kind":
-    e.g. "straightness Z X", "instrument": str | None, "runs": int}`` (module docstring; the
-    instrument is the ``instrument`` column's value at the run's first row)."""
+    e.g. "straightness Z X", "condition": "no_load" | "cutting", "instrument": str | None,
+    "runs": int}`` (module docstring; condition and instrument are the run's first row's)."""
     inst = np.full(meas.R, "")
     if "instrument" in columns:
         inst = instrument_labels(np.asarray(columns["instrument"], dtype=object)[meas.order[meas.starts]])
-    keys = np.char.add(np.char.add(meas.run_kind, GROUP_SEP), inst)
+    cond = np.where(meas.cutting[meas.starts], "cutting", "no_load")
+    keys = np.char.add(np.char.add(np.char.add(np.char.add(meas.run_kind, GROUP_SEP), cond), GROUP_SEP), inst)
     uniq, gid = np.unique(keys, return_inverse=True)
     groups = []
     for g, key in enumerate(uniq):
-        kind, i = str(key).split(GROUP_SEP, 1)
-        groups.append({"runs_kind": kind, "instrument": i or None, "runs": int(np.sum(gid == g))})
+        kind, c, i = str(key).split(GROUP_SEP, 2)
+        groups.append({"runs_kind": kind, "condition": c, "instrument": i or None, "runs": int(np.sum(gid == g))})
     return gid.astype(np.int64), groups
 
 

@@ -328,7 +328,7 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
 
 def _row_noise(report: dict, columns, rows: np.ndarray):
     """The noise of each of ``rows`` (m,) (indices into ``columns``): its group's in the final
-    model (``noise_by_instrument``: by run kind and ``instrument``, diagnosis.noise), or the
+    model (``noise_by_instrument``: by run kind, condition and instrument, diagnosis.noise), or the
     report's one ``noise_um`` when no group is weighted."""
     noise = float(report.get("noise_um", 1.0))
     groups = report.get("noise_by_instrument") or []
@@ -340,14 +340,18 @@ def _row_noise(report: dict, columns, rows: np.ndarray):
     kind = run_kind(*(np.asarray(columns[c])[rows] for c in ("test", "axis", "direction")))
     inst = instrument_labels(np.asarray(columns["instrument"], dtype=object)[rows]) if "instrument" in columns \
         else np.full(rows.size, "")
+    cond = np.where(np.asarray(columns["condition"]).astype(str)[rows] == "cutting", "cutting", "no_load") \
+        if "condition" in columns else np.full(rows.size, "no_load")
     out = np.full(rows.size, noise)
     for g in groups:
-        out[(kind == g["runs_kind"]) & (inst == (g["instrument"] or ""))] = g["noise_um"]
+        out[(kind == g["runs_kind"]) & (cond == g.get("condition", "no_load")) & (inst == (g["instrument"] or ""))] \
+            = g["noise_um"]
     return out
 
 
 def _group_name(g: dict) -> str:
-    return g["runs_kind"] + (f" ({g['instrument']})" if g.get("instrument") else "")
+    what = [w for w in ("cutting" if g.get("condition") == "cutting" else None, g.get("instrument")) if w]
+    return g["runs_kind"] + (f" ({', '.join(what)})" if what else "")
 
 
 def _instrument_lines(groups) -> list[str]:

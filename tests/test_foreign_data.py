@@ -1242,3 +1242,47 @@ def test_a_component_measured_noisier_is_weighted_not_taken_for_effects(tmp_path
         band = _row_noise(rep, cols, np.arange(cols["error_um"].size))
         z_rows = (cols["test"] == "straightness") & (cols["axis"] == "Z")
         assert np.all(band[~z_rows] == rep["noise_um"]) and np.all(band[z_rows] > 3.0 * rep["noise_um"])
+
+
+def test_cutting_runs_read_from_a_noisier_surface_are_a_group_of_their_own(tmp_path):
+    """The two cutting runs of each X component read from a machined surface with 1.5 um more
+    noise than the laser's 0.3 um, and no ``instrument`` column to say so. Grouped with the
+    no-load runs of their component, they made those groups the reference at a blended 0.7-1.1
+    um, weighted every other group up 2.8-4x and reported ``noise_um`` 0.8-0.9. Grouped by
+    condition too, on three machines (none, an 8 um XY load, a 5 um YZ reversal): the effect
+    alone (the load within 10 %), nothing unexplained, the laser's noise within 10 %, the
+    cutting groups weighted by the noise ratio (within 4 sampling sds) and every other group 1."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    for seed, kind in enumerate(("none", "load", "reversal")):
+        rng = np.random.default_rng([59, seed])
+        shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+        load = {"XY": _smooth(rng, *tr["X"], 8.0)} if kind == "load" else {}
+        m = ForeignMachine("CUT", tr, shapes, noise_um=0.3, load=load,
+                           reversal_um={"YZ": 5.0} if kind == "reversal" else {})
+        runs = full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0)
+        for r in runs:
+            if r.get("condition") is not None and r["condition"][0] == "cutting":
+                r["error_um"] = np.asarray(r["error_um"], float) + rng.normal(0, 1.5, len(r["error_um"]))
+        write_csv(concat(runs), tmp_path / "c.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "c.csv").table)).to_report("CUT", 1)
+        found = [(e["effect"], e.get("component")) for e in rep["effects"]]
+        assert found == {"none": [], "load": [("load", "XY")], "reversal": [("reversal", "YZ")]}[kind], rep["effects"]
+        if kind == "load":
+            assert rep["effects"][0]["parameters"]["um"] == pytest.approx(8.0, rel=0.1)
+        if kind == "reversal":
+            assert rep["effects"][0]["parameters"]["um"] == pytest.approx(5.0, rel=0.05)
+        assert rep["unexplained"] == [], rep["unexplained"]
+        assert rep["noise_um"] == pytest.approx(0.3, rel=0.1)
+        ref = next(g for g in rep["noise_by_instrument"] if g["reference"])
+        cutting = [g for g in rep["noise_by_instrument"] if g["condition"] == "cutting"]
+        assert sorted(g["runs_kind"] for g in cutting) == ["straightness X Y", "straightness X Z"]
+        for g in rep["noise_by_instrument"]:
+            if g["condition"] == "cutting":
+                ratio = 0.3 / np.hypot(0.3, 1.5)
+                assert g["weight"] == pytest.approx(ratio, rel=4.0 * np.sqrt(0.5 / g["dof"] + 0.5 / ref["dof"]))
+            else:
+                assert g["weight"] == 1.0
