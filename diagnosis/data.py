@@ -307,9 +307,7 @@ class Measurements:
     @property
     def row_weight(self) -> np.ndarray:
         """(n,) each row's weight (:meth:`with_weights`; ones when unweighted)."""
-        if self.run_weight is None:
-            return np.ones(self.n)
-        return self.run_weight[self.run]
+        return self.weight_of_run[self.run]
 
     @property
     def run_kind(self) -> np.ndarray:

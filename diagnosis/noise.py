@@ -41,7 +41,7 @@ from fitting.outliers import repeatability
 
 from .data import Measurements
 
-__all__ = ["instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE_RATIO", "MAX_NOISE_RATIO", "ALPHA"]
+__all__ = ["group_key", "instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE_RATIO", "MAX_NOISE_RATIO", "ALPHA"]
 
 #: Smallest noise ratio between two groups that is weighted. Equal weights on two equal groups of
 #: variance ratio rho inflate the variance of a parameter both determine by (1 + rho)^2 / (4 rho)
@@ -64,7 +64,8 @@ MAX_NOISE_RATIO = 10.0
 #: (~10-30 dof): a fixed bound of 3 sds on the log ratio (with this module's first, sum-of-squares
 #: repeatability) weighted a group on 5 of 200 machines of equal noise.
 ALPHA = 0.001
-#: Separator of a group's kind and instrument in its key (a control character no v1 text holds).
+#: Separator of a group's kind, condition and instrument in its key (a control character no v1
+#: text holds).
 GROUP_SEP = "\x1f"
 
 
@@ -75,6 +76,14 @@ def instrument_labels(values: np.ndarray) -> np.ndarray:
     return np.where(missing, "", v.astype(str)).astype(str)
 
 
+def group_key(kind: np.ndarray, cutting: np.ndarray, instrument: np.ndarray) -> np.ndarray:
+    """(m,) str key of the noise group of runs (or rows) of ``kind`` (:func:`diagnosis.data.run_kind`),
+    ``cutting`` (bool: condition == 'cutting') and ``instrument`` (:func:`instrument_labels`)."""
+    cond = np.where(np.asarray(cutting, dtype=bool), "cutting", "no_load")
+    return np.char.add(np.char.add(np.char.add(np.char.add(np.asarray(kind).astype(str), GROUP_SEP), cond), GROUP_SEP),
+                       np.asarray(instrument).astype(str))
+
+
 def instrument_groups(meas: Measurements, columns: Mapping[str, np.ndarray]) -> tuple[np.ndarray, list[dict]]:
     """``(group (R,) int, groups)``: each run's noise group and, per group, ``{"runs_kind":
     e.g. "straightness Z X", "condition": "no_load" | "cutting", "instrument": str | None,
@@ -82,9 +91,7 @@ def instrument_groups(meas: Measurements, columns: Mapping[str, np.ndarray]) -> 
     inst = np.full(meas.R, "")
     if "instrument" in columns:
         inst = instrument_labels(np.asarray(columns["instrument"], dtype=object)[meas.order[meas.starts]])
-    cond = np.where(meas.cutting[meas.starts], "cutting", "no_load")
-    keys = np.char.add(np.char.add(np.char.add(np.char.add(meas.run_kind, GROUP_SEP), cond), GROUP_SEP), inst)
-    uniq, gid = np.unique(keys, return_inverse=True)
+    uniq, gid = np.unique(group_key(meas.run_kind, meas.cutting[meas.starts], inst), return_inverse=True)
     groups = []
     for g, key in enumerate(uniq):
         kind, c, i = str(key).split(GROUP_SEP, 2)
@@ -96,8 +103,8 @@ def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
                   skip_runs: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray, list[dict]]:
     """``(run_weight (R,) or None, group (R,) int, report)``: the weight of each run's rows (module
     docstring; None when every group keeps weight 1), its group (:func:`instrument_groups`) and,
-    per group, ``{"runs_kind", "instrument", "runs",
-    "n_points", "repeatability_um", "dof", "weight", "reference"}`` (``repeatability_um`` None
+    per group, ``{"runs_kind", "condition", "instrument", "runs", "n_points", "repeatability_um",
+    "dof", "weight", "reference"}`` (``repeatability_um`` None
     where no target is visited twice; ``reference``: the group the others are compared with, the
     one with the most points among those with a repeatability). ``skip_runs``: run indices (R)
     whose passes differ beyond noise (the reading-error screen's ``not_isolated_runs``), left out

@@ -335,17 +335,16 @@ def _row_noise(report: dict, columns, rows: np.ndarray):
     if all(g["weight"] == 1.0 for g in groups):
         return noise
     from diagnosis.data import run_kind
-    from diagnosis.noise import instrument_labels
+    from diagnosis.noise import group_key, instrument_labels
 
-    kind = run_kind(*(np.asarray(columns[c])[rows] for c in ("test", "axis", "direction")))
     inst = instrument_labels(np.asarray(columns["instrument"], dtype=object)[rows]) if "instrument" in columns \
         else np.full(rows.size, "")
-    cond = np.where(np.asarray(columns["condition"]).astype(str)[rows] == "cutting", "cutting", "no_load") \
-        if "condition" in columns else np.full(rows.size, "no_load")
+    cutting = np.asarray(columns["condition"]).astype(str)[rows] == "cutting" if "condition" in columns \
+        else np.zeros(rows.size, dtype=bool)
+    keys = group_key(run_kind(*(np.asarray(columns[c])[rows] for c in ("test", "axis", "direction"))), cutting, inst)
     out = np.full(rows.size, noise)
     for g in groups:
-        out[(kind == g["runs_kind"]) & (cond == g.get("condition", "no_load")) & (inst == (g["instrument"] or ""))] \
-            = g["noise_um"]
+        out[keys == group_key([g["runs_kind"]], [g["condition"] == "cutting"], [g["instrument"] or ""])[0]] = g["noise_um"]
     return out
 
 
