@@ -25,8 +25,9 @@ else:
    others' medians (with three passes a wrong reading moves the other two's medians by half
    its size);
 4. scale: 1.4826 x the median absolute deviation over the runs of the row's group (runs of one
-   instrument), or over its own run where that is significantly larger (a noisier run); never
-   a run's own when smaller, so that a run whose few points happen to agree is not held to a
+   instrument), or where its noise grows along the travel (turbulence over a longer beam) the
+   group's profile along it where larger, or over its own run where that is significantly
+   larger (a noisier run); never a run's own when smaller, so that a run whose few points happen to agree is not held to a
    scale below the instrument's; with the rounding of a difference of two values (step^2 / 6)
    added in quadrature, since a MAD of values that mostly agree to the digit is 0 (a file written
    to 1 um from a 0.3 um laser had false flags on 94 of 100 clean machines without it);
@@ -54,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
-from scipy.stats import norm
+from scipy.stats import f as fdist, norm
 
 __all__ = ["OutlierScreen", "screen_outliers", "Repeatability", "repeatability", "split_passes", "ALPHA",
            "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
@@ -80,6 +81,10 @@ NOISIER_RUN_SDS = 3.0
 MAD_REL_SD = 1.17
 #: Rows beyond this |z| are left out of their pass's line (Gaussian rows: 0.3 % of them).
 FIT_CUT_Z = 3.0
+#: Significance of a group's noise changing along the travel (:func:`_profile`).
+PROFILE_ALPHA = 0.001
+#: Largest change of a group's noise scale along the travel that the profile follows, either way.
+MAX_PROFILE = 4.0
 #: Refits of the pass lines after the median start.
 LINE_ITERATIONS = 2
 #: Order of the repeatability's pseudo-residuals (divided differences of DIFF_ORDER + 1
@@ -468,28 +473,77 @@ def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
     line = np.nan_to_num(_group_median(pass_id[tested], d0[tested], n_pass))[pass_id]
     for it in range(LINE_ITERATIONS + 1):
         dev = np.where(tested, d0 - line, np.nan)
-        z = dev / _scale(rid, grp, dev, tested, R, step_q)
+        z = dev / _scale(rid, grp, dev, tested, R, step_q, s)
         if it < LINE_ITERATIONS:
             w = (tested & (np.abs(np.nan_to_num(z)) <= FIT_CUT_Z)).astype(float)
             line = _pass_line(pass_id, s, d0, w, n_pass)
     return dev, z
 
 
-def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray, R: int, step_q: float) -> np.ndarray:
-    """(n,) each row's noise scale of ``dev``: its group's MAD scale, or its run's own where that
-    is larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not one
-    whose few points scatter a little more by chance), with the rounding step's variance of a
-    difference (step^2 / 6) added."""
+def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray, R: int, step_q: float,
+           s: np.ndarray) -> np.ndarray:
+    """(n,) each row's noise scale of ``dev``: its group's MAD scale, or where larger its group's
+    along the travel (:func:`_profile`: noise that grows along the beam), or its run's own where
+    that is larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not
+    one whose few points scatter a little more by chance); with the rounding step's variance of
+    a difference (step^2 / 6) added."""
     a = np.abs(np.where(tested, dev, 0.0))
+    n_grp = int(grp.max()) + 1
     own = MAD_TO_SD * _group_median(rid[tested], a[tested], R)
     n_own = np.bincount(rid[tested], minlength=R)
-    pooled = MAD_TO_SD * _group_median(grp[tested], a[tested], int(grp.max()) + 1)
+    pooled = MAD_TO_SD * _group_median(grp[tested], a[tested], n_grp)
     base = np.nan_to_num(pooled[grp])
     o = np.nan_to_num(own[rid])
     noisier = o > base * (1.0 + NOISIER_RUN_SDS * MAD_REL_SD / np.sqrt(np.maximum(n_own[rid], 1)))
+    lo, hi = np.full(R, np.inf), np.full(R, -np.inf)
+    np.minimum.at(lo, rid, s)
+    np.maximum.at(hi, rid, s)
+    u = np.clip((s - lo[rid]) / np.where(hi > lo, hi - lo, 1.0)[rid], 0.0, 1.0)
+    # the profile's level is the MAD of the rows it makes alike (a MAD of rows of unlike noise is
+    # their median's); never below the group's: a stretch where a quieter noise is fitted keeps
+    # the group's scale (its pass lines' error, dominated by the noisy stretch, is in its rows)
+    prof = _profile(a, u, grp, tested, base, n_grp)
+    level = np.nan_to_num((MAD_TO_SD * _group_median(grp[tested], (a / prof)[tested], n_grp))[grp])
+    local = np.maximum(level * prof, base)
     # a deviation is a difference of rounded values: their rounding adds q^2 / 6 to its variance,
     # which a MAD of mostly equal values (0 when most passes agree to the digit) does not see
-    return np.maximum(np.sqrt(np.where(noisier, o, base) ** 2 + step_q**2 / ROUNDING_VAR_DIVISOR), 1e-12)
+    sc = np.where(noisier, np.maximum(o, local), local)
+    return np.maximum(np.sqrt(sc**2 + step_q**2 / ROUNDING_VAR_DIVISOR), 1e-12)
+
+
+def _profile(a: np.ndarray, u: np.ndarray, grp: np.ndarray, tested: np.ndarray, base: np.ndarray,
+             n_grp: int) -> np.ndarray:
+    """(n,) the factor by which a group's noise scale changes along its runs' travel, 1 where it
+    does not significantly. A laser's noise grows with the length of air the beam crosses
+    (turbulence; a maker's straightness accuracy is +-(0.5 + 0.15 M^2) um over M metres for
+    short-range optics): variance c0 + c2 L^2 with L from the laser's end, at either end of the
+    run, i.e. a quadratic in u (the row's place in its run's span, [0, 1]). So the squared
+    deviation ``a^2`` is regressed on (1, u, u^2) per group over the rows within
+    :data:`FIT_CUT_Z` of the current scale, twice; the profile is kept where the F test of the
+    two slopes against a constant has p < :data:`PROFILE_ALPHA`, as sqrt(fit / the group's
+    mean), within [1 / MAX_PROFILE, MAX_PROFILE]."""
+    f = np.ones(a.size)
+    X = np.stack([np.ones_like(u), u, u * u], axis=1)  # (n, 3)
+    v = a * a
+    for _ in range(2):
+        w = (tested & (a <= FIT_CUT_Z * base * f)).astype(float)
+        G = np.stack([np.stack([np.bincount(grp, w * X[:, i] * X[:, j], n_grp) for j in range(3)], axis=1)
+                      for i in range(3)], axis=1)  # (n_grp, 3, 3)
+        r = np.stack([np.bincount(grp, w * X[:, i] * v, n_grp) for i in range(3)], axis=1)  # (n_grp, 3)
+        nw = G[:, 0, 0]
+        ok = nw > 30  # ten points per parameter
+        beta = np.zeros((n_grp, 3))
+        beta[ok] = (np.linalg.pinv(G[ok]) @ r[ok][:, :, None])[:, :, 0]  # pinv: runs of one target
+        fit = np.sum(X * beta[grp], axis=1)
+        mean = np.divide(r[:, 0], nw, out=np.zeros(n_grp), where=nw > 0)
+        rss1 = np.bincount(grp, w * (v - fit) ** 2, n_grp)
+        rss0 = np.bincount(grp, w * (v - mean[grp]) ** 2, n_grp)
+        dof = np.maximum(nw - 3.0, 1.0)
+        F = np.divide((rss0 - rss1) / 2.0, rss1 / dof, out=np.zeros(n_grp), where=ok & (rss1 > 0))
+        use = ok & (fdist.sf(F, 2, dof) < PROFILE_ALPHA) & (mean > 0)
+        ratio = np.maximum(fit, 0.0) / np.where(mean > 0, mean, 1.0)[grp]
+        f = np.where(use[grp], np.clip(np.sqrt(ratio), 1.0 / MAX_PROFILE, MAX_PROFILE), 1.0)
+    return f
 
 
 def _rounding_step(y: np.ndarray) -> float:

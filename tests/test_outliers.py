@@ -6,9 +6,12 @@ import pytest
 from fitting.outliers import screen_outliers
 
 
-def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, jitter_mm=0.0):
+def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, jitter_mm=0.0, far_noise_um=None):
     """(run, s_mm, y_um, forward) of bidirectional runs in time order: each run a random smooth
-    shape over uneven targets, its passes alternating forward / reverse (``passes`` of them)."""
+    shape over uneven targets, its passes alternating forward / reverse (``passes`` of them).
+    ``far_noise_um``: the noise grows along the beam from ``noise_um`` at s = 0 to this at
+    s = span, as sqrt(a^2 + (b s)^2) (turbulence over a longer air path)."""
+    far = noise_um if far_noise_um is None else far_noise_um
     run, s, y, fw = [], [], [], []
     for r in range(n_runs):
         t = np.sort(rng.uniform(0, span_mm, n_targets))
@@ -18,7 +21,8 @@ def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, 
             tt = tt + rng.uniform(-jitter_mm, jitter_mm, tt.size)
             run.append(np.full(tt.size, r))
             s.append(tt)
-            y.append(a * np.sin(tt / w + ph) + rng.normal(0, noise_um, tt.size))
+            sd = noise_um * np.sqrt(1.0 + ((far / noise_um) ** 2 - 1.0) * (tt / span_mm) ** 2)
+            y.append(a * np.sin(tt / w + ph) + sd * rng.standard_normal(tt.size))
             fw.append(np.full(tt.size, p % 2 == 0))
     return np.concatenate(run), np.concatenate(s), np.concatenate(y), np.concatenate(fw)
 
@@ -32,6 +36,28 @@ def test_clean_machines_flag_nothing_at_the_stated_rate(passes, n_runs):
     hit = sum(screen_outliers(*_runs(rng, n_runs=n_runs, passes=passes, jitter_mm=0.3)).flagged.any()
               for _ in range(200))
     assert hit <= 8
+
+
+@pytest.mark.parametrize("passes,n_runs", [(2, 40), (3, 25), (10, 12)])
+def test_noise_growing_along_the_beam_is_not_taken_for_reading_errors(passes, n_runs):
+    """Noise 0.2 um at the laser's end growing to 0.8 um at the far end, as turbulence over a
+    longer air path does: with one scale per group, 183-200 of 200 clean machines had flagged
+    points (986-1 561 in all, at the far end); the group's profile along the travel leaves 1-5,
+    within the clean rate of the test above. A 4 um reading error near the laser (on the
+    group's scale there) and a 9 um one at the far end (on the profile's) are still found: 375-397
+    of the 400."""
+    rng = np.random.default_rng(10)
+    hit = found = 0
+    for _ in range(200):
+        run, s, y, fw = _runs(rng, n_runs=n_runs, passes=passes, noise_um=0.2, far_noise_um=0.8, jitter_mm=0.3)
+        hit += screen_outliers(run, s, y, fw).flagged.any()
+        near, far = np.flatnonzero(s < 300.0)[5], np.flatnonzero(s > 1800.0)[5]
+        y[near] += 4.0
+        y[far] -= 9.0
+        flagged = screen_outliers(run, s, y, fw).flagged
+        found += int(flagged[near]) + int(flagged[far])
+    assert hit <= 8
+    assert found >= 0.9 * 400
 
 
 def test_reading_errors_are_flagged_with_their_size_and_nothing_else():
