@@ -925,7 +925,7 @@ def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] 
     tool's campaigns with 0.75-1.5 um of drift per run: 0.5-0.6 um on three or four components).
     Returns None (no run can show a drift) or ``(report, runs)``: ``report`` =
     ``{"delta_bic", "threshold_bic", "n_runs", "rate_um_per_h": {"rms", "max", "median"},
-    "runs": [{"run_id", "rate_um_per_h", "sd"}]}``, ``runs`` (k,) int the runs tested."""
+    "by_kind": {kind: {"n_runs", "rms", "one_cycle"}}, "runs": [{"run_id", "kind", "rate_um_per_h", "sd"}]}``, ``runs`` (k,) int the runs tested."""
     runs, E = meas.drift_columns()
     if runs.size == 0:
         return None
@@ -937,12 +937,21 @@ def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] 
 
 
 def _drift_summary(meas: Measurements, runs: np.ndarray, rate: np.ndarray, sd: np.ndarray) -> dict:
-    """The report's drift entries for ``runs`` (k,) with rates (k,) um/h and their sds (k,)."""
+    """The report's drift entries for ``runs`` (k,) with rates (k,) um/h and their sds (k,); per
+    run kind the RMS rate and whether every run of the kind was measured forward then back once
+    (``one_cycle``: its drift is then the same data as a reversal that changes linearly along
+    the travel, :func:`reports.diagnosis.report_text`)."""
+    kind = meas.run_kind[runs]
+    fwd = meas.travel == "forward"
+    turns = np.bincount(meas.run[1:], (fwd[1:] != fwd[:-1]) & (meas.run[1:] == meas.run[:-1]), meas.R)
+    by_kind = {str(k): {"n_runs": int(np.sum(kind == k)), "rms": float(np.sqrt(np.mean(rate[kind == k] ** 2))),
+                        "one_cycle": bool(np.all(turns[runs[kind == k]] == 1))} for k in np.unique(kind)}
     return {"n_runs": int(runs.size),
             "rate_um_per_h": {"rms": float(np.sqrt(np.mean(rate**2))), "max": float(np.max(np.abs(rate))),
                               "median": float(np.median(rate))},
-            "runs": [{"run_id": str(meas.run_ids[r]), "rate_um_per_h": float(v), "sd": float(e)}
-                     for r, v, e in zip(runs, rate, sd)]}
+            "by_kind": by_kind,
+            "runs": [{"run_id": str(meas.run_ids[r]), "kind": str(k), "rate_um_per_h": float(v), "sd": float(e)}
+                     for r, k, v, e in zip(runs, kind, rate, sd)]}
 
 
 def _prediction(state: FitState, Xs: np.ndarray, effects: list) -> np.ndarray:

@@ -225,6 +225,7 @@ def report_text(report: dict) -> str:
             "(left in, a drift of one sign looks like a reversal). Check the laser's environmental compensation "
             "and the machine's warm-up (ISO 230-3) before the next campaign."
         )
+        lines += _drift_caveat(drift.get("by_kind", {}))
     lines += _outlier_lines(report.get("outliers"))
     lines += [
         f"Error of the straightness-only model: {_fmt_err(report['error_before_um'])}",
@@ -367,6 +368,30 @@ def _instrument_lines(groups) -> list[str]:
                      + (f", RMS residual {rms:.2f} um" if rms is not None else ""))
     return ["The instruments differ in noise, so each row is weighted by 1 / its instrument's noise "
             "variance (the repeatability of its runs' passes at the same target):"] + [f"  - {p}" for p in parts]
+
+
+#: A drift in time comes from the laser's environment or the machine's warm-up, shared by runs
+#: measured near one time; one kind of run drifting this many times faster than the median kind
+#: points at something of that kind instead.
+DRIFT_CONCENTRATION = 3.0
+
+
+def _drift_caveat(by_kind: dict) -> list[str]:
+    """A paragraph when the drift is mostly in one kind of run measured forward then back once:
+    there a drift in time and a reversal that changes linearly along the travel make the passes
+    differ alike (by a line in position), and only more cycles tell them apart."""
+    if len(by_kind) < 2:
+        return []
+    top = max(by_kind, key=lambda k: by_kind[k]["rms"])
+    median = float(np.median([v["rms"] for v in by_kind.values()]))
+    if not by_kind[top]["one_cycle"] or by_kind[top]["rms"] <= DRIFT_CONCENTRATION * median:
+        return []
+    return [f"The drift is mostly in the {top} runs (RMS {by_kind[top]['rms']:.2f} um/h over "
+            f"{by_kind[top]['n_runs']} runs; median {median:.2f} um/h over the {len(by_kind)} kinds of run), "
+            "each measured forward then back once. There a drift in time and a reversal that changes along "
+            "the travel (a backlash growing with position) make the two passes differ alike, and the reversal "
+            "reported is then the one at the turning point. Two or more bidirectional cycles per run "
+            "(ISO 230-2) tell them apart."]
 
 
 def _outlier_lines(outliers: dict | None, shown: int = 10) -> list[str]:

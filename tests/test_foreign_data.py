@@ -319,7 +319,8 @@ class _OutsideVocabulary(ForeignMachine):
 
     ``hysteresis``: forward and reverse passes differ by a *shape*, 4 sin(2π x / L) um, with no
     constant part (a reversal is a constant). ``quadratic_thermal``: the shape changes with
-    0.4 (T - 20)^2 sin(π x / L) um, not in proportion to the temperature."""
+    0.4 (T - 20)^2 sin(π x / L) um, not in proportion to the temperature. ``growing_reversal``:
+    they differ by 6 x / L um, a backlash growing along the travel (0 at x = 0)."""
 
     kind: str = "hysteresis"
 
@@ -328,6 +329,8 @@ class _OutsideVocabulary(ForeignMachine):
         L = self.travel_mm["X"][1]
         if self.kind == "hysteresis":
             out[:, 1] += 0.5 * 4.0 * np.sin(2 * np.pi * pos_mm[:, 0] / L) * motion[:, 0]
+        elif self.kind == "growing_reversal":
+            out[:, 1] += 0.5 * 6.0 * pos_mm[:, 0] / L * motion[:, 0]
         else:
             dT = np.asarray(temperature_c, float) - 20.0
             out[:, 1] += 0.4 * dT**2 * np.sin(np.pi * pos_mm[:, 0] / L)
@@ -365,6 +368,44 @@ def test_effect_outside_the_vocabulary_is_reported_as_unexplained_not_forced(tmp
     for e in rep["effects"]:
         if e["effect"] == "squareness":
             assert e["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad(e["plane"]), abs=1.0)
+
+
+@pytest.mark.parametrize("cycles", [1, 2])
+def test_reversal_growing_along_the_travel_is_told_from_a_drift_only_by_more_cycles(tmp_path, cycles):
+    """XY's passes differ by 6 x / L um (0 at x = 0, 3 on average). Measured forward then back
+    once, that is the same data as a drift in time (zero where the passes meet, at the turning
+    point x = L) plus a reversal of 6 um: the drift test takes it, the XY runs drift over 3x
+    faster than the median kind of run (the body diagonals, which move X too, come second), and
+    the report says what else it may be and what tells them apart. Measured over two cycles a drift would part the two forward passes, so none is
+    taken: the reversal is the average 3 um, and the rest is reported as unexplained on the XY
+    runs."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(3)
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    m = _OutsideVocabulary("GRV", tr, _sine_shapes(rng.uniform(3, 10, 6), rng.uniform(150, 600, 6)), noise_um=0.3)
+    m.kind = "growing_reversal"
+    write_csv(concat(full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0, cycles=cycles)), tmp_path / "g.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "g.csv").table)).to_report("GRV", 1)
+    (rev,) = [e for e in rep["effects"] if (e["effect"], e.get("component")) == ("reversal", "XY")]
+    text = report_text(rep)
+    if cycles == 1:
+        drift = rep["measurement_drift"]
+        assert drift["delta_bic"] > drift["threshold_bic"]
+        by_kind = drift["by_kind"]
+        top = max(by_kind, key=lambda k: by_kind[k]["rms"])
+        assert top == "straightness X Y" and by_kind[top]["one_cycle"]
+        assert by_kind[top]["rms"] > 3.0 * np.median([v["rms"] for v in by_kind.values()])
+        assert rev["parameters"]["um"] == pytest.approx(6.0, rel=0.1)  # the passes' difference at x = L
+        assert "The drift is mostly in the straightness X Y runs" in text and "ISO 230-2" in text
+    else:
+        assert rep["measurement_drift"] is None
+        assert rev["parameters"]["um"] == pytest.approx(3.0, rel=0.1)
+        assert "straightness X Y" in [u["runs"] for u in rep["unexplained"]]
+        assert "drift is mostly in" not in text
 
 
 def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
@@ -930,7 +971,7 @@ def test_runs_that_drift_in_time_give_no_reversal_and_keep_a_real_one(tmp_path, 
     assert len(z) == 40 and sum(abs(v) <= 2.0 for v in z) >= 0.9 * len(z), np.round(z, 1)
     assert rep["noise_um"] == pytest.approx(m.noise_um, rel=0.1)
     assert rep["unexplained"] == []
-    assert "drifted in time" in report_text(rep)
+    assert "drifted in time" in report_text(rep) and "drift is mostly in" not in report_text(rep)  # all drift
 
     m, cols, _ = _drifting_campaign(tmp_path, 1.5, {"XZ": 5.0}, seed)
     rep = diagnose(cols).to_report("DRIFT1", 1)
