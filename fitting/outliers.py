@@ -26,9 +26,10 @@ else:
    its size);
 4. scale: 1.4826 x the median absolute deviation over the runs of the row's group (runs of one
    instrument), or where its noise grows along the travel (turbulence over a longer beam) the
-   group's profile along it where larger, or over its own run where that is significantly
-   larger (a noisier run); never a run's own when smaller, so that a run whose few points happen to agree is not held to a
-   scale below the instrument's; with the rounding of a difference of two values (step^2 / 6)
+   group's profile along it where larger, or its own run's shrunk toward the group's where
+   larger (runs of unlike noise, empirical Bayes), or over its own run where that is
+   significantly larger (a noisier run); never a run's own when smaller, so that a run whose
+   few points happen to agree is not held to a scale below the instrument's; with the rounding of a difference of two values (step^2 / 6)
    added in quadrature, since a MAD of values that mostly agree to the digit is 0 (a file written
    to 1 um from a 0.3 um laser had false flags on 94 of 100 clean machines without it);
 5. flagged: |deviation| / scale above the two-sided Bonferroni bound for the points tested at a
@@ -74,6 +75,8 @@ MAX_RUN_SHARE = 0.1
 #: Points a run keeps whatever is flagged: its set-up line (2) and a shape over ISO 230-2's
 #: minimum of five targets; a run that would keep fewer keeps its flagged points.
 MIN_POINTS_LEFT = 5
+#: Independent deviations a run needs for a scale of its own to shrink toward (fewer: its group's).
+MIN_OWN_POINTS = 5
 #: A run's own scale replaces its group's when larger by this many sampling sds of the MAD.
 NOISIER_RUN_SDS = 3.0
 #: Relative sampling sd of the MAD scale of n normal values, times sqrt(n) (asymptotic
@@ -473,7 +476,7 @@ def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
     line = np.nan_to_num(_group_median(pass_id[tested], d0[tested], n_pass))[pass_id]
     for it in range(LINE_ITERATIONS + 1):
         dev = np.where(tested, d0 - line, np.nan)
-        z = dev / _scale(rid, grp, dev, tested, R, step_q, s)
+        z = dev / _scale(rid, grp, dev, tested, R, step_q, s, pass_id)
         if it < LINE_ITERATIONS:
             w = (tested & (np.abs(np.nan_to_num(z)) <= FIT_CUT_Z)).astype(float)
             line = _pass_line(pass_id, s, d0, w, n_pass)
@@ -481,12 +484,13 @@ def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
 
 
 def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray, R: int, step_q: float,
-           s: np.ndarray) -> np.ndarray:
+           s: np.ndarray, pass_id: np.ndarray) -> np.ndarray:
     """(n,) each row's noise scale of ``dev``: its group's MAD scale, or where larger its group's
-    along the travel (:func:`_profile`: noise that grows along the beam), or its run's own where
-    that is larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not
-    one whose few points scatter a little more by chance); with the rounding step's variance of
-    a difference (step^2 / 6) added."""
+    along the travel (:func:`_profile`: noise that grows along the beam) or its run's own shrunk
+    toward the group's (:func:`_shrunk`: runs of unlike noise), or its run's own where that is
+    larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not one whose
+    few points scatter a little more by chance); with the rounding step's variance of a
+    difference (step^2 / 6) added."""
     a = np.abs(np.where(tested, dev, 0.0))
     n_grp = int(grp.max()) + 1
     own = MAD_TO_SD * _group_median(rid[tested], a[tested], R)
@@ -507,8 +511,34 @@ def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray
     local = np.maximum(level * prof, base)
     # a deviation is a difference of rounded values: their rounding adds q^2 / 6 to its variance,
     # which a MAD of mostly equal values (0 when most passes agree to the digit) does not see
-    sc = np.where(noisier, np.maximum(o, local), local)
+    # deviations from the other passes at a target hold its passes - 1 independent values
+    passes = np.bincount(np.unique(np.stack([rid[tested], pass_id[tested]]), axis=1)[0], minlength=R)
+    n_ind = n_own * np.maximum(passes - 1, 1) / np.maximum(passes, 1)
+    sc = np.where(noisier, np.maximum(o, local), np.maximum(local, _shrunk(own, n_ind, pooled, rid, grp, R, n_grp)))
     return np.maximum(np.sqrt(sc**2 + step_q**2 / ROUNDING_VAR_DIVISOR), 1e-12)
+
+
+def _shrunk(own: np.ndarray, n_ind: np.ndarray, pooled: np.ndarray, rid: np.ndarray, grp: np.ndarray, R: int,
+            n_grp: int) -> np.ndarray:
+    """(n,) each row's run scale shrunk toward its group's (empirical Bayes on the log scale,
+    James-Stein): log pooled + k (log own - log pooled), k = tau^2 / (tau^2 + v), with v =
+    MAD_REL_SD^2 / n the run's sampling variance (n its independent deviations) and tau^2 the
+    spread of the group's runs' true log scales, mean((log own - log pooled)^2 - v) over its
+    runs, at least 0. Runs of one instrument alike (tau^2 ~ 0) keep the group's scale,
+    whatever one of them scatters by chance; runs that differ in earnest (each set-up its own
+    air and alignment: 0.2-0.8 um) keep most of their own. Held to the group's scale, such a
+    run's chance tails were flagged on 58 of 200 clean machines with two passes; 18 with this
+    (tests/test_outliers.py)."""
+    g_run = np.zeros(R, dtype=np.int64)
+    g_run[rid] = grp
+    ok = (own > 0) & (n_ind >= MIN_OWN_POINTS) & (pooled[g_run] > 0)
+    d = np.where(ok, np.log(np.where(ok, own, 1.0)) - np.log(np.where(pooled[g_run] > 0, pooled[g_run], 1.0)), 0.0)
+    v = MAD_REL_SD**2 / np.maximum(n_ind, 1)
+    m = np.bincount(g_run, ok, n_grp)
+    tau2 = np.maximum(np.divide(np.bincount(g_run, np.where(ok, d * d - v, 0.0), n_grp), m, out=np.zeros(n_grp),
+                                where=m > 0), 0.0)
+    k = tau2[g_run] / (tau2[g_run] + v)
+    return np.nan_to_num(pooled[g_run] * np.exp(k * d))[rid]
 
 
 def _profile(a: np.ndarray, u: np.ndarray, grp: np.ndarray, tested: np.ndarray, base: np.ndarray,

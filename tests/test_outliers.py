@@ -6,16 +6,21 @@ import pytest
 from fitting.outliers import screen_outliers
 
 
-def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, jitter_mm=0.0, far_noise_um=None):
+def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, jitter_mm=0.0, far_noise_um=None,
+          run_noise_um=None):
     """(run, s_mm, y_um, forward) of bidirectional runs in time order: each run a random smooth
     shape over uneven targets, its passes alternating forward / reverse (``passes`` of them).
     ``far_noise_um``: the noise grows along the beam from ``noise_um`` at s = 0 to this at
-    s = span, as sqrt(a^2 + (b s)^2) (turbulence over a longer air path)."""
+    s = span, as sqrt(a^2 + (b s)^2) (turbulence over a longer air path). ``run_noise_um``
+    (lo, hi): each run's noise drawn from U(lo, hi) instead (each set-up its own air and
+    alignment)."""
     far = noise_um if far_noise_um is None else far_noise_um
     run, s, y, fw = [], [], [], []
     for r in range(n_runs):
         t = np.sort(rng.uniform(0, span_mm, n_targets))
         a, w, ph = rng.uniform(2, 20), rng.uniform(200, 900), rng.uniform(0, 6)
+        if run_noise_um is not None:
+            noise_um = far = rng.uniform(*run_noise_um)
         for p in range(passes):
             tt = t if p % 2 == 0 else t[::-1]
             tt = tt + rng.uniform(-jitter_mm, jitter_mm, tt.size)
@@ -58,6 +63,25 @@ def test_noise_growing_along_the_beam_is_not_taken_for_reading_errors(passes, n_
         found += int(flagged[near]) + int(flagged[far])
     assert hit <= 8
     assert found >= 0.9 * 400
+
+
+@pytest.mark.parametrize("passes,n_runs,most_hit,least_found", [(2, 40, 35, 150), (3, 25, 25, 160)])
+def test_runs_of_unlike_noise_in_one_group_keep_most_of_their_own_scale(passes, n_runs, most_hit, least_found):
+    """Each run its own noise, U(0.2, 0.8) um (each set-up its own air and alignment): a run
+    noisier than the group's MAD but not by 3 of its sampling sds was held to the group's scale,
+    and its chance tails were flagged on 58 (two passes) and 34 (three) of 200 clean machines.
+    Each run's scale shrunk toward its group's by the spread the runs show (James-Stein) leaves
+    18 and 10 (binomial sd ~4). A 5 um reading error is found nearly as before: in 159 and 176
+    of 200 (163 and 180)."""
+    rng = np.random.default_rng(0)
+    hit = found = 0
+    for _ in range(200):
+        run, s, y, fw = _runs(rng, n_runs=n_runs, passes=passes, jitter_mm=0.3, run_noise_um=(0.2, 0.8))
+        hit += screen_outliers(run, s, y, fw).flagged.any()
+        y[77] += 5.0
+        found += int(screen_outliers(run, s, y, fw).flagged[77])
+    assert hit <= most_hit
+    assert found >= least_found
 
 
 def test_reading_errors_are_flagged_with_their_size_and_nothing_else():
