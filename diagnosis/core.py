@@ -671,21 +671,69 @@ def _screened(columns) -> tuple[Measurements, dict, tuple]:
     for i, row in zip(idx, rows):
         d = {"row": int(row), "run_id": str(meas.run_ids[meas.run[i]]), "travel": str(meas.travel[i]),
              **{c: float(meas.pos_mm[i, k]) for k, c in enumerate(("x_mm", "y_mm", "z_mm"))},
-             "error_um": float(meas.y_um[i]), "deviation_um": float(sc.deviation_um[i]), "z": float(sc.z[i])}
+             "error_um": float(meas.y_um[i]), "deviation_um": float(sc.deviation_um[i]), "z": float(sc.z[i]),
+             "test": "passes"}
         if t is not None and np.isfinite(t[row]):
             d["measured_at"] = iso_utc(t[row])
         points.append(d)
     report = {"alpha": ALPHA, "threshold_z": sc.threshold_z, "n_points_tested": sc.n_tested,
               "n_runs_tested": sc.n_runs_tested, "not_isolated_runs": [str(meas.run_ids[r]) for r in sc.not_isolated_runs],
               "points": points}
+    exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
+    exclude[rows] = True
+    tested_ids = meas.run_ids[np.unique(meas.run[np.isfinite(sc.deviation_um)])]
     if idx.size:
-        exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
-        exclude[rows] = True
         meas = Measurements.from_columns(columns, exclude=exclude)
+    # runs measured once at their targets: each reading against its neighbours in the residual
+    # of the straightness shapes (fitting.outliers.isolated_readings)
+    one = _one_pass_readings(meas, ~np.isin(meas.run_ids, tested_ids))
+    if one is not None:
+        report["one_pass"] = {k: v for k, v in one.items() if k not in ("flagged", "deviation_um", "z")}
+        idx = np.flatnonzero(one["flagged"])
+        for i in idx:
+            d = {"row": int(meas.order[i]), "run_id": str(meas.run_ids[meas.run[i]]), "travel": str(meas.travel[i]),
+                 **{c: float(meas.pos_mm[i, k]) for k, c in enumerate(("x_mm", "y_mm", "z_mm"))},
+                 "error_um": float(meas.y_um[i]), "deviation_um": float(one["deviation_um"][i]),
+                 "z": float(one["z"][i]), "test": "neighbours"}
+            if t is not None and np.isfinite(t[meas.order[i]]):
+                d["measured_at"] = iso_utc(t[meas.order[i]])
+            points.append(d)
+        if idx.size:
+            exclude[meas.order[idx]] = True
+            meas = Measurements.from_columns(columns, exclude=exclude)
     weight, group, noise = noise_weights(meas, columns, skip_runs=sc.not_isolated_runs)
     if weight is not None:
         meas = meas.with_weights(weight)
     return meas, report, (noise, group)
+
+
+def _one_pass_readings(meas: Measurements, untested: np.ndarray) -> dict | None:
+    """Reading errors of the straightness runs that ``untested`` (R,) bool marks (measured once at
+    their targets), against their neighbours in the residual of each component's shape fitted to
+    all its runs (:func:`fitting.outliers.isolated_readings`, kind = component and condition).
+    None when there are none; else ``{"flagged" (n,), "deviation_um" (n,), "z" (n,),
+    "threshold_z", "n_points_tested", "n_runs_tested"}``."""
+    from fitting.outliers import isolated_readings
+
+    rows = untested[meas.run] & meas.run_line[meas.run] & (meas.component != "")
+    if not rows.any():
+        return None
+    yp = meas.project(meas.y_um)
+    shapes, _ = build_shapes(meas, yp)
+    r = np.full(meas.n, np.nan)
+    for b in shapes:  # each shape's own smoother at its GCV lam (diagnosis.shapes.DemmlerReinsch)
+        dr = b.dr
+        r[b.rows] = yp[b.rows] - dr.Atil @ (dr.ay * dr.mu / (dr.mu + b.lam))
+    idx = np.flatnonzero(rows & np.isfinite(r))
+    if idx.size == 0:
+        return None
+    kind = np.char.add(meas.component[idx].astype(str), np.where(meas.cutting[idx], "/cutting", ""))
+    fl, dev, z, t_z = isolated_readings(meas.run[idx], meas.s_mm[idx], r[idx], meas.travel[idx] == "forward", kind)
+    out = {"flagged": np.zeros(meas.n, dtype=bool), "deviation_um": np.full(meas.n, np.nan), "z": np.full(meas.n, np.nan)}
+    out["flagged"][idx], out["deviation_um"][idx], out["z"][idx] = fl, dev, z
+    out.update(threshold_z=t_z, n_points_tested=int(np.isfinite(dev).sum()),
+               n_runs_tested=int(np.unique(meas.run[idx][np.isfinite(dev)]).size))
+    return out
 
 
 def _fitted_noise(noise: tuple | None, meas: Measurements, state: FitState, sigma_um: float) -> list:

@@ -19,6 +19,8 @@ __all__ = ["MachineFit", "fit_machine", "REQUIRED_COLUMNS"]
 REQUIRED_COLUMNS = ("machine_id", "run_id", "test", "axis", "direction", "x_mm", "y_mm", "z_mm",
                     "error_um", "travel")
 _POS = {"X": "x_mm", "Y": "y_mm", "Z": "z_mm"}
+#: The fit whose residual screens runs measured once (:func:`fitting.outliers.isolated_readings`).
+SCREEN_METHOD = "lsq"
 
 
 @dataclass(eq=False)
@@ -105,8 +107,9 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     only one pass (forward or reverse) is accepted, since its line is still estimable, and is
     listed in ``warnings``. Isolated reading errors (a point that disagrees with its run's other
     passes at the same target, :func:`fitting.outliers.screen_outliers`; runs in ``measured_at``
-    order when given) are left out, each named in ``warnings``, their count in
-    ``stats["n_outliers"]``.
+    order when given; in runs measured once, a point off the line through its neighbours in the
+    residual of the ``lsq`` fit, :func:`fitting.outliers.isolated_readings`) are left out, each
+    named in ``warnings``, their count in ``stats["n_outliers"]``.
 
     Raises
     ------
@@ -141,37 +144,28 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
         i = int(np.flatnonzero(badname)[0])
         raise ValueError(f"fit_machine: row {int(sel[i])}: straightness with axis {axis[i]!r} and "
                          f"direction {direc[i]!r} is not a straightness component {list(COMPONENTS)}")
-    keep, outlier_notes = _reading_errors(columns, sel, run_id, axis, err, travel, pos_all)
+    keep, outlier_notes, untested = _reading_errors(columns, sel, run_id, axis, err, travel, pos_all)
     if not keep.all():
         sel, axis, direc, run_id, travel, err, comp = (a[keep] for a in (sel, axis, direc, run_id, travel, err, comp))
         pos_all = {a: v[keep] for a, v in pos_all.items()}
-    run_ids = sorted(set(run_id.tolist()))
-    run_index = {r: i for i, r in enumerate(run_ids)}
-    run_num = np.array([run_index[r] for r in run_id], dtype=np.int64)
-
-    fits: dict[str, ComponentFit] = {}
-    warnings: list[str] = list(outlier_notes)
-    for c in COMPONENTS:
-        idx = np.flatnonzero(comp == c)
-        if idx.size == 0:
-            continue
-        p = pos_all[c[0]][idx]
-        e = err[idx]
-        for label, arr in (("error_um", e), (_POS[c[0]], p)):
-            bad = np.flatnonzero(~np.isfinite(arr))
-            if bad.size:
-                j = idx[bad[0]]
-                raise ValueError(f"fit_machine: component {c}: {label} is {float(arr[bad[0]])!r} at row "
-                                 f"{int(sel[j])} (run {str(run_id[j])!r}); {bad.size} non-finite points")
-        data = ComponentData(p, e, run_num[idx], travel[idx] == "forward", name=c)
-        f = fit_component(data, method, **params)
-        # name runs by run_id in warnings
-        w = [s for s in f.stats.get("warnings", [])]
-        for k, lab in enumerate(f.run_labels):
-            w = [s.replace(f"run {int(lab)} ", f"run {str(run_ids[lab])!r} ") for s in w]
-        f.stats["warnings"] = w
-        warnings.extend(w)
-        fits[c] = f
+    fits, warnings, run_ids = _fit_components(sel, comp, pos_all, err, run_id, travel, method, params)
+    # runs measured once at their targets: each reading against its neighbours in the residual
+    # of its component's penalised-spline fit (fitting.outliers.isolated_readings; whatever the
+    # method: a 7th-order polynomial leaves the form in its residual, which hides them), then the
+    # fit without them
+    screen_fits = fits
+    if untested and method != SCREEN_METHOD:
+        try:
+            screen_fits = _fit_components(sel, comp, pos_all, err, run_id, travel, SCREEN_METHOD, {})[0]
+        except ValueError:  # a component too small for lsq (4 points) that the method fits: its own fit
+            pass
+    keep, notes = _one_pass_errors(columns, sel, comp, pos_all, err, run_id, travel, screen_fits, untested)
+    if notes:
+        sel, direc, run_id, travel, err, comp = (a[keep] for a in (sel, direc, run_id, travel, err, comp))
+        pos_all = {a: v[keep] for a, v in pos_all.items()}
+        outlier_notes = outlier_notes + notes
+        fits, warnings, run_ids = _fit_components(sel, comp, pos_all, err, run_id, travel, method, params)
+    warnings = list(outlier_notes) + warnings
 
     model = SpatialModel(fits)
     wsum, s2 = 0.0, 0.0
@@ -193,11 +187,44 @@ def fit_machine(columns: Mapping[str, np.ndarray], method: str = "lsq", *, condi
     return MachineFit(str(machines[0]), method, model, model.components, noise, stats, run_ids, warnings)
 
 
+def _fit_components(sel, comp, pos_all, err, run_id, travel, method, params):
+    """``(fits {component: ComponentFit}, warnings, run_ids)`` of the straightness rows given."""
+    run_ids = sorted(set(run_id.tolist()))
+    run_index = {r: i for i, r in enumerate(run_ids)}
+    run_num = np.array([run_index[r] for r in run_id], dtype=np.int64)
+
+    fits: dict[str, ComponentFit] = {}
+    warnings: list[str] = []
+    for c in COMPONENTS:
+        idx = np.flatnonzero(comp == c)
+        if idx.size == 0:
+            continue
+        p = pos_all[c[0]][idx]
+        e = err[idx]
+        for label, arr in (("error_um", e), (_POS[c[0]], p)):
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                j = idx[bad[0]]
+                raise ValueError(f"fit_machine: component {c}: {label} is {float(arr[bad[0]])!r} at row "
+                                 f"{int(sel[j])} (run {str(run_id[j])!r}); {bad.size} non-finite points")
+        data = ComponentData(p, e, run_num[idx], travel[idx] == "forward", name=c)
+        f = fit_component(data, method, **params)
+        # name runs by run_id in warnings
+        w = [s for s in f.stats.get("warnings", [])]
+        for k, lab in enumerate(f.run_labels):
+            w = [s.replace(f"run {int(lab)} ", f"run {str(run_ids[lab])!r} ") for s in w]
+        f.stats["warnings"] = w
+        warnings.extend(w)
+        fits[c] = f
+    return fits, warnings, run_ids
+
+
 def _reading_errors(columns, sel: np.ndarray, run_id: np.ndarray, axis: np.ndarray, err: np.ndarray,
-                    travel: np.ndarray, pos_all: dict) -> tuple[np.ndarray, list[str]]:
-    """``(keep (m,) bool, notes)``: the straightness rows ``sel`` (m,) that are not isolated
-    reading errors, and one warning per row left out. Positions and errors must be finite for
-    the screen; if any is not, every row is kept and the component loop names the bad row."""
+                    travel: np.ndarray, pos_all: dict) -> tuple[np.ndarray, list[str], set]:
+    """``(keep (m,) bool, notes, untested)``: the straightness rows ``sel`` (m,) that are not
+    isolated reading errors, one warning per row left out, and the run_ids the screen could not
+    test (one pass). Positions and errors must be finite for the screen; if any is not, every
+    row is kept and the component loop names the bad row."""
     from .campaigns import iso_utc, measured_at_us
     from .outliers import screen_outliers
 
@@ -207,7 +234,7 @@ def _reading_errors(columns, sel: np.ndarray, run_id: np.ndarray, axis: np.ndarr
         m = axis == a
         pos[m] = pos_all[a][m]
     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(err))):
-        return np.ones(sel.size, dtype=bool), []
+        return np.ones(sel.size, dtype=bool), [], set()
     rid = np.unique(run_id, return_inverse=True)[1]
     tk = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
     timed = tk is not None and bool(np.all(np.isfinite(tk[sel])))
@@ -224,4 +251,42 @@ def _reading_errors(columns, sel: np.ndarray, run_id: np.ndarray, axis: np.ndarr
         notes.append(f"run {str(run_id[i])!r} ({'forward' if fw[i] else 'reverse'}, {when}) at "
                      f"{axis[i].lower()} = {pos[i]:.3f} mm: {dev[i]:+.2f} um from its run's other passes "
                      f"at that target ({abs(z[i]):.1f} sd, bound {sc.threshold_z:.1f}); left out as a reading error")
-    return ~flagged, notes
+    untested = set(run_id.tolist()) - set(run_id[np.isfinite(dev)].tolist())
+    return ~flagged, notes, untested
+
+
+def _one_pass_errors(columns, sel, comp, pos_all, err, run_id, travel, fits, untested) -> tuple[np.ndarray, list[str]]:
+    """``(keep (m,) bool, notes)``: reading errors of the ``untested`` runs (one pass) against
+    their neighbours in the residual of their component's fit (:func:`isolated_readings`)."""
+    from .campaigns import iso_utc, measured_at_us
+    from .outliers import isolated_readings
+
+    keep = np.ones(sel.size, dtype=bool)
+    rows = np.isin(run_id, sorted(untested)) & np.isin(comp, list(fits))
+    if not rows.any():
+        return keep, []
+    idx = np.flatnonzero(rows)
+    pos = np.array([pos_all[c[0]][i] for c, i in zip(comp[idx], idx)])
+    r = err[idx] - _shape_at(fits, comp[idx], pos)
+    flagged, dev, z, t_z = isolated_readings(np.unique(run_id[idx], return_inverse=True)[1], pos, r,
+                                             travel[idx] == "forward", comp[idx])
+    tk = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
+    notes = []
+    for j in np.flatnonzero(flagged):
+        i = idx[j]
+        t = tk[sel[i]] if tk is not None else np.nan
+        when = f"measured_at {iso_utc(t)}" if np.isfinite(t) else f"row {int(sel[i])}"
+        notes.append(f"run {str(run_id[i])!r} ({travel[i]}, {when}) at {comp[i][0].lower()} = {pos[j]:.3f} mm: "
+                     f"{dev[j]:+.2f} um from its neighbours along the pass in the fit's residual "
+                     f"({abs(z[j]):.1f} sd, bound {t_z:.1f}); left out as a reading error")
+        keep[i] = False
+    return keep, notes
+
+
+def _shape_at(fits: dict, comp: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """(k,) each row's component shape at its position, um."""
+    out = np.zeros(pos.size)
+    for c in np.unique(comp):
+        m = comp == c
+        out[m] = fits[str(c)](pos[m])
+    return out

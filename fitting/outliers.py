@@ -38,13 +38,15 @@ else:
 
 With two passes both points of a target deviate by their whole difference: the screen cannot
 tell which reading is wrong and flags both (one target of one run is lost). With three or more,
-only the odd one. Runs measured once at their targets (one pass) are not tested: across runs
-the differences are the effects themselves (a load's support point one target wide between the
-cutting and the no-load runs, an Abbe error's bump between two offsets), and a screen there
-would take their evidence away. A run where more
-than :data:`MAX_RUN_SHARE` of its tested points would be flagged is not a run with a reading
-error but one whose passes differ in a way the screen does not model: nothing in it is flagged
-and it is listed in ``not_isolated_runs``. A run keeps at least :data:`MIN_POINTS_LEFT` points.
+only the odd one. Runs measured once at their targets (one pass) are not tested here: across
+runs the differences are the effects themselves (a load's support point one target wide between
+the cutting and the no-load runs, an Abbe error's bump between two offsets), and a screen there
+would take their evidence away. :func:`isolated_readings` tests them instead, against their
+neighbours in a model's residual, where an effect is smooth or shared by the runs of its kind and
+a reading error is neither. A run where more than :data:`MAX_RUN_SHARE` of its tested points
+would be flagged is not a run with a reading error but one whose passes differ in a way the
+screen does not model: nothing in it is flagged and it is listed in ``not_isolated_runs``. A run
+keeps at least :data:`MIN_POINTS_LEFT` points.
 
 The same passes and targets give each instrument group's noise, with no model
 (:func:`repeatability`), from which the diagnosis weights its rows (diagnosis.noise).
@@ -58,8 +60,8 @@ import numpy as np
 from scipy import sparse
 from scipy.stats import f as fdist, norm
 
-__all__ = ["OutlierScreen", "screen_outliers", "Repeatability", "repeatability", "split_passes", "ALPHA",
-           "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
+__all__ = ["OutlierScreen", "screen_outliers", "isolated_readings", "Repeatability", "repeatability", "split_passes",
+           "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
 
 #: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
 #: each): 0.5 % with two passes per run, 0.25-1.5 % with 3-10 (the others' median and the pass
@@ -88,6 +90,8 @@ FIT_CUT_Z = 3.0
 PROFILE_ALPHA = 0.001
 #: Largest change of a group's noise scale along the travel that the profile follows, either way.
 MAX_PROFILE = 4.0
+#: Relative difference of two |z| that are one statistic to rounding (an end row and its neighbour).
+TIE_RTOL = 1e-9
 #: Refits of the pass lines after the median start.
 LINE_ITERATIONS = 2
 #: Order of the repeatability's pseudo-residuals (divided differences of DIFF_ORDER + 1
@@ -223,6 +227,138 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
     flagged &= (left >= MIN_POINTS_LEFT)[rid]
     return OutlierScreen(flagged, dev, z, t_z, int(tested.sum()), int(np.count_nonzero(n_test)),
                          run_codes[np.flatnonzero(crowded)])
+
+
+def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forward: np.ndarray, kind: np.ndarray,
+                      alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Reading errors of runs measured once at their targets (one pass), from a model's residual.
+
+    :func:`screen_outliers` needs a run's other passes; a run measured forward only has none. A
+    model fitted to every run of the component (its straightness shape) leaves a residual that
+    holds the noise, the effects the model lacks and, at a wrong reading, the reading error less
+    the share the shape took of it. An effect is smooth along the run (an Abbe or thermal shape
+    times its offset or temperature) or shared by the runs of its kind (a load's support point
+    in every cutting run); a reading error is neither. So each residual is taken less the line
+    through its two neighbours along the pass (the two beyond it at an end), scaled by that
+    difference's sd for white noise, sqrt(1 + a^2 + b^2) with a, b the line's weights, and over
+    1.4826 x the MAD of those scaled values over the row's kind (at least over all). A row is flagged where that exceeds the
+    two-sided Bonferroni bound over the rows tested at ``alpha``, is the largest within two rows
+    along the pass (a wrong reading also moves the differences that use it), and no other run of
+    its ``kind`` is beyond half the bound with the same sign within :data:`TARGET_TOL_FRAC` of a
+    target spacing of it (a feature the runs share; the share of a wrong reading that the shape
+    takes leaves the other runs the opposite sign). A run with more than :data:`MAX_RUN_SHARE` of its rows (and
+    over 2) beyond the bound has none flagged (its residual is structure, not isolated readings);
+    a run keeps at least :data:`MIN_POINTS_LEFT` points.
+
+    Parameters
+    ----------
+    run : (n,) int, run code of each row.
+    s_mm : (n,) float, position along the run's path, mm.
+    r_um : (n,) float, the model's residual, um (a run's nuisance line removed or not: the
+        differences cancel any line).
+    forward : (n,) bool.
+    kind : (n,) int, each row's run kind (e.g. component and condition).
+    alpha : float, family-wise false-flag rate.
+
+    Returns ``(flagged (n,) bool, deviation_um (n,), z (n,), threshold_z)``: deviation = the
+    residual less its neighbours' line (nan where not tested).
+    """
+    run = np.asarray(run)
+    s = np.asarray(s_mm, dtype=float)
+    r = np.asarray(r_um, dtype=float)
+    n = r.size
+    nan = np.full(n, np.nan)
+    if n < 3:
+        return np.zeros(n, dtype=bool), nan, nan.copy(), float("inf")
+    rid = np.unique(run, return_inverse=True)[1]
+    key = rid * 2 + np.asarray(forward, dtype=bool)
+    order = np.lexsort((s, key))
+    ko, so, ro = key[order], s[order], r[order]
+    first = np.r_[True, ko[1:] != ko[:-1]]
+    last = np.r_[ko[1:] != ko[:-1], True]
+    size = np.bincount(ko)[ko]
+    i = np.arange(n)
+    # neighbours: the two either side inside, the next two at an end (passes of 3 points or more)
+    lo = np.where(first, i + 1, np.where(last, i - 2, i - 1))
+    hi = np.where(first, i + 2, np.where(last, i - 1, i + 1))
+    ok = size >= 3
+    lo, hi = np.clip(lo, 0, n - 1), np.clip(hi, 0, n - 1)
+    span = so[hi] - so[lo]
+    ok &= span > 0
+    b = np.divide(so - so[lo], span, out=np.zeros(n), where=ok)  # line through lo, hi: (1 - b) r_lo + b r_hi
+    dev_o = ro - ((1.0 - b) * ro[lo] + b * ro[hi])
+    sd_o = np.sqrt(1.0 + (1.0 - b) ** 2 + b**2)
+    dev, sd = nan.copy(), np.ones(n)
+    dev[order], sd[order] = np.where(ok, dev_o, np.nan), sd_o
+    tested = np.isfinite(dev)
+    if not tested.any():
+        return np.zeros(n, dtype=bool), dev, nan.copy(), float("inf")
+    scaled = dev / sd
+    # each kind's scale (its instrument's noise), never below the pooled one (a kind of few rows)
+    k_id = np.unique(np.asarray(kind), return_inverse=True)[1]
+    a = np.abs(np.where(tested, scaled, 0.0))
+    pooled = MAD_TO_SD * float(np.median(a[tested]))
+    own = np.nan_to_num(MAD_TO_SD * _group_median(k_id[tested], a[tested], int(k_id.max()) + 1))
+    z = scaled / np.maximum(np.maximum(own[k_id], pooled), 1e-12)
+    t_z = float(norm.isf(alpha / (2.0 * tested.sum())))
+    za = np.abs(np.nan_to_num(z))
+    # a peak: at least the |z| of the rows within two along the pass (the rows whose differences
+    # hold this reading, an end's included)
+    zo = za[order]
+    zt = zo * (1.0 + TIE_RTOL)  # an end row and its neighbour tie, to rounding (:func:`_end_tie`)
+    top = np.ones(n, dtype=bool)
+    for k in (1, 2):
+        same_b = np.r_[np.zeros(k, dtype=bool), ko[k:] == ko[:-k]]
+        same_f = np.r_[ko[:-k] == ko[k:], np.zeros(k, dtype=bool)]
+        top &= ~same_b | (zt >= np.r_[np.zeros(k), zo[:-k]])
+        top &= ~same_f | (zt >= np.r_[zo[k:], np.zeros(k)])
+    peak = np.zeros(n, dtype=bool)
+    peak[order] = top
+    peak = _end_tie(peak, order, first, last, ko, so, ro, za, np.maximum(np.maximum(own[k_id], pooled), 1e-12), t_z)
+    cand = np.flatnonzero(tested & (za > t_z) & peak)
+    flagged = np.zeros(n, dtype=bool)
+    kind = np.asarray(kind)
+    for c in cand:  # few: the rows beyond a Bonferroni bound
+        same = (kind == kind[c]) & (rid != rid[c]) & (np.nan_to_num(z) * np.sign(z[c]) > 0.5 * t_z)
+        gap = np.min(np.abs(np.diff(np.unique(s[rid == rid[c]])))) if np.sum(rid == rid[c]) > 1 else 0.0
+        if not np.any(same & (np.abs(s - s[c]) <= TARGET_TOL_FRAC * max(gap, 0.0) + 1e-9)):
+            flagged[c] = True
+    R = int(rid.max()) + 1
+    crowded = np.bincount(rid[flagged], minlength=R) > np.maximum(2, MAX_RUN_SHARE * np.bincount(rid[tested], minlength=R))
+    left = np.bincount(rid, minlength=R) - np.bincount(rid[flagged], minlength=R)
+    flagged &= ~crowded[rid] & (left >= MIN_POINTS_LEFT)[rid]
+    return flagged, dev, z, t_z
+
+
+def _end_tie(peak, order, first, last, ko, so, ro, za, unit, t_z):
+    """(n,) ``peak`` with each tie at a pass's end resolved (arrays ``first, last, ko, so, ro``
+    in pass order, ``peak, za, unit`` (each row's noise scale, um) in row order). A pass's end
+    row and its neighbour are tested by the same three readings (their differences are one
+    second divided difference, scaled alike), so a wrong reading at either gives both one |z|.
+    The neighbour is tested again against the line through the two readings beyond it, away
+    from the end: it stays the peak if that is beyond half the tie's |z| (it is the wrong one:
+    it is as far off that line), else the end row does (the neighbour is off by no more than the
+    shape's ringing from the end's wrong reading)."""
+    n = ko.size
+    zo, uo = za[order], unit[order]
+    pk = peak[order].copy()
+    i = np.arange(n)
+    for is_end, step in ((last, -1), (first, 1)):
+        e = i[is_end & pk & (zo > t_z)]
+        m, a, b = e + step, e + 2 * step, e + 3 * step
+        ok = (b >= 0) & (b < n)
+        e, m, a, b = e[ok], m[ok], a[ok], b[ok]
+        ok = (ko[b] == ko[e]) & pk[m] & np.isclose(zo[m], zo[e], rtol=TIE_RTOL, atol=0.0)
+        e, m, a, b = e[ok], m[ok], a[ok], b[ok]
+        if e.size == 0:
+            continue
+        w = (so[m] - so[a]) / (so[b] - so[a])  # the line through a, b at m: (1 - w) r_a + w r_b
+        alt = np.abs(ro[m] - ((1.0 - w) * ro[a] + w * ro[b])) / np.sqrt(1.0 + (1.0 - w) ** 2 + w**2) / uo[m]
+        bad_m = alt > 0.5 * zo[e]
+        pk[m], pk[e] = bad_m, ~bad_m
+    out = np.zeros(n, dtype=bool)
+    out[order] = pk
+    return out
 
 
 @dataclass(frozen=True)

@@ -407,11 +407,19 @@ def _outlier_lines(outliers: dict | None, shown: int = 10) -> list[str]:
             f"Bonferroni's over the {outliers['n_points_tested']} points tested, at {outliers['alpha']:g}). With two "
             "passes both readings of the target are left out, since either may be the wrong one. Re-measure the "
             "target if it matters:")
+        one = outliers.get("one_pass")
+        if one and any(p.get("test") == "neighbours" for p in pts):
+            lines.append(
+                f"  (runs measured once at their targets: a reading against the line through its neighbours in the "
+                f"residual of the straightness shapes, beyond {one['threshold_z']:.1f} sd over the "
+                f"{one['n_points_tested']} points of {one['n_runs_tested']} such runs, and not shared by another run "
+                "of its component)")
         for p in pts[:shown]:
             where = ", ".join(f"{c[0]} {p[c]:.1f}" for c in ("x_mm", "y_mm", "z_mm"))
             when = f" at {p['measured_at']}" if p.get("measured_at") else ""
+            against = "its neighbours along the pass" if p.get("test") == "neighbours" else "its other passes"
             lines.append(f"  run {p['run_id']} {p['travel']}{when} ({where} mm): {p['error_um']:.2f} um, "
-                         f"{p['deviation_um']:+.2f} um from its other passes ({abs(p['z']):.1f} sd)")
+                         f"{p['deviation_um']:+.2f} um from {against} ({abs(p['z']):.1f} sd)")
         if len(pts) > shown:
             lines.append(f"  ... and {len(pts) - shown} more (JSON report, outliers.points)")
     if outliers.get("not_isolated_runs"):

@@ -1121,6 +1121,71 @@ def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path, capsys):
     assert (tmp_path / "rep" / "residual_before.png").stat().st_size > 10_000  # the crosses mark them
 
 
+def _forward_only(runs: list[dict]) -> list[dict]:
+    """The straightness runs' forward passes only (a quick check measured one way); the
+    diagonals as they are."""
+    out = []
+    for r in runs:
+        if r["test"][0] == "straightness":
+            keep = np.flatnonzero(np.asarray(r["travel"]) == "forward")
+            r = {k: [v[i] for i in keep] if isinstance(v, list) else np.asarray(v)[keep] for k, v in r.items()}
+        out.append(r)
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 3, 8])
+def test_reading_errors_of_runs_measured_forward_only_are_found_against_their_neighbours(tmp_path, seed):
+    """Straightness runs measured forward only have no other pass to hold a reading against.
+    Three readings 8-20 um off in them (one at a run's first point) were, unscreened, a false
+    Abbe term of 55 urad on YZ (seed 1) and raised the noise estimate from 0.4 to 0.64-0.92 um
+    (seven seeds). Each is now found against the line through its neighbours in the shapes'
+    residual: the three rows and no other are left out, each within 4 noise sds of its size
+    (less the share the shape took, 1 / 6), the machine's squareness alone is found (seed 8),
+    and the noise is 0.4 um again (0.40-0.41 on the seven)."""
+    from diagnosis import diagnose
+    from fitting import fit_machine
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    rng = np.random.default_rng([78, seed])
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("FWD", tr, shapes, noise_um=0.4, squareness_urad={"XY": 30.0} if seed == 8 else {})
+    runs = _forward_only(full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0))
+    straight = [k for k, r in enumerate(runs) if r["test"][0] == "straightness"]
+    offset = np.cumsum([0] + [len(r["error_um"]) for r in runs])
+    spikes = {}
+    for n_, k in enumerate(rng.choice(straight, 3, replace=False)):
+        j = 0 if n_ == 0 else int(rng.integers(1, len(runs[k]["error_um"]) - 1))  # the first: a run's end
+        v = float(rng.choice([-1, 1]) * rng.uniform(8, 20))
+        runs[k]["error_um"] = np.array(runs[k]["error_um"], float)
+        runs[k]["error_um"][j] += v
+        spikes[int(offset[k] + j)] = (runs[k]["run_id"][0], v)
+    write_csv(concat(runs), tmp_path / "fwd.csv")
+    cols = table_columns(read_v1(tmp_path / "fwd.csv").table)
+    rep = diagnose(cols).to_report("FWD", 1)
+    pts = rep["outliers"]["points"]
+    assert sorted(p["row"] for p in pts) == sorted(spikes)
+    for p in pts:
+        run_id, v = spikes[p["row"]]
+        assert p["run_id"] == run_id and p["test"] == "neighbours"
+        assert p["deviation_um"] == pytest.approx(v * 5 / 6, abs=4 * 0.4 * np.sqrt(6.0))
+    want = [("squareness", "XY")] if seed == 8 else []
+    assert [(e["effect"], e.get("plane", e.get("component"))) for e in rep["effects"]] == want
+    for e in rep["effects"]:
+        assert e["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad("XY"), abs=1.0)
+    assert rep["noise_um"] == pytest.approx(0.4, rel=0.1)
+    assert "from its neighbours along the pass" in report_text(rep)
+    # the compensation fit leaves the same three out, whatever its method (the form a 7th-order
+    # polynomial cannot follow is the same in every run of the component: no reading error)
+    for method in ("bspline", "poly7"):
+        fit = fit_machine(cols, method=method)
+        notes = [w for w in fit.warnings if "from its neighbours along the pass" in w]
+        assert fit.stats["n_outliers"] == 3 and len(notes) == 3, (method, fit.warnings)
+        assert {w.split("run ")[1].split()[0].strip("'") for w in notes} == {r for r, _ in spikes.values()}
+
+
 def test_thermal_change_with_every_run_warming_while_measured(tmp_path):
     """Each straightness run warms by 1.6 °C while it is measured (per-point temperature_c). The
     thermal term is then also a change in time within every run that measures its direction (a

@@ -199,3 +199,46 @@ def test_repeatability_of_each_group_is_its_noise_whatever_the_passes_reversal_d
     assert rel_sd == pytest.approx(1.0 / np.sqrt(2.0 * dof.mean(axis=0)), rel=0.25)
     one = repeatability(np.zeros(5), np.arange(5.0), np.zeros(5), np.ones(5, bool), np.zeros(5, int), 1)
     assert np.isnan(one.sigma_um[0]) and one.n_points[0] == 0
+
+
+def _one_pass_residuals(rng, n_kinds=6, runs_per_kind=6, n_targets=25, noise_um=0.4, span_mm=2000.0):
+    """(run, s_mm, r_um, forward, kind) of runs measured once (forward) at their kind's targets:
+    a residual of noise plus a smooth shape of each run (an effect the model lacks, up to 3 um
+    over 1-3 waves of the travel)."""
+    run, s, r, kind = [], [], [], []
+    for k in range(n_kinds):
+        t = np.sort(rng.uniform(0, span_mm, n_targets))
+        for j in range(runs_per_kind):
+            a, w, ph = rng.uniform(0, 3), rng.uniform(span_mm / 6, span_mm / 2), rng.uniform(0, 6)
+            run.append(np.full(t.size, k * runs_per_kind + j))
+            s.append(t)
+            r.append(a * np.sin(t / w + ph) + rng.normal(0, noise_um, t.size))
+            kind.append(np.full(t.size, k))
+    run, s, r, kind = map(np.concatenate, (run, s, r, kind))
+    return run, s, r, np.ones(r.size, dtype=bool), kind
+
+
+def test_one_pass_reading_errors_are_found_against_their_neighbours_and_shared_features_kept():
+    """Runs measured once: three wrong readings (15, -8 and 5 um at 0.4 um noise; one the first
+    point of its run) are the only rows flagged, each within 4 sds of its size; a 4 um feature at
+    one target shared by two runs of one kind (a load's support point in both cutting runs) is
+    not flagged, nor the smooth shapes of up to 3 um that each run carries; 200 clean machines
+    have a flag in at most 8 (measured: none)."""
+    from fitting.outliers import isolated_readings
+
+    rng = np.random.default_rng(11)
+    hit = 0
+    for _ in range(200):
+        hit += isolated_readings(*_one_pass_residuals(rng))[0].any()
+    assert hit <= 8
+    run, s, r, fw, kind = _one_pass_residuals(rng)
+    idx = np.array([30, 75 + 12, 25 * 20])  # run 1 (interior), run 3 (interior), run 20 (its first point)
+    size = np.array([15.0, -8.0, 5.0])
+    r[idx] += size
+    shared = np.flatnonzero(((run == 7) | (run == 9)) & (np.abs(s - s[25 * 7 + 10]) < 1e-9))
+    r[shared] += 4.0
+    flagged, dev, z, t_z = isolated_readings(run, s, r, fw, kind)
+    assert sorted(np.flatnonzero(flagged)) == sorted(idx)
+    ends = np.array([False, False, True])  # an end's difference uses the two beyond: sd sqrt(6), not sqrt(1.5)
+    assert np.all(np.abs(dev[idx] - size) <= 4 * 0.4 * np.where(ends, np.sqrt(6.0), np.sqrt(1.5)))
+    assert 4.5 < t_z < 5.0  # two-sided Bonferroni over 900 points at 0.1 %
