@@ -713,7 +713,7 @@ def _one_pass_readings(meas: Measurements, untested: np.ndarray) -> dict | None:
     all its runs (:func:`fitting.outliers.isolated_readings`, kind = component and condition).
     None when there are none; else ``{"flagged" (n,), "deviation_um" (n,), "z" (n,),
     "threshold_z", "n_points_tested", "n_runs_tested"}``."""
-    from fitting.outliers import isolated_readings
+    from fitting.outliers import isolated_readings, rounding_step
 
     rows = untested[meas.run] & meas.run_line[meas.run] & (meas.component != "")
     if not rows.any():
@@ -728,7 +728,8 @@ def _one_pass_readings(meas: Measurements, untested: np.ndarray) -> dict | None:
     if idx.size == 0:
         return None
     kind = np.char.add(meas.component[idx].astype(str), np.where(meas.cutting[idx], "/cutting", ""))
-    fl, dev, z, t_z = isolated_readings(meas.run[idx], meas.s_mm[idx], r[idx], meas.travel[idx] == "forward", kind)
+    fl, dev, z, t_z = isolated_readings(meas.run[idx], meas.s_mm[idx], r[idx], meas.travel[idx] == "forward", kind,
+                                        step_um=rounding_step(meas.y_um[idx]))
     out = {"flagged": np.zeros(meas.n, dtype=bool), "deviation_um": np.full(meas.n, np.nan), "z": np.full(meas.n, np.nan)}
     out["flagged"][idx], out["deviation_um"][idx], out["z"][idx] = fl, dev, z
     out.update(threshold_z=t_z, n_points_tested=int(np.isfinite(dev).sum()),

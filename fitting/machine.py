@@ -259,7 +259,7 @@ def _one_pass_errors(columns, sel, comp, pos_all, err, run_id, travel, fits, unt
     """``(keep (m,) bool, notes)``: reading errors of the ``untested`` runs (one pass) against
     their neighbours in the residual of their component's fit (:func:`isolated_readings`)."""
     from .campaigns import iso_utc, measured_at_us
-    from .outliers import isolated_readings
+    from .outliers import isolated_readings, rounding_step
 
     keep = np.ones(sel.size, dtype=bool)
     rows = np.isin(run_id, sorted(untested)) & np.isin(comp, list(fits))
@@ -269,7 +269,7 @@ def _one_pass_errors(columns, sel, comp, pos_all, err, run_id, travel, fits, unt
     pos = np.array([pos_all[c[0]][i] for c, i in zip(comp[idx], idx)])
     r = err[idx] - _shape_at(fits, comp[idx], pos)
     flagged, dev, z, t_z = isolated_readings(np.unique(run_id[idx], return_inverse=True)[1], pos, r,
-                                             travel[idx] == "forward", comp[idx])
+                                             travel[idx] == "forward", comp[idx], step_um=rounding_step(err[idx]))
     tk = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
     notes = []
     for j in np.flatnonzero(flagged):

@@ -61,7 +61,7 @@ from scipy import sparse
 from scipy.stats import f as fdist, norm
 
 __all__ = ["OutlierScreen", "screen_outliers", "isolated_readings", "Repeatability", "repeatability", "split_passes",
-           "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
+           "rounding_step", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
 
 #: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
 #: each): 0.5 % with two passes per run, 0.25-1.5 % with 3-10 (the others' median and the pass
@@ -90,6 +90,10 @@ FIT_CUT_Z = 3.0
 PROFILE_ALPHA = 0.001
 #: Largest change of a group's noise scale along the travel that the profile follows, either way.
 MAX_PROFILE = 4.0
+#: Share of a run's second differences (:func:`isolated_readings`) that count as independent:
+#: neighbouring ones of white noise correlate by -2/3 and those two apart by 1/6 (equal spacing),
+#: so a mean of their squares has 1 + 2 (4/9 + 1/36) = 1.94 times the variance of independent ones.
+SECOND_DIFF_INDEPENDENT = 1.0 / 1.94
 #: Relative difference of two |z| that are one statistic to rounding (an end row and its neighbour).
 TIE_RTOL = 1e-9
 #: Refits of the pass lines after the median start.
@@ -202,7 +206,7 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
     # 3. deviation from the other passes' median at the target, less the pass's line; then again
     # with each target's worst flagged reading out of the others' median (with three passes a
     # wrong reading pulls the other two's medians by half its size)
-    step_q = _rounding_step(y)
+    step_q = rounding_step(y)
     t_z = float(norm.isf(alpha / (2.0 * tested.sum())))
     tgt = np.where(tested, target, -1)
     d0 = y - _others_median(tgt, y, tested, n_target)
@@ -230,7 +234,7 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
 
 
 def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forward: np.ndarray, kind: np.ndarray,
-                      alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+                      step_um: float = 0.0, alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Reading errors of runs measured once at their targets (one pass), from a model's residual.
 
     :func:`screen_outliers` needs a run's other passes; a run measured forward only has none. A
@@ -241,7 +245,8 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     in every cutting run); a reading error is neither. So each residual is taken less the line
     through its two neighbours along the pass (the two beyond it at an end), scaled by that
     difference's sd for white noise, sqrt(1 + a^2 + b^2) with a, b the line's weights, and over
-    1.4826 x the MAD of those scaled values over the row's kind (at least over all). A row is flagged where that exceeds the
+    the scale :func:`screen_outliers` uses, over the rows of the row's kind (its MAD, where larger
+    its profile along the travel or its run's own shrunk toward it). A row is flagged where that exceeds the
     two-sided Bonferroni bound over the rows tested at ``alpha``, is the largest within two rows
     along the pass (a wrong reading also moves the differences that use it), and no other run of
     its ``kind`` is beyond half the bound with the same sign within :data:`TARGET_TOL_FRAC` of a
@@ -257,7 +262,8 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     r_um : (n,) float, the model's residual, um (a run's nuisance line removed or not: the
         differences cancel any line).
     forward : (n,) bool.
-    kind : (n,) int, each row's run kind (e.g. component and condition).
+    kind : (n,) each row's run kind (e.g. component and condition).
+    step_um : float, the readings' rounding step (:func:`rounding_step`), 0 for unrounded.
     alpha : float, family-wise false-flag rate.
 
     Returns ``(flagged (n,) bool, deviation_um (n,), z (n,), threshold_z)``: deviation = the
@@ -294,17 +300,36 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     if not tested.any():
         return np.zeros(n, dtype=bool), dev, nan.copy(), float("inf")
     scaled = dev / sd
-    # each kind's scale (its instrument's noise), never below the pooled one (a kind of few rows)
+    # the scale of the passes' screen over the rows of a kind (:func:`_scale`: its MAD, its
+    # profile along the travel, each run's own shrunk toward it); the rounding of one reading
+    # (step^2 / 12) is that of the scaled difference
     k_id = np.unique(np.asarray(kind), return_inverse=True)[1]
-    a = np.abs(np.where(tested, scaled, 0.0))
-    pooled = MAD_TO_SD * float(np.median(a[tested]))
-    own = np.nan_to_num(MAD_TO_SD * _group_median(k_id[tested], a[tested], int(k_id.max()) + 1))
-    z = scaled / np.maximum(np.maximum(own[k_id], pooled), 1e-12)
+    R = int(rid.max()) + 1
     t_z = float(norm.isf(alpha / (2.0 * tested.sum())))
+    unit = _scale(rid, k_id, scaled, tested, R, step_um / np.sqrt(2.0), s, key, SECOND_DIFF_INDEPENDENT)
+    # once more without the rows near one beyond the bound: a wrong reading raises the
+    # differences of the two either side too, and at a pass's end the profile along the travel
+    # would follow them (a reading 9 um off at a run's end came out 4.3 sd, its own scale doubled)
+    over = np.zeros(n, dtype=bool)
+    over[order] = np.abs(np.nan_to_num(scaled / unit))[order] > t_z
+    near = np.zeros(n, dtype=bool)
+    oo = over[order]
+    for k in (-2, -1, 0, 1, 2):
+        shifted = np.roll(oo, k) & (np.roll(ko, k) == ko)
+        if k > 0:
+            shifted[:k] = False
+        elif k < 0:
+            shifted[k:] = False
+        near[order] |= shifted
+    if near.any():
+        unit = _scale(rid, k_id, scaled, tested & ~near, R, step_um / np.sqrt(2.0), s, key, SECOND_DIFF_INDEPENDENT)
+    z = scaled / unit
     za = np.abs(np.nan_to_num(z))
-    # a peak: at least the |z| of the rows within two along the pass (the rows whose differences
-    # hold this reading, an end's included)
-    zo = za[order]
+    # a peak: at least the |difference| / sd of the rows within two along the pass (the rows whose
+    # differences hold this reading, an end's included), before the scale (which the profile
+    # along the travel makes differ a little from row to row)
+    sa = np.abs(np.nan_to_num(scaled))
+    zo = sa[order]
     zt = zo * (1.0 + TIE_RTOL)  # an end row and its neighbour tie, to rounding (:func:`_end_tie`)
     top = np.ones(n, dtype=bool)
     for k in (1, 2):
@@ -314,7 +339,7 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
         top &= ~same_f | (zt >= np.r_[zo[k:], np.zeros(k)])
     peak = np.zeros(n, dtype=bool)
     peak[order] = top
-    peak = _end_tie(peak, order, first, last, ko, so, ro, za, np.maximum(np.maximum(own[k_id], pooled), 1e-12), t_z)
+    peak = _end_tie(peak, order, first, last, ko, so, ro, sa, za, unit, t_z)
     cand = np.flatnonzero(tested & (za > t_z) & peak)
     flagged = np.zeros(n, dtype=bool)
     kind = np.asarray(kind)
@@ -323,16 +348,16 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
         gap = np.min(np.abs(np.diff(np.unique(s[rid == rid[c]])))) if np.sum(rid == rid[c]) > 1 else 0.0
         if not np.any(same & (np.abs(s - s[c]) <= TARGET_TOL_FRAC * max(gap, 0.0) + 1e-9)):
             flagged[c] = True
-    R = int(rid.max()) + 1
     crowded = np.bincount(rid[flagged], minlength=R) > np.maximum(2, MAX_RUN_SHARE * np.bincount(rid[tested], minlength=R))
     left = np.bincount(rid, minlength=R) - np.bincount(rid[flagged], minlength=R)
     flagged &= ~crowded[rid] & (left >= MIN_POINTS_LEFT)[rid]
     return flagged, dev, z, t_z
 
 
-def _end_tie(peak, order, first, last, ko, so, ro, za, unit, t_z):
+def _end_tie(peak, order, first, last, ko, so, ro, sa, za, unit, t_z):
     """(n,) ``peak`` with each tie at a pass's end resolved (arrays ``first, last, ko, so, ro``
-    in pass order, ``peak, za, unit`` (each row's noise scale, um) in row order). A pass's end
+    in pass order; ``peak``, ``sa`` (|difference| / its sd), ``za`` (|z|) and ``unit`` (each
+    row's noise scale, um) in row order). A pass's end
     row and its neighbour are tested by the same three readings (their differences are one
     second divided difference, scaled alike), so a wrong reading at either gives both one |z|.
     The neighbour is tested again against the line through the two readings beyond it, away
@@ -340,7 +365,7 @@ def _end_tie(peak, order, first, last, ko, so, ro, za, unit, t_z):
     it is as far off that line), else the end row does (the neighbour is off by no more than the
     shape's ringing from the end's wrong reading)."""
     n = ko.size
-    zo, uo = za[order], unit[order]
+    zo, so_, uo = za[order], sa[order], unit[order]
     pk = peak[order].copy()
     i = np.arange(n)
     for is_end, step in ((last, -1), (first, 1)):
@@ -348,7 +373,7 @@ def _end_tie(peak, order, first, last, ko, so, ro, za, unit, t_z):
         m, a, b = e + step, e + 2 * step, e + 3 * step
         ok = (b >= 0) & (b < n)
         e, m, a, b = e[ok], m[ok], a[ok], b[ok]
-        ok = (ko[b] == ko[e]) & pk[m] & np.isclose(zo[m], zo[e], rtol=TIE_RTOL, atol=0.0)
+        ok = (ko[b] == ko[e]) & pk[m] & np.isclose(so_[m], so_[e], rtol=TIE_RTOL, atol=0.0)
         e, m, a, b = e[ok], m[ok], a[ok], b[ok]
         if e.size == 0:
             continue
@@ -475,7 +500,7 @@ def repeatability(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward: 
     # a file rounded coarser than the noise repeats its values exactly (e ~ 0), but each reading
     # is still off the truth by its rounding: at least step^2 / 12 (uniform error of one step)
     g_idx = grp[idx]
-    floor = np.array([_rounding_step(yt[g_idx == g]) ** 2 / ROUNDING_VAR_READING for g in range(n_groups)])
+    floor = np.array([rounding_step(yt[g_idx == g]) ** 2 / ROUNDING_VAR_READING for g in range(n_groups)])
     sigma = np.where(has, np.sqrt(np.maximum(ss / np.where(has, vv, 1.0), floor)), np.nan)
     enters = np.zeros(tg.R, dtype=bool)  # runs with a pseudo-residual
     enters[rid[i]] = True
@@ -620,13 +645,14 @@ def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
 
 
 def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray, R: int, step_q: float,
-           s: np.ndarray, pass_id: np.ndarray) -> np.ndarray:
+           s: np.ndarray, pass_id: np.ndarray, independent: float = 1.0) -> np.ndarray:
     """(n,) each row's noise scale of ``dev``: its group's MAD scale, or where larger its group's
     along the travel (:func:`_profile`: noise that grows along the beam) or its run's own shrunk
     toward the group's (:func:`_shrunk`: runs of unlike noise), or its run's own where that is
     larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not one whose
     few points scatter a little more by chance); with the rounding step's variance of a
-    difference (step^2 / 6) added."""
+    difference (step^2 / 6) added. ``independent``: the share of a run's deviations that count
+    as independent in the sampling sd of its scale (1: every one)."""
     a = np.abs(np.where(tested, dev, 0.0))
     n_grp = int(grp.max()) + 1
     own = MAD_TO_SD * _group_median(rid[tested], a[tested], R)
@@ -634,7 +660,7 @@ def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray
     pooled = MAD_TO_SD * _group_median(grp[tested], a[tested], n_grp)
     base = np.nan_to_num(pooled[grp])
     o = np.nan_to_num(own[rid])
-    noisier = o > base * (1.0 + NOISIER_RUN_SDS * MAD_REL_SD / np.sqrt(np.maximum(n_own[rid], 1)))
+    noisier = o > base * (1.0 + NOISIER_RUN_SDS * MAD_REL_SD / np.sqrt(np.maximum(independent * n_own[rid], 1)))
     lo, hi = np.full(R, np.inf), np.full(R, -np.inf)
     np.minimum.at(lo, rid, s)
     np.maximum.at(hi, rid, s)
@@ -649,7 +675,7 @@ def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray
     # which a MAD of mostly equal values (0 when most passes agree to the digit) does not see
     # deviations from the other passes at a target hold its passes - 1 independent values
     passes = np.bincount(np.unique(np.stack([rid[tested], pass_id[tested]]), axis=1)[0], minlength=R)
-    n_ind = n_own * np.maximum(passes - 1, 1) / np.maximum(passes, 1)
+    n_ind = independent * n_own * np.maximum(passes - 1, 1) / np.maximum(passes, 1)
     sc = np.where(noisier, np.maximum(o, local), np.maximum(local, _shrunk(own, n_ind, pooled, rid, grp, R, n_grp)))
     return np.maximum(np.sqrt(sc**2 + step_q**2 / ROUNDING_VAR_DIVISOR), 1e-12)
 
@@ -712,7 +738,7 @@ def _profile(a: np.ndarray, u: np.ndarray, grp: np.ndarray, tested: np.ndarray, 
     return f
 
 
-def _rounding_step(y: np.ndarray) -> float:
+def rounding_step(y: np.ndarray) -> float:
     """The data's resolution, um: the smallest positive difference between distinct values (a
     file that writes errors to 0.1 um has steps of 0.1), or 0 for unrounded data."""
     u = np.unique(y)
