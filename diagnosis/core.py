@@ -730,7 +730,8 @@ def _one_pass_readings(meas: Measurements, untested: np.ndarray) -> dict | None:
     kind = np.char.add(meas.component[idx].astype(str), np.where(meas.cutting[idx], "/cutting", ""))
     fl, dev, z, t_z = isolated_readings(meas.run[idx], meas.s_mm[idx], r[idx], meas.travel[idx] == "forward", kind,
                                         step_um=rounding_step(meas.y_um[idx]))
-    out = {"flagged": np.zeros(meas.n, dtype=bool), "deviation_um": np.full(meas.n, np.nan), "z": np.full(meas.n, np.nan)}
+    out = {"flagged": np.zeros(meas.n, dtype=bool), "deviation_um": np.full(meas.n, np.nan),
+           "z": np.full(meas.n, np.nan)}
     out["flagged"][idx], out["deviation_um"][idx], out["z"][idx] = fl, dev, z
     out.update(threshold_z=t_z, n_points_tested=int(np.isfinite(dev).sum()),
                n_runs_tested=int(np.unique(meas.run[idx][np.isfinite(dev)]).size))
@@ -974,7 +975,8 @@ def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] 
     tool's campaigns with 0.75-1.5 um of drift per run: 0.5-0.6 um on three or four components).
     Returns None (no run can show a drift) or ``(report, runs)``: ``report`` =
     ``{"delta_bic", "threshold_bic", "n_runs", "rate_um_per_h": {"rms", "max", "median"},
-    "by_kind": {kind: {"n_runs", "rms", "one_cycle"}}, "runs": [{"run_id", "kind", "rate_um_per_h", "sd"}]}``, ``runs`` (k,) int the runs tested."""
+    "by_kind": {kind: {"n_runs", "rms", "one_cycle"}},
+    "runs": [{"run_id", "kind", "rate_um_per_h", "sd"}]}``, ``runs`` (k,) int the runs tested."""
     runs, E = meas.drift_columns()
     if runs.size == 0:
         return None

@@ -229,10 +229,7 @@ def _reading_errors(columns, sel: np.ndarray, run_id: np.ndarray, axis: np.ndarr
     from .outliers import screen_outliers
 
     fw = travel == "forward"
-    pos = np.full(sel.size, np.nan)
-    for a in _POS:
-        m = axis == a
-        pos[m] = pos_all[a][m]
+    pos = _moving_position(axis, pos_all)
     if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(err))):
         return np.ones(sel.size, dtype=bool), [], set()
     rid = np.unique(run_id, return_inverse=True)[1]
@@ -266,7 +263,7 @@ def _one_pass_errors(columns, sel, comp, pos_all, err, run_id, travel, fits, unt
     if not rows.any():
         return keep, []
     idx = np.flatnonzero(rows)
-    pos = np.array([pos_all[c[0]][i] for c, i in zip(comp[idx], idx)])
+    pos = _moving_position(comp.astype("U1"), pos_all)[idx]
     r = err[idx] - _shape_at(fits, comp[idx], pos)
     flagged, dev, z, t_z = isolated_readings(np.unique(run_id[idx], return_inverse=True)[1], pos, r,
                                              travel[idx] == "forward", comp[idx], step_um=rounding_step(err[idx]))
@@ -281,6 +278,15 @@ def _one_pass_errors(columns, sel, comp, pos_all, err, run_id, travel, fits, unt
                      f"({abs(z[j]):.1f} sd, bound {t_z:.1f}); left out as a reading error")
         keep[i] = False
     return keep, notes
+
+
+def _moving_position(axis: np.ndarray, pos_all: dict) -> np.ndarray:
+    """(m,) each straightness row's position along its moving ``axis`` (m,), mm."""
+    pos = np.full(axis.size, np.nan)
+    for a in _POS:
+        m = axis == a
+        pos[m] = pos_all[a][m]
+    return pos
 
 
 def _shape_at(fits: dict, comp: np.ndarray, pos: np.ndarray) -> np.ndarray:

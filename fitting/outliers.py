@@ -29,9 +29,10 @@ else:
    group's profile along it where larger, or its own run's shrunk toward the group's where
    larger (runs of unlike noise, empirical Bayes), or over its own run where that is
    significantly larger (a noisier run); never a run's own when smaller, so that a run whose
-   few points happen to agree is not held to a scale below the instrument's; with the rounding of a difference of two values (step^2 / 6)
-   added in quadrature, since a MAD of values that mostly agree to the digit is 0 (a file written
-   to 1 um from a 0.3 um laser had false flags on 94 of 100 clean machines without it);
+   few points happen to agree is not held to a scale below the instrument's; with the rounding
+   of a difference of two values (step^2 / 6) added in quadrature, since a MAD of values that
+   mostly agree to the digit is 0 (a file written to 1 um from a 0.3 um laser had false flags on
+   94 of 100 clean machines without it);
 5. flagged: |deviation| / scale above the two-sided Bonferroni bound for the points tested at a
    family-wise rate :data:`ALPHA` (5.3 for 8 000 points): a clean machine has a flagged point
    in 0.25-1.5 % of campaigns.
@@ -245,15 +246,16 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     in every cutting run); a reading error is neither. So each residual is taken less the line
     through its two neighbours along the pass (the two beyond it at an end), scaled by that
     difference's sd for white noise, sqrt(1 + a^2 + b^2) with a, b the line's weights, and over
-    the scale :func:`screen_outliers` uses, over the rows of the row's kind (its MAD, where larger
-    its profile along the travel or its run's own shrunk toward it). A row is flagged where that exceeds the
-    two-sided Bonferroni bound over the rows tested at ``alpha``, is the largest within two rows
-    along the pass (a wrong reading also moves the differences that use it), and no other run of
-    its ``kind`` is beyond half the bound with the same sign within :data:`TARGET_TOL_FRAC` of a
-    target spacing of it (a feature the runs share; the share of a wrong reading that the shape
-    takes leaves the other runs the opposite sign). A run with more than :data:`MAX_RUN_SHARE` of its rows (and
-    over 2) beyond the bound has none flagged (its residual is structure, not isolated readings);
-    a run keeps at least :data:`MIN_POINTS_LEFT` points.
+    the scale :func:`screen_outliers` uses, over the rows of the row's kind (its MAD, where
+    larger its profile along the travel or its run's own shrunk toward it). A row is flagged
+    where that exceeds the two-sided Bonferroni bound over the rows tested at ``alpha``, is the
+    largest within two rows along the pass (a wrong reading also moves the differences that use
+    it), and no other run of its ``kind`` is beyond half the bound with the same sign within
+    :data:`TARGET_TOL_FRAC` of a target spacing of it (a feature the runs share; the share of a
+    wrong reading that the shape takes leaves the other runs the opposite sign). A run with more
+    than :data:`MAX_RUN_SHARE` of its rows (and over 2) beyond the bound has none flagged (its
+    residual is structure, not isolated readings); a run keeps at least :data:`MIN_POINTS_LEFT`
+    points.
 
     Parameters
     ----------
@@ -310,17 +312,13 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     # once more without the rows near one beyond the bound: a wrong reading raises the
     # differences of the two either side too, and at a pass's end the profile along the travel
     # would follow them (a reading 9 um off at a run's end came out 4.3 sd, its own scale doubled)
-    over = np.zeros(n, dtype=bool)
-    over[order] = np.abs(np.nan_to_num(scaled / unit))[order] > t_z
+    oo = (np.abs(np.nan_to_num(scaled / unit)) > t_z)[order]
+    near_o = oo.copy()
+    for k in (-2, -1, 1, 2):
+        j, same = _along_pass(ko, k)
+        near_o |= same & oo[j]
     near = np.zeros(n, dtype=bool)
-    oo = over[order]
-    for k in (-2, -1, 0, 1, 2):
-        shifted = np.roll(oo, k) & (np.roll(ko, k) == ko)
-        if k > 0:
-            shifted[:k] = False
-        elif k < 0:
-            shifted[k:] = False
-        near[order] |= shifted
+    near[order] = near_o
     if near.any():
         unit = _scale(rid, k_id, scaled, tested & ~near, R, step_um / np.sqrt(2.0), s, key, SECOND_DIFF_INDEPENDENT)
     z = scaled / unit
@@ -332,11 +330,9 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     zo = sa[order]
     zt = zo * (1.0 + TIE_RTOL)  # an end row and its neighbour tie, to rounding (:func:`_end_tie`)
     top = np.ones(n, dtype=bool)
-    for k in (1, 2):
-        same_b = np.r_[np.zeros(k, dtype=bool), ko[k:] == ko[:-k]]
-        same_f = np.r_[ko[:-k] == ko[k:], np.zeros(k, dtype=bool)]
-        top &= ~same_b | (zt >= np.r_[np.zeros(k), zo[:-k]])
-        top &= ~same_f | (zt >= np.r_[zo[k:], np.zeros(k)])
+    for k in (-2, -1, 1, 2):
+        j, same = _along_pass(ko, k)
+        top &= ~same | (zt >= zo[j])
     peak = np.zeros(n, dtype=bool)
     peak[order] = top
     peak = _end_tie(peak, order, first, last, ko, so, ro, sa, za, unit, t_z)
@@ -348,18 +344,27 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
         gap = np.min(np.abs(np.diff(np.unique(s[rid == rid[c]])))) if np.sum(rid == rid[c]) > 1 else 0.0
         if not np.any(same & (np.abs(s - s[c]) <= TARGET_TOL_FRAC * max(gap, 0.0) + 1e-9)):
             flagged[c] = True
-    crowded = np.bincount(rid[flagged], minlength=R) > np.maximum(2, MAX_RUN_SHARE * np.bincount(rid[tested], minlength=R))
+    n_tested = np.bincount(rid[tested], minlength=R)
+    crowded = np.bincount(rid[flagged], minlength=R) > np.maximum(2, MAX_RUN_SHARE * n_tested)
     left = np.bincount(rid, minlength=R) - np.bincount(rid[flagged], minlength=R)
     flagged &= ~crowded[rid] & (left >= MIN_POINTS_LEFT)[rid]
     return flagged, dev, z, t_z
 
 
+def _along_pass(ko: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(j, same)`` (n,) for rows in pass order (``ko`` each row's pass, contiguous): the index
+    of the row k places on (clipped to the rows), and whether it is in the same pass."""
+    i = np.arange(ko.size)
+    j = np.clip(i + k, 0, ko.size - 1)
+    return j, (i + k == j) & (ko[j] == ko)
+
+
 def _end_tie(peak, order, first, last, ko, so, ro, sa, za, unit, t_z):
     """(n,) ``peak`` with each tie at a pass's end resolved (arrays ``first, last, ko, so, ro``
     in pass order; ``peak``, ``sa`` (|difference| / its sd), ``za`` (|z|) and ``unit`` (each
-    row's noise scale, um) in row order). A pass's end
-    row and its neighbour are tested by the same three readings (their differences are one
-    second divided difference, scaled alike), so a wrong reading at either gives both one |z|.
+    row's noise scale, um) in row order). A pass's end row and its neighbour are tested by the
+    same three readings (their differences are one second divided difference, scaled alike), so
+    a wrong reading at either gives both one |z|.
     The neighbour is tested again against the line through the two readings beyond it, away
     from the end: it stays the peak if that is beyond half the tie's |z| (it is the wrong one:
     it is as far off that line), else the end row does (the neighbour is off by no more than the

@@ -375,10 +375,10 @@ def test_reversal_growing_along_the_travel_is_told_from_a_drift_only_by_more_cyc
     """XY's passes differ by 6 x / L um (0 at x = 0, 3 on average). Measured forward then back
     once, that is the same data as a drift in time (zero where the passes meet, at the turning
     point x = L) plus a reversal of 6 um: the drift test takes it, the XY runs drift over 3x
-    faster than the median kind of run (the body diagonals, which move X too, come second), and
-    the report says what else it may be and what tells them apart. Measured over two cycles a drift would part the two forward passes, so none is
-    taken: the reversal is the average 3 um, and the rest is reported as unexplained on the XY
-    runs."""
+    faster than the median kind of run (the body diagonals, which move X too, come second),
+    and the report says what else it may be and what tells them apart. Measured over two
+    cycles a drift would part the two forward passes, so none is taken: the reversal is the
+    average 3 um, and the rest is reported as unexplained on the XY runs."""
     from diagnosis import diagnose
     from reports.diagnosis import report_text
     from schemas import read_v1
