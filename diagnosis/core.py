@@ -667,15 +667,17 @@ def _screened(columns) -> tuple[Measurements, dict, tuple]:
     idx = np.flatnonzero(sc.flagged)
     rows = meas.order[idx]
     t = measured_at_us(columns["measured_at"]) if "measured_at" in columns else None
-    points = []
-    for i, row in zip(idx, rows):
-        d = {"row": int(row), "run_id": str(meas.run_ids[meas.run[i]]), "travel": str(meas.travel[i]),
-             **{c: float(meas.pos_mm[i, k]) for k, c in enumerate(("x_mm", "y_mm", "z_mm"))},
-             "error_um": float(meas.y_um[i]), "deviation_um": float(sc.deviation_um[i]), "z": float(sc.z[i]),
-             "test": "passes"}
+
+    def point(m: Measurements, i: int, dev: float, z: float, test: str) -> dict:  # the report's entry of row i
+        row = int(m.order[i])
+        d = {"row": row, "run_id": str(m.run_ids[m.run[i]]), "travel": str(m.travel[i]),
+             **{c: float(m.pos_mm[i, k]) for k, c in enumerate(("x_mm", "y_mm", "z_mm"))},
+             "error_um": float(m.y_um[i]), "deviation_um": float(dev), "z": float(z), "test": test}
         if t is not None and np.isfinite(t[row]):
             d["measured_at"] = iso_utc(t[row])
-        points.append(d)
+        return d
+
+    points = [point(meas, i, sc.deviation_um[i], sc.z[i], "passes") for i in idx]
     report = {"alpha": ALPHA, "threshold_z": sc.threshold_z, "n_points_tested": sc.n_tested,
               "n_runs_tested": sc.n_runs_tested, "not_isolated_runs": [str(meas.run_ids[r]) for r in sc.not_isolated_runs],
               "points": points}
@@ -690,14 +692,7 @@ def _screened(columns) -> tuple[Measurements, dict, tuple]:
     if one is not None:
         report["one_pass"] = {k: v for k, v in one.items() if k not in ("flagged", "deviation_um", "z")}
         idx = np.flatnonzero(one["flagged"])
-        for i in idx:
-            d = {"row": int(meas.order[i]), "run_id": str(meas.run_ids[meas.run[i]]), "travel": str(meas.travel[i]),
-                 **{c: float(meas.pos_mm[i, k]) for k, c in enumerate(("x_mm", "y_mm", "z_mm"))},
-                 "error_um": float(meas.y_um[i]), "deviation_um": float(one["deviation_um"][i]),
-                 "z": float(one["z"][i]), "test": "neighbours"}
-            if t is not None and np.isfinite(t[meas.order[i]]):
-                d["measured_at"] = iso_utc(t[meas.order[i]])
-            points.append(d)
+        points += [point(meas, i, one["deviation_um"][i], one["z"][i], "neighbours") for i in idx]
         if idx.size:
             exclude[meas.order[idx]] = True
             meas = Measurements.from_columns(columns, exclude=exclude)

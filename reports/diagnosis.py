@@ -401,19 +401,22 @@ def _outlier_lines(outliers: dict | None, shown: int = 10) -> list[str]:
     lines = []
     pts = outliers.get("points") or []
     if pts:
-        lines.append(
-            f"Reading errors left out: {len(pts)} point(s) that disagree with their run's other passes at the same "
-            f"target by more than {outliers['threshold_z']:.1f} sd (a beam cut or a knocked optic; the bound is "
-            f"Bonferroni's over the {outliers['n_points_tested']} points tested, at {outliers['alpha']:g}). With two "
-            "passes both readings of the target are left out, since either may be the wrong one. Re-measure the "
-            "target if it matters:")
-        one = outliers.get("one_pass")
-        if one and any(p.get("test") == "neighbours" for p in pts):
+        n_nb = sum(p.get("test") == "neighbours" for p in pts)
+        lines.append(f"Reading errors left out: {len(pts)} point(s) (a beam cut or a knocked optic). Re-measure the "
+                     "target if it matters.")
+        if n_nb < len(pts):
             lines.append(
-                f"  (runs measured once at their targets: a reading against the line through its neighbours in the "
-                f"residual of the straightness shapes, beyond {one['threshold_z']:.1f} sd over the "
-                f"{one['n_points_tested']} points of {one['n_runs_tested']} such runs, and not shared by another run "
-                "of its component)")
+                f"  {len(pts) - n_nb} disagree with their run's other passes at the same target by more than "
+                f"{outliers['threshold_z']:.1f} sd (the bound is Bonferroni's over the {outliers['n_points_tested']} "
+                f"points tested, at {outliers['alpha']:g}). With two passes both readings of the target are left "
+                "out, since either may be the wrong one.")
+        one = outliers.get("one_pass")
+        if n_nb and one:
+            lines.append(
+                f"  {n_nb} in runs measured once at their targets are off the line through their neighbours in the "
+                f"residual of the straightness shapes by more than {one['threshold_z']:.1f} sd (over the "
+                f"{one['n_points_tested']} points of {one['n_runs_tested']} such runs), and no other run of their "
+                "component is off the same way there.")
         for p in pts[:shown]:
             where = ", ".join(f"{c[0]} {p[c]:.1f}" for c in ("x_mm", "y_mm", "z_mm"))
             when = f" at {p['measured_at']}" if p.get("measured_at") else ""
