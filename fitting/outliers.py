@@ -308,7 +308,8 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     k_id = np.unique(np.asarray(kind), return_inverse=True)[1]
     R = int(rid.max()) + 1
     t_z = float(norm.isf(alpha / (2.0 * tested.sum())))
-    unit = _scale(rid, k_id, scaled, tested, R, step_um / np.sqrt(2.0), s, key, SECOND_DIFF_INDEPENDENT)
+    u = _place_in_run(rid, s, R)
+    unit = _scale(rid, k_id, scaled, tested, R, step_um / np.sqrt(2.0), u, key, SECOND_DIFF_INDEPENDENT)
     # once more without the rows near one beyond the bound: a wrong reading raises the
     # differences of the two either side too, and at a pass's end the profile along the travel
     # would follow them (a reading 9 um off at a run's end came out 4.3 sd, its own scale doubled)
@@ -320,7 +321,7 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     near = np.zeros(n, dtype=bool)
     near[order] = near_o
     if near.any():
-        unit = _scale(rid, k_id, scaled, tested & ~near, R, step_um / np.sqrt(2.0), s, key, SECOND_DIFF_INDEPENDENT)
+        unit = _scale(rid, k_id, scaled, tested & ~near, R, step_um / np.sqrt(2.0), u, key, SECOND_DIFF_INDEPENDENT)
     z = scaled / unit
     za = np.abs(np.nan_to_num(z))
     # a peak: at least the |difference| / sd of the rows within two along the pass (the rows whose
@@ -640,9 +641,10 @@ def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
     squares over the rows within :data:`FIT_CUT_Z`), and that over its scale (:func:`_scale`)."""
     d0 = np.where(tested, d0, 0.0)
     line = np.nan_to_num(_group_median(pass_id[tested], d0[tested], n_pass))[pass_id]
+    u = _place_in_run(rid, s, R)
     for it in range(LINE_ITERATIONS + 1):
         dev = np.where(tested, d0 - line, np.nan)
-        z = dev / _scale(rid, grp, dev, tested, R, step_q, s, pass_id)
+        z = dev / _scale(rid, grp, dev, tested, R, step_q, u, pass_id)
         if it < LINE_ITERATIONS:
             w = (tested & (np.abs(np.nan_to_num(z)) <= FIT_CUT_Z)).astype(float)
             line = _pass_line(pass_id, s, d0, w, n_pass)
@@ -650,14 +652,15 @@ def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
 
 
 def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray, R: int, step_q: float,
-           s: np.ndarray, pass_id: np.ndarray, independent: float = 1.0) -> np.ndarray:
+           u: np.ndarray, pass_id: np.ndarray, independent: float = 1.0) -> np.ndarray:
     """(n,) each row's noise scale of ``dev``: its group's MAD scale, or where larger its group's
     along the travel (:func:`_profile`: noise that grows along the beam) or its run's own shrunk
     toward the group's (:func:`_shrunk`: runs of unlike noise), or its run's own where that is
     larger by more than :data:`NOISIER_RUN_SDS` of its sampling sd (a noisier run, not one whose
     few points scatter a little more by chance); with the rounding step's variance of a
-    difference (step^2 / 6) added. ``independent``: the share of a run's deviations that count
-    as independent in the sampling sd of its scale (1: every one)."""
+    difference (step^2 / 6) added. ``u`` (n,): each row's place in its run's span
+    (:func:`_place_in_run`); ``independent``: the share of a run's deviations that count as
+    independent in the sampling sd of its scale (1: every one)."""
     a = np.abs(np.where(tested, dev, 0.0))
     n_grp = int(grp.max()) + 1
     own = MAD_TO_SD * _group_median(rid[tested], a[tested], R)
@@ -666,10 +669,6 @@ def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray
     base = np.nan_to_num(pooled[grp])
     o = np.nan_to_num(own[rid])
     noisier = o > base * (1.0 + NOISIER_RUN_SDS * MAD_REL_SD / np.sqrt(np.maximum(independent * n_own[rid], 1)))
-    lo, hi = np.full(R, np.inf), np.full(R, -np.inf)
-    np.minimum.at(lo, rid, s)
-    np.maximum.at(hi, rid, s)
-    u = np.clip((s - lo[rid]) / np.where(hi > lo, hi - lo, 1.0)[rid], 0.0, 1.0)
     # the profile's level is the MAD of the rows it makes alike (a MAD of rows of unlike noise is
     # their median's); never below the group's: a stretch where a quieter noise is fitted keeps
     # the group's scale (its pass lines' error, dominated by the noisy stretch, is in its rows)
@@ -679,10 +678,20 @@ def _scale(rid: np.ndarray, grp: np.ndarray, dev: np.ndarray, tested: np.ndarray
     # a deviation is a difference of rounded values: their rounding adds q^2 / 6 to its variance,
     # which a MAD of mostly equal values (0 when most passes agree to the digit) does not see
     # deviations from the other passes at a target hold its passes - 1 independent values
-    passes = np.bincount(np.unique(np.stack([rid[tested], pass_id[tested]]), axis=1)[0], minlength=R)
+    run_of_pass = np.zeros(int(pass_id.max()) + 1, dtype=np.int64)
+    run_of_pass[pass_id] = rid
+    passes = np.bincount(run_of_pass[np.unique(pass_id[tested])], minlength=R)
     n_ind = independent * n_own * np.maximum(passes - 1, 1) / np.maximum(passes, 1)
     sc = np.where(noisier, np.maximum(o, local), np.maximum(local, _shrunk(own, n_ind, pooled, rid, grp, R, n_grp)))
     return np.maximum(np.sqrt(sc**2 + step_q**2 / ROUNDING_VAR_DIVISOR), 1e-12)
+
+
+def _place_in_run(rid: np.ndarray, s: np.ndarray, R: int) -> np.ndarray:
+    """(n,) each row's place in its run's span of ``s``, in [0, 1] (0 where the run does not move)."""
+    lo, hi = np.full(R, np.inf), np.full(R, -np.inf)
+    np.minimum.at(lo, rid, s)
+    np.maximum.at(hi, rid, s)
+    return np.clip((s - lo[rid]) / np.where(hi > lo, hi - lo, 1.0)[rid], 0.0, 1.0)
 
 
 def _shrunk(own: np.ndarray, n_ind: np.ndarray, pooled: np.ndarray, rid: np.ndarray, grp: np.ndarray, R: int,
