@@ -26,7 +26,7 @@ import scipy.linalg as sla
 
 from .data import Measurements
 
-__all__ = ["FitState", "Extension", "bic", "make_folds", "whitener"]
+__all__ = ["FitState", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "make_folds", "whitener"]
 
 
 def bic(rss: float, edf: float, n_eff: int) -> float:
@@ -282,8 +282,9 @@ class FitState:
         if cols.size and cols.min() < self.n_base:
             raise ValueError("drop: only effect columns (index >= n_base) can be dropped")
         keep = np.setdiff1d(np.arange(self.p), cols)
-        Gf = self.Gf[:, keep][:, :, keep] if self.folds is not None else None
-        return FitState(self.meas, self.Xp[:, keep], self.yp, self.pen[np.ix_(keep, keep)], self.folds,
+        # one gather each (np.take along columns is ~2x faster than fancy column indexing)
+        Gf = self.Gf[:, keep[:, None], keep[None, :]] if self.folds is not None else None
+        return FitState(self.meas, np.take(self.Xp, keep, axis=1), self.yp, self.pen[np.ix_(keep, keep)], self.folds,
                         G=self.G[np.ix_(keep, keep)], Gf=Gf, n_base=self.n_base)
 
     # ---------------------------------------------------------------- cross-validation
@@ -359,3 +360,145 @@ class FitState:
             estimable &= ~np.isin(runs, bad_runs)
             out[r] = np.where(estimable, self.yp[r] - Xr @ th, np.nan)
         return out
+
+
+class BlockPenaltyPath:
+    """A state's fits with one penalised block's penalty replaced by ``lam * Omega``, for many
+    (Omega, lam), each at the cost of k x k operations (k the block's columns) instead of a
+    p x p factorisation.
+
+    With J the block's columns and O every other column, ``A(lam) = G + P`` has the fixed part
+    ``A_OO = G_OO + P_OO``; the Schur complement ``S(lam) = M + lam Omega``, ``M = G_JJ - G_JO
+    A_OO^-1 G_OJ``, carries the whole dependence on lam. With ``Omega = L L'`` and ``L^-1 M L^-T
+    = V diag(mu) V'``, ``S(lam)^-1 = T diag(1 / (mu + lam)) T'`` (``T = L^-T V``, ``T' Omega T
+    = I``), so the solution, the RSS, ``edf = tr(A^-1 G)``, the penalised RSS, a candidate's
+    Schur test (:meth:`FitState.extend`) and ``log det`` of the base block are sums over mu
+    (Demmler & Reinsch 1975, with the other columns profiled out).
+
+    Parameters: ``state`` (:class:`FitState`), ``cols`` (slice) the block's columns, which the
+    state's penalty does not couple to any other column; ``E`` (m, k_e) extra columns on rows
+    ``rows`` (m,) to test at every penalty, ``C`` (p, k_e) = ``Xp[rows]' E``.
+    """
+
+    def __init__(self, state: "FitState", cols: slice, E: np.ndarray, rows: np.ndarray, C: np.ndarray):
+        st = self.state = state
+        p = st.p
+        J = np.arange(cols.start, cols.stop)
+        O = np.setdiff1d(np.arange(p), J)
+        if np.any(st.pen[np.ix_(J, O)] != 0.0):
+            raise ValueError("BlockPenaltyPath: the block's penalty is coupled to other columns")
+        self.k = J.size
+        G, b, P_OO = st.G, st.b, st.pen[np.ix_(O, O)]
+        solve_OO, logdet_OO = _spd_solver(G[np.ix_(O, O)] + P_OO)
+        # every solve with A_OO at once: G_OJ, b_O, C_O
+        Ob = O[O < st.n_base]  # the base block's other columns (for the marginal likelihood)
+        sol = solve_OO(np.hstack([G[np.ix_(O, J)], b[O][:, None], C[O]]))
+        H, a, cO = sol[:, : self.k], sol[:, self.k], sol[:, self.k + 1:]
+        GOJ, CO, CJ = G[np.ix_(O, J)], C[O], C[J]
+        self.M = _sym(G[np.ix_(J, J)] - GOJ.T @ H)
+        self.r = b[J] - H.T @ b[O]
+        self.rho = CJ - H.T @ CO
+        self.q_O = float(b[O] @ a)
+        self.tr_AP_O = float(np.trace(solve_OO(P_OO)))
+        PH, Pa, Pc = P_OO @ H, P_OO @ a, P_OO @ cO
+        self.Q = _sym(H.T @ PH)
+        self.HPa, self.aPa = H.T @ Pa, float(a @ Pa)
+        self.HPc, self.cPc, self.aPc = H.T @ Pc, _sym(cO.T @ Pc), cO.T @ Pa
+        self.CAC_O, self.aC = _sym(CO.T @ cO), CO.T @ a
+        self.D = _sym(E.T @ E)
+        self.e = E.T @ st.yp[rows]
+        # the base block alone (no effect columns): log det(A_base) = log det(A_ObOb) + log det S_b
+        if Ob.size == O.size:
+            self.M_b, self.logdet_Ob = self.M, logdet_OO
+        else:
+            solve_b, self.logdet_Ob = _spd_solver(G[np.ix_(Ob, Ob)] + st.pen[np.ix_(Ob, Ob)])
+            self.M_b = _sym(G[np.ix_(J, J)] - G[np.ix_(Ob, J)].T @ solve_b(G[np.ix_(Ob, J)]))
+
+    def prior(self, omega: np.ndarray) -> "_PathAtPrior":
+        """The path for the block's penalty ``lam * omega`` (omega (k, k) positive definite)."""
+        return _PathAtPrior(self, omega)
+
+
+def _sym(A: np.ndarray) -> np.ndarray:
+    return 0.5 * (A + A.T)
+
+
+def _spd_solver(A: np.ndarray):
+    """``(solve, log det)`` of a symmetric positive (semi)definite A: Cholesky, or where A is
+    singular (:data:`RCOND_SINGULAR`) its pseudo-inverse and pseudo-determinant, as
+    :meth:`FitState._solve` treats the whole normal matrix."""
+    c = _cholesky_ok(A)
+    if c is not None:
+        return (lambda B: sla.cho_solve(c, B, check_finite=False)), 2.0 * float(np.sum(np.log(np.diag(c[0]))))
+    e = np.linalg.eigvalsh(_sym(A))
+    W = whitener(A)
+    return (lambda B: W @ (W.T @ B)), float(np.sum(np.log(e[e > RCOND_SINGULAR * max(float(e.max()), 1e-300)])))
+
+
+@dataclass
+class PathPoint:
+    """One (Omega, lam) of a :class:`BlockPenaltyPath`: the state's BIC, RSS, edf and penalised
+    RSS without (``*0``) and with (``*1``, the candidate's Schur test as :meth:`FitState.extend`
+    computes it) the extra columns, and ``log det`` of the base block's penalised normal matrix."""
+
+    bic0: float
+    rss0: float
+    edf0: float
+    q0: float
+    bic1: float
+    rss1: float
+    edf1: float
+    q1: float
+    logdet_base: float
+
+
+class _PathAtPrior:
+    """:class:`BlockPenaltyPath` for one roughness prior Omega: eigen-decompositions of the block."""
+
+    def __init__(self, path: BlockPenaltyPath, omega: np.ndarray):
+        self.path = path
+        L = np.linalg.cholesky(_sym(omega))
+        Li = sla.solve_triangular(L, np.eye(path.k), lower=True, check_finite=False)
+        self.mu, V = np.linalg.eigh(_sym(Li @ path.M @ Li.T))
+        T = Li.T @ V  # T' omega T = I, T' M T = diag(mu)
+        self.mu_b = np.linalg.eigvalsh(_sym(Li @ path.M_b @ Li.T))
+        self.z = T.T @ path.r
+        self.rhoT = T.T @ path.rho
+        self.QT = _sym(T.T @ path.Q @ T)
+        self.HPaT = T.T @ path.HPa
+        self.HPcT = T.T @ path.HPc
+        self.logdet_omega = 2.0 * float(np.sum(np.log(np.diag(L))))
+
+    def at(self, lam: float) -> PathPoint:
+        """The fits at the block penalty ``lam * omega``."""
+        pa, st = self.path, self.path.state
+        p, n = st.p, st.n_eff
+        d = 1.0 / (self.mu + lam)
+        u = d * self.z  # theta_J = T u
+        q0 = float(st.yy - pa.q_O - self.z @ u)
+        uQu = float(u @ self.QT @ u)
+        pen_O = pa.aPa - 2.0 * float(self.HPaT @ u) + uQu  # theta_O' P_OO theta_O
+        pen0 = lam * float(u @ u) + pen_O
+        rss0 = max(q0 - pen0, 0.0)
+        tr_AP = lam * float(d.sum()) + pa.tr_AP_O + float(d @ np.diag(self.QT))
+        edf0 = p - tr_AP
+        # the extra columns (FitState.extend): Z = A^-1 C, Z_J = T U
+        U = d[:, None] * self.rhoT
+        CAC = pa.CAC_O + self.rhoT.T @ U
+        CAb = pa.aC + U.T @ self.z
+        S = _sym(pa.D - CAC)
+        r_e = pa.e - CAb
+        sc = np.sqrt(np.diag(pa.D))
+        sc = np.where(sc > 0.0, sc, 1.0)
+        Sinv = _inv_spd(S / np.outer(sc, sc)) / np.outer(sc, sc)
+        th_e = Sinv @ r_e
+        q1 = q0 - float(r_e @ th_e)
+        # Z' P Z and Z' P theta: the block part and the others' (Z_O = c_O - H Z_J)
+        ZPZ = (lam * (U.T @ U) + pa.cPc - self.HPcT.T @ U - U.T @ self.HPcT + U.T @ self.QT @ U)
+        ZPt = (lam * (U.T @ u) + pa.aPc - self.HPcT.T @ u - U.T @ self.HPaT + U.T @ (self.QT @ u))
+        pen1 = pen0 - 2.0 * float(th_e @ ZPt) + float(th_e @ ZPZ @ th_e)
+        rss1 = max(q1 - pen1, 0.0)
+        edf1 = (p + pa.D.shape[0]) - (tr_AP + float(np.sum(Sinv * ZPZ)))
+        logdet_base = pa.logdet_Ob + self.logdet_omega + float(np.sum(np.log(self.mu_b + lam)))
+        return PathPoint(bic(rss0, edf0, n), rss0, edf0, max(q0, 1e-300), bic(rss1, edf1, n), rss1, edf1,
+                         max(q1, 1e-300), logdet_base)

@@ -328,26 +328,46 @@ def test_returned_models_are_the_reported_joint_models():
         d.extended_model(without=["thermal:XY"])
 
 
-def test_periodic_marginal_evidence_penalised_rss():
-    """The periodic effect's marginal-likelihood check uses the penalised RSS
-    min ||y - X t - E e||^2 + t' P t of the joint state without / with unpenalised columns E
-    (Schur complement): equal to the direct augmented solve to 1e-9 relative."""
-    from diagnosis.effects.periodic import _penalised_rss
+def test_block_penalty_path_equals_the_direct_penalised_fits_at_every_smoothing():
+    """The periodic joint test scans one component's smoothing and roughness prior through
+    BlockPenaltyPath (the other columns profiled out, k x k work per point) instead of a p x p
+    refit per point: its RSS, edf = tr(A^-1 G), penalised RSS min ||y - X t||^2 + t' P t, the
+    same with two unpenalised columns E appended (the sinusoid's Schur test) and log det of the
+    base block's penalised normal matrix equal the direct augmented solves to 1e-9 relative, on
+    a state with an effect column beyond its base (so the base block is not the whole state)."""
+    from diagnosis.effects.periodic import _third_difference_penalty
+    from diagnosis.joint import BlockPenaltyPath
 
     spec = _machine(25, gen_none)
     d = diagnose(_columns(spec, 25), effects=["squareness"])
-    st = d.base_state
     rng = np.random.default_rng(0)
+    extra = np.zeros((d.base_state.meas.n, 1))
+    extra[::2, 0] = rng.normal(size=extra[::2].shape[0])
+    st = d.base_state.add(extra)  # an unpenalised effect column after the base
+    assert st.n_base == st.p - 1
     idx = np.arange(0, st.meas.n, 3)
     E = rng.normal(size=(idx.size, 2))
-    q0, q1 = _penalised_rss(st, E, idx, st.Xp[idx].T @ E)
     Ef = np.zeros((st.meas.n, 2))
     Ef[idx] = E
-    for X, pen, q in ((st.Xp, st.pen, q0), (np.hstack([st.Xp, Ef]), np.pad(st.pen, ((0, 2), (0, 2))), q1)):
-        th = np.linalg.solve(X.T @ X + pen, X.T @ st.yp)
-        direct = float(np.sum((st.yp - X @ th) ** 2) + th @ pen @ th)
-        assert q == pytest.approx(direct, rel=1e-9)
-    assert q1 < q0
+    path = BlockPenaltyPath(st, d.shapes[1].cols, E, idx, st.Xp[idx].T @ E)
+    sb = d.shapes[1]
+    nb = st.n_base
+    for omega in (sb.omega, sb.omega + 30.0 * _third_difference_penalty(sb)):
+        at_prior = path.prior(omega)
+        for lam in sb.lam * np.array([0.1, 1.0, 1e3]):
+            pt = at_prior.at(lam)
+            pen = st.pen.copy()
+            pen[sb.cols, sb.cols] = lam * omega
+            direct = []
+            for X, P in ((st.Xp, pen), (np.hstack([st.Xp, Ef]), np.pad(pen, ((0, 2), (0, 2))))):
+                G = X.T @ X
+                th = np.linalg.solve(G + P, X.T @ st.yp)
+                rss = float(np.sum((st.yp - X @ th) ** 2))
+                direct += [rss, float(np.trace(np.linalg.solve(G + P, G))), rss + float(th @ P @ th)]
+            assert [pt.rss0, pt.edf0, pt.q0, pt.rss1, pt.edf1, pt.q1] == pytest.approx(direct, rel=1e-9)
+            logdet = np.linalg.slogdet(st.G[:nb, :nb] + pen[:nb, :nb])[1]
+            assert pt.logdet_base == pytest.approx(logdet, rel=1e-9)
+            assert pt.q1 < pt.q0
 
 
 def test_periodic_period_sd_is_its_variance_given_every_column_of_the_joint_model():

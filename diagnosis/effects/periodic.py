@@ -51,6 +51,7 @@ import numpy as np
 from fitting.outliers import split_passes
 
 from ..data import COMPONENTS
+from ..joint import BlockPenaltyPath
 from ..terms import PeriodicTerm
 from .base import Candidate, Context, axis_index, columns_of
 
@@ -267,18 +268,6 @@ def _bic0(dr, lam0) -> float:
     return float(np.min(dr.n_eff * np.log(rss / dr.n_eff) + np.log(dr.n_eff) * edf))
 
 
-def _penalised_rss(s_l, E, idx, C) -> tuple[float, float]:
-    """Penalised residual sums of squares ``y'y - b'A^-1 b`` of the state ``s_l`` without and
-    with the projected columns ``E`` (m, k) on rows ``idx`` (unpenalised, Schur complement);
-    ``C`` (p, k) = ``Xp[idx]' E``."""
-    q0 = float(s_l.yy - s_l.b @ s_l.theta)
-    Z = s_l.Ainv @ C
-    S = E.T @ E - C.T @ Z
-    r = E.T @ s_l.yp[idx] - Z.T @ s_l.b
-    q1 = q0 - float(r @ np.linalg.lstsq(S, r, rcond=None)[0])
-    return max(q0, 1e-300), max(q1, 1e-300)
-
-
 def _third_difference_penalty(sb) -> np.ndarray:
     """(k, k) third-difference penalty of the component's B-spline coefficients in its line-free
     basis (P-spline of order 3, Eilers & Marx 1996), scaled to the trace of its curvature
@@ -297,42 +286,35 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     smoothing alone earns nothing). Sets ``fixed_delta_bic`` and ``lam_update``; ``fixed_delta_bic``
     is -inf unless the marginal likelihood (module docstring) also favours the sinusoid (its gain
     in BIC units is ``evidence["marginal_delta_bic"]``)."""
-    from ..shapes import penalty_matrix
-
     st = ctx.state
     comp = cand.place["component"]
     idx, E = cand.projected(ctx.meas)
     n = st.n_eff
     log_n = np.log(n)
-    nb = st.n_base
     sb = ctx.shape_of(comp)
     k_c = sb.spline.k
     best0 = best1 = np.inf
     ml0 = ml1 = np.inf
     lam_best = None
     O3 = _third_difference_penalty(sb)
-    base_pen = penalty_matrix(ctx.shapes, st.p, ctx.lam)
     C_e = st.Xp[idx].T @ E  # (p, k): the same at every penalty
+    path = BlockPenaltyPath(st, sb.cols, E, idx, C_e)
     for kappa in ROUGHNESS_KAPPAS:
         O = sb.omega + kappa * O3
-        ldO = np.linalg.slogdet(O)[1]
+        at_prior = path.prior(O)
         for off in JOINT_LAM_LOG10_OFFSETS:
             lam = ctx.lam[comp] * 10.0**off
-            pen = base_pen.copy()
-            pen[sb.cols, sb.cols] = lam * O
-            s_l = st.at_penalty(pen)
-            ext = s_l.extend(E, idx, C=C_e)
-            best0 = min(best0, s_l.bic)
-            b1 = ext.bic + log_n * cand.extra_params
+            pt = at_prior.at(lam)
+            best0 = min(best0, pt.bic0)
+            b1 = pt.bic1 + log_n * cand.extra_params
             if b1 < best1:
                 best1 = b1
             if kappa == 0.0 and (lam_best is None or b1 < lam_best[0]):
                 lam_best = (b1, lam)
-            # marginal likelihood of the shapes as Gaussian random effects (see _marginal_terms)
-            q0, q1 = _penalised_rss(s_l, E, idx, C_e)
-            ld = np.linalg.slogdet(st.G[:nb, :nb] + pen[:nb, :nb])[1] - k_c * np.log(lam) - ldO
-            ml0 = min(ml0, n * np.log(q0 / n) + ld)
-            ml1 = min(ml1, n * np.log(q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
+            # marginal likelihood of the shapes as Gaussian random effects (see module docstring)
+            ld = pt.logdet_base - k_c * np.log(lam) - at_prior.logdet_omega
+            ml0 = min(ml0, n * np.log(pt.q0 / n) + ld)
+            ml1 = min(ml1, n * np.log(pt.q1 / n) + ld + log_n * (E.shape[1] + cand.extra_params))
     lam_best = lam_best[1]
     cand.fixed_delta_bic = float(best0 - best1)
     cand.evidence["bic_delta_before_marginal"] = cand.fixed_delta_bic
