@@ -28,8 +28,11 @@
    :meth:`Diagnosis.extended_model`, also ``without=``) are exactly these joint fits, exported as
    fitting ``ComponentFit`` / ``PiecewisePoly`` components plus the effect terms.
 4. Residual structure no effect explains is reported in ``unexplained`` (Wald-Wolfowitz runs test
-   of the final residual's signs along each pass, pooled per run kind, Bonferroni over kinds),
-   not forced into an effect; an accepted effect seen on such runs names them in its evidence
+   of the final residual's signs along each pass, pooled per run kind, Bonferroni over kinds:
+   ``"test": "signs"``; and each noise group's residual variance against its runs' own
+   repeatability, the lack-of-fit test against pure error, :func:`_lack_of_fit`:
+   ``"test": "repeatability"``), not forced into an effect; an accepted effect seen on such runs
+   names them in its evidence
    (``unexplained_on_its_runs``): it may stand in for part of an effect outside the vocabulary.
 5. Measurement drift: one drift rate per run measured both ways is tested against the final
    model (:func:`_drift_test`). If the runs drift in time, the rates join every run's nuisance
@@ -601,9 +604,67 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
         rk = r[rows]
         rho = float(prod[np.isin(ps, np.flatnonzero(sel))].sum() / max(np.sum(rk**2), 1e-300))
         rk_um = rk / meas.row_weight[rows]  # r is in units of the reference noise (weighted rows)
-        out.append({"runs": k, "n_points": int(rows.sum()), "rms_um": float(np.sqrt(np.mean(rk_um**2))),
+        out.append({"runs": k, "test": "signs", "n_points": int(rows.sum()),
+                    "rms_um": float(np.sqrt(np.mean(rk_um**2))),
                     "rms_over_noise": float(np.sqrt(np.mean(rk**2)) / sigma), "lag1_autocorrelation": rho,
                     "runs_test_z": z, "p_value": p})
+    return out
+
+
+def _lack_of_fit(meas: Measurements, r: np.ndarray, noise: tuple | None) -> list[dict]:
+    """Residual structure per noise group against the group's own repeatability.
+
+    A component's runs may differ from one another by a shape their passes share (a dent measured
+    in some runs only, a feature that changes with a fixed axis in no way an Abbe term can
+    follow): the shape the model fits takes their mean, and each run keeps its part of the
+    difference, the same in each of its passes. Signs along a pass (:func:`_runs_test`) hardly
+    see a few targets' worth of it, but the residual's variance does: under the model it is the
+    noise the runs' repeated passes give with no model (:func:`fitting.outliers.repeatability`,
+    ``sigma_g`` with its Satterthwaite dof), so ``F = RSS_g / (n_g - nuisance_g) / sigma_g^2``
+    is the classical lack-of-fit test against pure error (Draper & Smith 1998 §2.1). The
+    shapes' edf are left in the denominator's dof: conservative, and the shapes' smoothing bias
+    (5-30 % over the repeatability on simulated clean campaigns) keeps F above 1 anyway. A group
+    is reported when F is significant (Bonferroni over the groups at :data:`UNEXPLAINED_ALPHA`)
+    and the residual is at least :data:`diagnosis.noise.MIN_NOISE_RATIO` times the repeatability
+    (structure at least as large as the noise itself); with it, the runs that carry it (each run
+    tested alike, Bonferroni over the group's runs), largest first. ``residual_sd_um`` is
+    ``sqrt(RSS_g / (n_g - nuisance_g))``, ``rms_over_repeatability`` its ratio to ``sigma_g``.
+
+    ``r`` (n,) the final fit's residual (weighted rows); ``noise`` ``(groups, group (R,))`` of
+    :func:`diagnosis.noise.noise_weights`, or None. Groups without repeated passes are skipped.
+    """
+    from .noise import MIN_NOISE_RATIO
+
+    if not noise:
+        return []
+    report, group = noise
+    r_um = r / meas.row_weight
+    ss_run = np.bincount(meas.run, weights=r_um**2, minlength=meas.R)
+    dof_run = meas.counts - meas.nuisance_per_run
+    tested = []
+    for g, grp in enumerate(report):
+        sig = grp.get("repeatability_um")
+        runs = np.flatnonzero(group == g)
+        dof_res = float(dof_run[runs].sum())
+        if not sig or runs.size == 0 or dof_res < 1:
+            continue
+        F = float(ss_run[runs].sum() / dof_res / sig**2)
+        tested.append((grp, runs, sig, F, dof_res, float(sst.f.sf(F, dof_res, grp["dof"]))))
+    out = []
+    for grp, runs, sig, F, dof_res, p in tested:
+        if not (p < UNEXPLAINED_ALPHA / len(tested) and np.sqrt(F) >= MIN_NOISE_RATIO):
+            continue
+        d = np.maximum(dof_run[runs], 1)
+        F_r = ss_run[runs] / d / sig**2
+        p_r = sst.f.sf(F_r, d, grp["dof"])
+        carry = (p_r < UNEXPLAINED_ALPHA / runs.size) & (np.sqrt(F_r) >= MIN_NOISE_RATIO)
+        order = np.argsort(-F_r[carry], kind="stable")
+        out.append({"runs": grp["runs_kind"], "test": "repeatability", "condition": grp["condition"],
+                    "instrument": grp["instrument"], "n_points": int(meas.counts[runs].sum()),
+                    "rms_um": float(np.sqrt(ss_run[runs].sum() / meas.counts[runs].sum())),
+                    "residual_sd_um": float(np.sqrt(F) * sig), "repeatability_um": float(sig),
+                    "rms_over_repeatability": float(np.sqrt(F)), "p_value": p,
+                    "run_ids": [str(x) for x in meas.run_ids[runs[carry][order]]]})
     return out
 
 
@@ -929,6 +990,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     structure = _runs_test(meas, state.residual(), sigma)
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
+    unexplained += _lack_of_fit(meas, state.residual(), noise)
     # an effect seen on runs that still carry structure may stand in for part of an effect outside
     # the vocabulary (e.g. a load or Abbe shape taking up a thermal change that is not linear in
     # temperature): say so beside it

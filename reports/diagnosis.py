@@ -155,6 +155,8 @@ _SEPARATE = {
 
 #: Rejected candidates listed in the text report (the JSON has one per effect).
 REJECTED_SHOWN = 3
+#: Runs named per group whose residual exceeds its repeatability (the JSON lists them all).
+UNEXPLAINED_RUNS_SHOWN = 6
 
 
 def _short_place(d: dict) -> str:
@@ -279,10 +281,28 @@ def report_text(report: dict) -> str:
     if unexplained:
         lines.append("Structure left that no known effect explains (residual not like noise):")
         for u in unexplained:
-            lines.append("  - " + ", ".join(f"{k} = {v}" for k, v in u.items()))
+            lines.append("  - " + _unexplained_line(u))
     else:
-        lines.append("What is left looks like measurement noise (runs tests, Bonferroni-corrected at 1 %).")
+        lines.append("What is left looks like measurement noise (runs tests of the signs along each pass, and each "
+                     "instrument group's residual against its own repeatability; Bonferroni-corrected at 1 %).")
     return "\n".join(lines) + "\n"
+
+
+def _unexplained_line(u: dict) -> str:
+    """One entry of the report's ``unexplained`` list, in words."""
+    if u.get("test") != "repeatability":
+        return ", ".join(f"{k} = {v}" for k, v in u.items())
+    runs = u.get("run_ids") or []
+    shown = ", ".join(runs[:UNEXPLAINED_RUNS_SHOWN]) + (f" and {len(runs) - UNEXPLAINED_RUNS_SHOWN} more"
+                                                       if len(runs) > UNEXPLAINED_RUNS_SHOWN else "")
+    where = f"; largest on {shown}" if runs else ""
+    inst = f", {u['instrument']}" if u.get("instrument") else ""
+    return (f"{u['runs']} ({u['condition']}{inst}): residual {u['residual_sd_um']:.2f} um per reading against a "
+            f"repeatability of {u['repeatability_um']:.2f} um ({u['rms_over_repeatability']:.1f}x, "
+            f"p = {u['p_value']:.1g}){where}. "
+            "The runs differ from one another, or from the model, by more than their own passes do: a shape seen "
+            "in some runs only, or one that changes with a fixed axis or the time in a way no known effect "
+            "follows.")
 
 
 def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.ndarray], base_model, extended_model,

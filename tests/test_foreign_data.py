@@ -370,6 +370,48 @@ def test_effect_outside_the_vocabulary_is_reported_as_unexplained_not_forced(tmp
             assert e["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad(e["plane"]), abs=1.0)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_dent_in_some_runs_only_is_reported_against_the_runs_own_repeatability(tmp_path, seed):
+    """A 4 um dent, 60 mm wide at Y = 900 mm, in the last three of the six Y Z straightness runs
+    only (a burr on the straightedge for the later set-ups), the same in each run's passes, at
+    0.3 um noise: no effect describes it and the shape takes half of it, leaving +-2 um over a
+    few targets in every run. The signs along the passes hardly change (the runs test did not
+    see it: nothing was reported), but the group's residual is 1.6-2.5x its repeatability from
+    the runs' own passes: reported as unexplained structure on the Y Z runs, with the runs that
+    carry it, in the JSON and the text; no effect is reported for YZ, and the same campaign
+    without the dent reports nothing unexplained."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    out = {}
+    for dent_um in (0.0, 4.0):
+        rng = np.random.default_rng([91, seed])
+        shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+        runs = full_plan(ForeignMachine("DENT", tr, shapes, noise_um=0.3), rng, {"X": 31, "Y": 21, "Z": 17}, T0)
+        yz = [r for r in runs if r["test"][0] == "straightness" and r["axis"][0] + r["direction"][0] == "YZ"]
+        assert len(yz) == 6
+        for r in yz[3:]:
+            y = np.asarray(r["y_mm"], float)
+            r["error_um"] = np.asarray(r["error_um"], float) - dent_um * np.exp(-0.5 * ((y - 900.0) / 30.0) ** 2)
+        write_csv(concat(runs), tmp_path / f"dent{dent_um}.csv")
+        out[dent_um] = diagnose(table_columns(read_v1(tmp_path / f"dent{dent_um}.csv").table)).to_report("DENT", 1)
+        out[dent_um]["yz_runs"] = {str(r["run_id"][0]) for r in yz}
+    assert out[0.0]["unexplained"] == []
+    rep = out[4.0]
+    assert not [e for e in rep["effects"] if e.get("component") == "YZ"]
+    (u,) = rep["unexplained"]
+    assert (u["runs"], u["test"], u["condition"]) == ("straightness Y Z", "repeatability", "no_load")
+    assert 1.5 <= u["rms_over_repeatability"] <= 3.0 and u["p_value"] < 0.01
+    assert u["run_ids"] and set(u["run_ids"]) <= rep["yz_runs"]
+    assert u["residual_sd_um"] == pytest.approx(u["rms_over_repeatability"] * u["repeatability_um"], rel=1e-12)
+    assert 0.95 * u["residual_sd_um"] <= u["rms_um"] <= u["residual_sd_um"]  # 2 of 40-odd dof per run are its line
+    text = report_text(rep)
+    assert "straightness Y Z (no_load): residual" in text and "more than their own passes do" in text
+
+
 @pytest.mark.parametrize("cycles", [1, 2])
 def test_reversal_growing_along_the_travel_is_told_from_a_drift_only_by_more_cycles(tmp_path, cycles):
     """XY's passes differ by 6 x / L um (0 at x = 0, 3 on average). Measured forward then back
