@@ -51,6 +51,7 @@ from scipy import stats as sst
 from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, make_folds, whitener
+from .noise import one_pass_groups, one_pass_weights
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
 __all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA", "ablate"]
@@ -962,6 +963,15 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 g.cols = slice(g.cols.start - w, g.cols.stop - w)
         log.append({"dropped": f.candidate.key, "criterion": float(_)})
         state, lam = _refine(state, accepted, shapes, lam, meas, Xsp)
+    one = one_pass_groups(*noise) if noise else []
+    if one:  # groups measured once at their targets: their noise from this model's residual, once
+        rows = np.flatnonzero(np.isin(noise[1], one)[meas.run])
+        leverage = np.zeros(meas.n)
+        leverage[rows] = np.einsum("ij,jk,ik->i", state.Xp[rows], state.Ainv, state.Xp[rows])
+        reweighted = one_pass_weights(meas, state.residual() / meas.row_weight, leverage, *noise)
+        if reweighted is not None:
+            return _diagnose(columns, meas.with_weights(reweighted[0]), names, base_method, folds, max_effects,
+                             drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]))
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
     cv_base = state0.cv_residual()

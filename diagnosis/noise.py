@@ -41,7 +41,8 @@ from fitting.outliers import repeatability
 
 from .data import Measurements
 
-__all__ = ["group_key", "instrument_groups", "instrument_labels", "noise_weights", "MIN_NOISE_RATIO", "MAX_NOISE_RATIO", "ALPHA"]
+__all__ = ["group_key", "instrument_groups", "instrument_labels", "noise_weights", "one_pass_groups", "one_pass_weights",
+           "MIN_NOISE_RATIO", "MAX_NOISE_RATIO", "ALPHA"]
 
 #: Smallest noise ratio between two groups that is weighted. Equal weights on two equal groups of
 #: variance ratio rho inflate the variance of a parameter both determine by (1 + rho)^2 / (4 rho)
@@ -131,3 +132,59 @@ def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
     if np.all(weight == 1.0):
         return None, gid, report
     return weight[gid], gid, report
+
+
+def one_pass_groups(report: list[dict], group: np.ndarray) -> list[int]:
+    """Groups of :func:`noise_weights`' ``report`` with rows but no repeatability (every run of
+    them measured once at its targets) whose noise :func:`one_pass_weights` has not yet estimated."""
+    return [g for g, grp in enumerate(report)
+            if grp["repeatability_um"] is None and "residual_noise_um" not in grp and np.any(group == g)]
+
+
+def one_pass_weights(meas: Measurements, r_um: np.ndarray, leverage: np.ndarray, report: list[dict],
+                     group: np.ndarray):
+    """Weights of the groups measured once at their targets, from a fitted model's residual.
+
+    A group of one-pass runs (forward only) has no repeatability and keeps weight 1 in the first
+    fit; body diagonals measured forward only by a 4x noisier instrument then weigh as much as
+    the straightness optics, and ``noise_um`` blends the two (0.42-0.47 against 0.3 um on the
+    other tool's campaigns). Once a model with the effects it found is fitted, such a group's
+    residual is its noise: ``sigma_g^2 = RSS_g / (n_g - nuisance_g - sum_g h_ii)`` (h_ii the fit's
+    leverages: the share of the model's edf the group's rows carry; Ruppert, Wand & Carroll 2003
+    §3.14 per group), with that many dof, tested against the reference group's
+    repeatability by the same rule as :func:`noise_weights` (ratio beyond
+    :data:`MIN_NOISE_RATIO`, two-sided F test at :data:`ALPHA`, Bonferroni over these groups).
+    Residual-based on purpose only here, after the effects are in: before, a squareness the model
+    lacks would raise the diagonals' residual and weight down the rows that show it.
+
+    ``r_um`` (n,) the residual in um; ``leverage`` (n,) each row's h_ii (needed on the rows of
+    :func:`one_pass_groups` only); ``report``, ``group`` (R,) of :func:`noise_weights`.
+    Returns ``(run_weight (R,), report)`` with each such group's ``residual_noise_um``,
+    ``residual_dof`` and ``weight``, or None when no group is weighted anew (none measured once,
+    no reference, or none differs; a group already estimated so is not estimated again).
+    """
+    ref = [g for g, grp in enumerate(report) if grp["reference"]]
+    one = one_pass_groups(report, group)
+    if not ref or not one:
+        return None
+    sig_ref, dof_ref = report[ref[0]]["repeatability_um"], report[ref[0]]["dof"]
+    ss_run = np.bincount(meas.run, weights=r_um**2, minlength=meas.R)
+    dof_run = meas.counts - meas.nuisance_per_run - np.bincount(meas.run, weights=leverage, minlength=meas.R)
+    new = [dict(grp) for grp in report]
+    changed = False
+    for g in one:
+        runs = group == g
+        dof = float(dof_run[runs].sum())
+        if dof < 1:
+            continue
+        sig = float(np.sqrt(ss_run[runs].sum() / dof))
+        ratio = sig / sig_ref
+        F = ratio**2
+        p = 2.0 * min(f_dist.sf(F, dof, dof_ref), f_dist.cdf(F, dof, dof_ref))
+        new[g]["residual_noise_um"], new[g]["residual_dof"] = sig, dof
+        if abs(np.log(ratio)) > np.log(MIN_NOISE_RATIO) and p < ALPHA / len(one):
+            new[g]["weight"] = float(np.clip(1.0 / ratio, 1.0 / MAX_NOISE_RATIO, MAX_NOISE_RATIO))
+            changed = True
+    if not changed:
+        return None
+    return np.array([grp["weight"] for grp in new])[group], new

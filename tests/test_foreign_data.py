@@ -1336,6 +1336,54 @@ def test_instruments_of_different_noise_are_weighted_by_their_repeatability(tmp_
         assert "each row is weighted by 1 / its instrument's noise variance" in report_text(rep)
 
 
+def test_body_diagonals_measured_forward_only_by_a_noisier_instrument_are_weighted_by_their_residual(tmp_path):
+    """The body diagonals of :func:`_two_instrument_campaign` measured forward only, 4x noisier
+    (1.2 um) than the straightness optics (0.3 um): no target is measured twice, so they have no
+    repeatability. At weight 1 (the code before) ``noise_um`` was 0.41-0.44 um, a blend, and the
+    squareness machine also took a squareness of 0.7 urad on XY and a positioning error of ZZ for
+    the diagonals' noise. Now, once the effects are found, the group's noise is its residual's
+    (the leverage of its rows taken out) and the diagnosis runs again with its weight: on six
+    machines (none, squareness, reversal, twice) the effect alone, within 4 of its reported sds
+    (the squareness rests on the noisy diagonals alone), nothing unexplained, ``noise_um`` 0.3
+    within 8 %, the diagonals' residual noise 1.2 within 4 of its sampling sds and their weight
+    the noise ratio within 4 sds of both estimates."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    for seed, kind in enumerate(("none", "squareness", "reversal") * 2):
+        m, runs = _two_instrument_campaign(seed, 0.3, 1.2, kind)
+        for r in runs:
+            if r["test"][0] == "diagonal":
+                keep = np.array([t == "forward" for t in r["travel"]])
+                for k, v in r.items():
+                    r[k] = [x for x, f in zip(v, keep) if f] if isinstance(v, list) else np.asarray(v)[keep]
+        write_csv(concat(runs), tmp_path / "fwd.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "fwd.csv").table)).to_report("HET", 1)
+        found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
+        if kind == "none":
+            assert found == [], found
+        elif kind == "squareness":
+            plane = ("XY", "YZ", "ZX")[seed % 3]
+            (e,) = rep["effects"]
+            assert found == [("squareness", plane)], found
+            assert abs(e["parameters"]["urad"] - m.effective_squareness_urad(plane)) <= 4.0 * e["uncertainty"]["urad"]
+        else:
+            assert found == [("reversal", "YZ")], found
+            assert rep["effects"][0]["parameters"]["um"] == pytest.approx(5.0, rel=0.03)
+        assert rep["unexplained"] == [], rep["unexplained"]
+        assert rep["noise_um"] == pytest.approx(0.3, rel=0.08)
+        groups = {g["runs_kind"]: g for g in rep["noise_by_instrument"]}
+        path = groups.pop("diagonal XYZ path")
+        ref = max(groups.values(), key=lambda g: g["n_points"])
+        assert all(g["weight"] == 1.0 and "residual_noise_um" not in g for g in groups.values())
+        assert path["repeatability_um"] is None and (path["runs"], path["n_points"]) == (4, 0)  # no repeated target
+        assert 0.5 * 4 * 39 < path["residual_dof"] < 4 * 39  # 40 points less the laser zero, less the leverage
+        assert path["residual_noise_um"] == pytest.approx(1.2, rel=4.0 / np.sqrt(2.0 * path["residual_dof"]))
+        assert path["weight"] == pytest.approx(ref["repeatability_um"] / path["residual_noise_um"])
+        assert path["weight"] == pytest.approx(0.25, rel=4.0 * np.sqrt(0.5 / path["residual_dof"] + 0.5 / ref["dof"]))
+
+
 @pytest.mark.parametrize("named", [False, True])
 def test_a_component_measured_noisier_is_weighted_not_taken_for_effects(tmp_path, named):
     """The vertical axis's straightness (ZX, ZY) measured 5x noisier (1.5 um, a granite square
