@@ -51,7 +51,7 @@ from scipy import stats as sst
 from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, make_folds, whitener
-from .noise import one_pass_groups, one_pass_weights
+from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
 __all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA", "ablate"]
@@ -623,10 +623,11 @@ def _lack_of_fit(meas: Measurements, r: np.ndarray, noise: tuple | None) -> list
     noise the runs' repeated passes give with no model (:func:`fitting.outliers.repeatability`,
     ``sigma_g`` with its Satterthwaite dof), so ``F = RSS_g / (n_g - nuisance_g) / sigma_g^2``
     is the classical lack-of-fit test against pure error (Draper & Smith 1998 §2.1). The
-    shapes' edf are left in the denominator's dof: conservative, and the shapes' smoothing bias
-    (5-30 % over the repeatability on simulated clean campaigns) keeps F above 1 anyway. A group
+    model's edf are not taken off the residual's dof (that would need every row's leverage):
+    conservative, and the shapes' smoothing bias (5-30 % over the repeatability on simulated
+    clean campaigns) keeps F above 1 anyway. A group
     is reported when F is significant (Bonferroni over the groups at :data:`UNEXPLAINED_ALPHA`)
-    and the residual is at least :data:`diagnosis.noise.MIN_NOISE_RATIO` times the repeatability
+    and the residual is at least :data:`MIN_NOISE_RATIO` (diagnosis.noise) times the repeatability
     (structure at least as large as the noise itself); with it, the runs that carry it (each run
     tested alike, Bonferroni over the group's runs), largest first. ``residual_sd_um`` is
     ``sqrt(RSS_g / (n_g - nuisance_g))``, ``rms_over_repeatability`` its ratio to ``sigma_g``.
@@ -634,8 +635,6 @@ def _lack_of_fit(meas: Measurements, r: np.ndarray, noise: tuple | None) -> list
     ``r`` (n,) the final fit's residual (weighted rows); ``noise`` ``(groups, group (R,))`` of
     :func:`diagnosis.noise.noise_weights`, or None. Groups without repeated passes are skipped.
     """
-    from .noise import MIN_NOISE_RATIO
-
     if not noise:
         return []
     report, group = noise
