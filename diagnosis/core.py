@@ -42,7 +42,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -50,7 +50,7 @@ from scipy import stats as sst
 
 from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
-from .joint import FitState, make_folds, whitener
+from .joint import FitState, _solve_spd, make_folds, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
@@ -764,34 +764,67 @@ def _screened(columns) -> tuple[Measurements, dict, tuple]:
 
 
 def _one_pass_readings(meas: Measurements, untested: np.ndarray) -> dict | None:
-    """Reading errors of the straightness runs that ``untested`` (R,) bool marks (measured once at
-    their targets), against their neighbours in the residual of each component's shape fitted to
-    all its runs (:func:`fitting.outliers.isolated_readings`, kind = component and condition).
-    None when there are none; else ``{"flagged" (n,), "deviation_um" (n,), "z" (n,),
-    "threshold_z", "n_points_tested", "n_runs_tested"}``."""
+    """Reading errors of the runs that ``untested`` (R,) bool marks (measured once at their
+    targets), against their neighbours along the pass (:func:`fitting.outliers.isolated_readings`)
+    in a model's residual: a straightness run's in its component's shape fitted to all its runs
+    (kind = component and condition); a no-load diagonal run's in the shapes fitted to every
+    no-load run with a line per run (kind = the run kind; what the shapes leave along a
+    diagonal is a squareness, a reversal or a positioning error, each a line or smooth along
+    it, and the shapes' error between their targets; a feature is shared only by runs along
+    one path). Cutting diagonals are not tested: their residual holds the load's shape, which
+    this fit lacks. None when there are none; else ``{"flagged" (n,),
+    "deviation_um" (n,), "z" (n,), "threshold_z", "n_points_tested", "n_runs_tested"}``."""
     from fitting.outliers import isolated_readings, rounding_step
 
-    rows = untested[meas.run] & meas.run_line[meas.run] & (meas.component != "")
+    straight = meas.run_line[meas.run] & (meas.component != "")
+    diagonal = (meas.run_test[meas.run] == "diagonal") & ~meas.cutting
+    rows = untested[meas.run] & (straight | diagonal)
     if not rows.any():
         return None
     yp = meas.project(meas.y_um)
-    shapes, _ = build_shapes(meas, yp)
+    shapes, Xs = build_shapes(meas, yp)
     r = np.full(meas.n, np.nan)
     for b in shapes:  # each shape's own smoother at its GCV lam (diagnosis.shapes.DemmlerReinsch)
         dr = b.dr
         r[b.rows] = yp[b.rows] - dr.Atil @ (dr.ay * dr.mu / (dr.mu + b.lam))
+    on_diagonals = rows & diagonal
+    if on_diagonals.any():
+        # the shapes fitted to every no-load run, with a line per run: the straightness smoothers
+        # alone leave the diagonals what they smooth away between their targets (one-point spikes
+        # of 10 um on the simulator's 7 m axes); with the laser's zero alone the diagonals'
+        # squareness, a line along each, bends the shapes, and cutting runs bend them by the
+        # load's shape (which a cutting diagonal's residual would keep: those are not tested);
+        # the differences cancel any line
+        lined = replace(meas, run_line=np.ones(meas.R, dtype=bool))
+        Xl, yl = lined.project(Xs), lined.project(meas.y_um)
+        fit = ~meas.cutting
+        theta = _solve_spd(Xl[fit].T @ Xl[fit] + penalty_matrix(shapes, Xl.shape[1]), Xl[fit].T @ yl[fit])
+        r[on_diagonals] = (yl - Xl @ theta)[on_diagonals]
     idx = np.flatnonzero(rows & np.isfinite(r))
     if idx.size == 0:
         return None
-    kind = np.char.add(meas.component[idx].astype(str), np.where(meas.cutting[idx], "/cutting", ""))
+    label = np.where(diagonal[idx], meas.run_kind[meas.run[idx]].astype(str), meas.component[idx].astype(str))
+    kind = np.char.add(label, np.where(meas.cutting[idx], "/cutting", ""))
+    # runs share a feature at one s only along one path: each diagonal's path is its own
+    feature = np.where(diagonal[idx], np.char.add(kind, _path_of_run(meas)[meas.run[idx]]), kind)
     fl, dev, z, t_z = isolated_readings(meas.run[idx], meas.s_mm[idx], r[idx], meas.travel[idx] == "forward", kind,
-                                        step_um=rounding_step(meas.y_um[idx]))
+                                        step_um=rounding_step(meas.y_um[idx]), feature=feature)
     out = {"flagged": np.zeros(meas.n, dtype=bool), "deviation_um": np.full(meas.n, np.nan),
            "z": np.full(meas.n, np.nan)}
     out["flagged"][idx], out["deviation_um"][idx], out["z"][idx] = fl, dev, z
     out.update(threshold_z=t_z, n_points_tested=int(np.isfinite(dev).sum()),
                n_runs_tested=int(np.unique(meas.run[idx][np.isfinite(dev)]).size))
     return out
+
+
+def _path_of_run(meas: Measurements) -> np.ndarray:
+    """(R,) str: each run's end points (commanded, mm rounded to 1 mm) in the order of ``s_mm``."""
+    o = np.lexsort((meas.s_mm, meas.run))
+    cnt = np.bincount(meas.run, minlength=meas.R)
+    end = np.cumsum(cnt)
+    a = np.round(meas.pos_mm[o[end - cnt]]).astype(np.int64)
+    b = np.round(meas.pos_mm[o[end - 1]]).astype(np.int64)
+    return np.array([f" {tuple(x)}-{tuple(y)}" for x, y in zip(a.tolist(), b.tolist())])
 
 
 def _fitted_noise(noise: tuple | None, meas: Measurements, state: FitState, sigma_um: float) -> list:

@@ -235,7 +235,8 @@ def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward
 
 
 def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forward: np.ndarray, kind: np.ndarray,
-                      step_um: float = 0.0, alpha: float = ALPHA) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+                      step_um: float = 0.0, alpha: float = ALPHA,
+                      feature: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Reading errors of runs measured once at their targets (one pass), from a model's residual.
 
     :func:`screen_outliers` needs a run's other passes; a run measured forward only has none. A
@@ -251,7 +252,7 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     where that exceeds the two-sided Bonferroni bound over the rows tested at ``alpha``, is the
     largest within two rows along the pass (a wrong reading also moves the differences that use
     it), and no other run of its ``kind`` is beyond half the bound with the same sign within
-    :data:`TARGET_TOL_FRAC` of a target spacing of it (a feature the runs share; the share of a
+    :data:`TARGET_TOL_FRAC` of a target spacing of it (a feature the runs share, ``feature``; the share of a
     wrong reading that the shape takes leaves the other runs the opposite sign). A run with more
     than :data:`MAX_RUN_SHARE` of its rows (and over 2) beyond the bound has none flagged (its
     residual is structure, not isolated readings); a run keeps at least :data:`MIN_POINTS_LEFT`
@@ -267,6 +268,9 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     kind : (n,) each row's run kind (e.g. component and condition).
     step_um : float, the readings' rounding step (:func:`rounding_step`), 0 for unrounded.
     alpha : float, family-wise false-flag rate.
+    feature : (n,) optional: rows whose runs can share a feature at one position ``s_mm`` have
+        one label (default ``kind``). Body diagonals of one kind run along different paths: what
+        one of them shows at a distance along its path is no feature of another's.
 
     Returns ``(flagged (n,) bool, deviation_um (n,), z (n,), threshold_z)``: deviation = the
     residual less its neighbours' line (nan where not tested).
@@ -339,9 +343,9 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     peak = _end_tie(peak, order, first, last, ko, so, ro, sa, za, unit, t_z)
     cand = np.flatnonzero(tested & (za > t_z) & peak)
     flagged = np.zeros(n, dtype=bool)
-    kind = np.asarray(kind)
+    shares = np.asarray(kind if feature is None else feature)
     for c in cand:  # few: the rows beyond a Bonferroni bound
-        same = (kind == kind[c]) & (rid != rid[c]) & (np.nan_to_num(z) * np.sign(z[c]) > 0.5 * t_z)
+        same = (shares == shares[c]) & (rid != rid[c]) & (np.nan_to_num(z) * np.sign(z[c]) > 0.5 * t_z)
         gap = np.min(np.abs(np.diff(np.unique(s[rid == rid[c]])))) if np.sum(rid == rid[c]) > 1 else 0.0
         if not np.any(same & (np.abs(s - s[c]) <= TARGET_TOL_FRAC * max(gap, 0.0) + 1e-9)):
             flagged[c] = True

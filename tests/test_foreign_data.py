@@ -1384,6 +1384,65 @@ def test_body_diagonals_measured_forward_only_by_a_noisier_instrument_are_weight
         assert path["weight"] == pytest.approx(0.25, rel=4.0 * np.sqrt(0.5 / path["residual_dof"] + 0.5 / ref["dof"]))
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_reading_errors_of_body_diagonals_measured_forward_only_are_found_against_their_neighbours(tmp_path, seed):
+    """Body diagonals measured forward only, at the straightness optics' noise (0.4 um), with
+    three readings 10-15 um off in them (one at a diagonal's first point). With no other pass
+    they went untested: the other tool's campaigns then gave a positioning error of up to 25 um
+    and squareness angles of 0.6-2.4 urad that are not there, and even a 125 um periodic term
+    (4 of 12 machines). Now each reading is tested against its neighbours along the pass in the
+    residual of the shapes fitted to every no-load run with a line per run: on a clean machine,
+    one with 25 urad of XY squareness and one with a 5 um XZ reversal, the three rows, each
+    within 4 sds of its error (at most one reading of the noise's tail beside them), the effect
+    alone, ``noise_um`` 0.4 within 8 % and the diagonals unweighted; the same campaigns without
+    the errors have nothing flagged."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    wrong = {"D1": (0, 10.0), "D2": (17, -15.0), "D3": (28, 12.0)}  # run: (index along the pass, um)
+    for kind in ("none", "squareness", "reversal"):
+        for with_errors in (False, True):
+            rng = np.random.default_rng([23, seed, kind == "squareness", kind == "reversal"])
+            shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 30)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+            m = ForeignMachine("FWD", tr, shapes, noise_um=0.4)
+            if kind == "squareness":
+                m.squareness_urad["XY"] = 25.0
+            elif kind == "reversal":
+                m.reversal_um["XZ"] = 5.0
+            runs = full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0)
+            truth = {}
+            for r in runs:
+                if r["test"][0] == "diagonal":
+                    keep = np.array([t == "forward" for t in r["travel"]])
+                    for k, v in r.items():
+                        r[k] = [x for x, f in zip(v, keep) if f] if isinstance(v, list) else np.asarray(v)[keep]
+                    rid = str(r["run_id"][0])
+                    if with_errors and rid in wrong:
+                        i, e = wrong[rid]
+                        r["error_um"] = np.asarray(r["error_um"], float)
+                        r["error_um"][i] += e
+                        truth[(rid, round(float(r["x_mm"][i]), 2))] = e  # as the file writes it, to 0.1 um
+            write_csv(concat(runs), tmp_path / "fwd.csv")
+            rep = diagnose(table_columns(read_v1(tmp_path / "fwd.csv").table)).to_report("FWD", 1)
+            got = {(p["run_id"], round(p["x_mm"], 2)): p for p in rep["outliers"]["points"]}
+            assert set(truth) <= set(got), (kind, with_errors, sorted(got), sorted(truth))
+            # beside them, at most a reading of the noise's own tail (1 of 30 such machines: z 5.0
+            # against the bound 4.5); none on the clean campaigns
+            extra = [got[k]["z"] for k in set(got) - set(truth)]
+            assert len(extra) <= (1 if with_errors else 0)
+            assert all(abs(z) < rep["outliers"]["one_pass"]["threshold_z"] + 1.0 for z in extra)
+            for (rid, _), e in truth.items():
+                p = got[(rid, _)]
+                line_sd = np.sqrt(6.0) if wrong[rid][0] == 0 else np.sqrt(1.5)  # 1 + 2^2 + 1 at an end, 1 + 2/4 inside
+                assert p["test"] == "neighbours" and abs(p["deviation_um"] - e) <= 4 * 0.4 * line_sd
+            found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
+            assert found == {"none": [], "squareness": [("squareness", "XY")], "reversal": [("reversal", "XZ")]}[kind]
+            assert rep["noise_um"] == pytest.approx(0.4, rel=0.08)
+            assert all(g["weight"] == 1.0 for g in rep["noise_by_instrument"])
+
+
 @pytest.mark.parametrize("named", [False, True])
 def test_a_component_measured_noisier_is_weighted_not_taken_for_effects(tmp_path, named):
     """The vertical axis's straightness (ZX, ZY) measured 5x noisier (1.5 um, a granite square
