@@ -147,7 +147,7 @@ def one_pass_weights(meas: Measurements, r_um: np.ndarray, leverage: np.ndarray,
 
     A group of one-pass runs (forward only) has no repeatability and keeps weight 1 in the first
     fit; body diagonals measured forward only by a 4x noisier instrument then weigh as much as
-    the straightness optics, and ``noise_um`` blends the two (0.42-0.47 against 0.3 um on the
+    the straightness optics, and ``noise_um`` blends the two (0.41-0.47 against 0.3 um on the
     other tool's campaigns). Once a model with the effects it found is fitted, such a group's
     residual is its noise: ``sigma_g^2 = RSS_g / (n_g - nuisance_g - sum_g h_ii)`` (h_ii the fit's
     leverages: the share of the model's edf the group's rows carry; Ruppert, Wand & Carroll 2003

@@ -53,7 +53,6 @@ class DemmlerReinsch:
         keep = mu > mu.max() * 1e-12
         self.mu = mu[keep]
         self.Atil = (A @ V[:, keep]) / np.sqrt(self.mu)
-        self._WV = W @ V[:, keep]  # (k, r): coefficients of the eigen-basis
         self.n_eff = int(n_eff)
         self.set_y(yp)
 
@@ -66,10 +65,6 @@ class DemmlerReinsch:
         # ||(I - S) y||^2 = y'y - sum ay^2 (2w - w^2), w = mu / (mu + lam)
         r = self.yy - np.sum(self.ay**2 * self.mu * (self.mu + 2 * lam) / (self.mu + lam) ** 2, axis=-1)
         return np.maximum(r, 0.0)
-
-    def coefficients(self, lam: float) -> np.ndarray:
-        """(k,) the fit's coefficients c at ``lam``: ``Bp c`` is the smoother's fitted values."""
-        return self._WV @ (np.sqrt(self.mu) / (self.mu + lam) * self.ay)
 
     def edf(self, lam):
         lam = np.asarray(lam, float)[..., None]

@@ -251,12 +251,12 @@ def isolated_readings(run: np.ndarray, s_mm: np.ndarray, r_um: np.ndarray, forwa
     larger its profile along the travel or its run's own shrunk toward it). A row is flagged
     where that exceeds the two-sided Bonferroni bound over the rows tested at ``alpha``, is the
     largest within two rows along the pass (a wrong reading also moves the differences that use
-    it), and no other run of its ``kind`` is beyond half the bound with the same sign within
-    :data:`TARGET_TOL_FRAC` of a target spacing of it (a feature the runs share, ``feature``; the share of a
-    wrong reading that the shape takes leaves the other runs the opposite sign). A run with more
-    than :data:`MAX_RUN_SHARE` of its rows (and over 2) beyond the bound has none flagged (its
-    residual is structure, not isolated readings); a run keeps at least :data:`MIN_POINTS_LEFT`
-    points.
+    it), and no other run of its ``feature`` (default: its kind) is beyond half the bound with
+    the same sign within :data:`TARGET_TOL_FRAC` of a target spacing of it (a feature the runs
+    share; the share of a wrong reading that the shape takes leaves the other runs the opposite
+    sign). A run with more than :data:`MAX_RUN_SHARE` of its rows (and over 2) beyond the bound
+    has none flagged (its residual is structure, not isolated readings); a run keeps at least
+    :data:`MIN_POINTS_LEFT` points.
 
     Parameters
     ----------
