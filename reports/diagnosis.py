@@ -380,14 +380,17 @@ def _instrument_lines(groups) -> list[str]:
         return []
     parts = []
     for g in groups:
-        rep = g.get("repeatability_um")
-        rep_s = f"repeatability {rep:.2f} um" if rep is not None else "no repeated target"
+        rep, res = g.get("repeatability_um"), g.get("residual_noise_um")
+        rep_s = (f"repeatability {rep:.2f} um" if rep is not None
+                 else f"no repeated target, noise {res:.2f} um from the model's residual" if res is not None
+                 else "no repeated target")
         rms = g.get("rms_residual_um")
         parts.append(f"{_group_name(g)}: {rep_s}, {g['runs']} runs, weight {g['weight']:.2f}, "
                      f"noise in the final model {g['noise_um']:.2f} um"
                      + (f", RMS residual {rms:.2f} um" if rms is not None else ""))
     return ["The instruments differ in noise, so each row is weighted by 1 / its instrument's noise "
-            "variance (the repeatability of its runs' passes at the same target):"] + [f"  - {p}" for p in parts]
+            "variance (the repeatability of its runs' passes at the same target; for runs measured once "
+            "there, their residual once the effects are found):"] + [f"  - {p}" for p in parts]
 
 
 #: A drift in time comes from the laser's environment or the machine's warm-up, shared by runs

@@ -1346,8 +1346,9 @@ def test_body_diagonals_measured_forward_only_by_a_noisier_instrument_are_weight
     machines (none, squareness, reversal, twice) the effect alone, within 4 of its reported sds
     (the squareness rests on the noisy diagonals alone), nothing unexplained, ``noise_um`` 0.3
     within 8 %, the diagonals' residual noise 1.2 within 4 of its sampling sds and their weight
-    the noise ratio within 4 sds of both estimates."""
+    the noise ratio within 4 sds of both estimates; the text report says where that noise is from."""
     from diagnosis import diagnose
+    from reports.diagnosis import report_text
     from schemas import read_v1
     from service.modeling import table_columns
 
@@ -1382,6 +1383,7 @@ def test_body_diagonals_measured_forward_only_by_a_noisier_instrument_are_weight
         assert path["residual_noise_um"] == pytest.approx(1.2, rel=4.0 / np.sqrt(2.0 * path["residual_dof"]))
         assert path["weight"] == pytest.approx(ref["repeatability_um"] / path["residual_noise_um"])
         assert path["weight"] == pytest.approx(0.25, rel=4.0 * np.sqrt(0.5 / path["residual_dof"] + 0.5 / ref["dof"]))
+        assert f"no repeated target, noise {path['residual_noise_um']:.2f} um from the model's residual" in report_text(rep)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
