@@ -1383,7 +1383,8 @@ def test_body_diagonals_measured_forward_only_by_a_noisier_instrument_are_weight
         assert path["residual_noise_um"] == pytest.approx(1.2, rel=4.0 / np.sqrt(2.0 * path["residual_dof"]))
         assert path["weight"] == pytest.approx(ref["repeatability_um"] / path["residual_noise_um"])
         assert path["weight"] == pytest.approx(0.25, rel=4.0 * np.sqrt(0.5 / path["residual_dof"] + 0.5 / ref["dof"]))
-        assert f"no repeated target, noise {path['residual_noise_um']:.2f} um from the model's residual" in report_text(rep)
+        said = f"no repeated target, noise {path['residual_noise_um']:.2f} um from the model's residual"
+        assert said in report_text(rep)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
