@@ -1163,12 +1163,12 @@ def test_reading_errors_are_left_out_not_taken_as_effects(tmp_path, capsys):
     assert (tmp_path / "rep" / "residual_before.png").stat().st_size > 10_000  # the crosses mark them
 
 
-def _forward_only(runs: list[dict]) -> list[dict]:
-    """The straightness runs' forward passes only (a quick check measured one way); the
-    diagonals as they are."""
+def _forward_only(runs: list[dict], test: str = "straightness") -> list[dict]:
+    """The forward passes only of the runs of ``test`` (a quick check measured one way); the
+    other runs as they are."""
     out = []
     for r in runs:
-        if r["test"][0] == "straightness":
+        if r["test"][0] == test:
             keep = np.flatnonzero(np.asarray(r["travel"]) == "forward")
             r = {k: [v[i] for i in keep] if isinstance(v, list) else np.asarray(v)[keep] for k, v in r.items()}
         out.append(r)
@@ -1354,12 +1354,7 @@ def test_body_diagonals_measured_forward_only_by_a_noisier_instrument_are_weight
 
     for seed, kind in enumerate(("none", "squareness", "reversal") * 2):
         m, runs = _two_instrument_campaign(seed, 0.3, 1.2, kind)
-        for r in runs:
-            if r["test"][0] == "diagonal":
-                keep = np.array([t == "forward" for t in r["travel"]])
-                for k, v in r.items():
-                    r[k] = [x for x, f in zip(v, keep) if f] if isinstance(v, list) else np.asarray(v)[keep]
-        write_csv(concat(runs), tmp_path / "fwd.csv")
+        write_csv(concat(_forward_only(runs, "diagonal")), tmp_path / "fwd.csv")
         rep = diagnose(table_columns(read_v1(tmp_path / "fwd.csv").table)).to_report("HET", 1)
         found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
         if kind == "none":
@@ -1414,19 +1409,15 @@ def test_reading_errors_of_body_diagonals_measured_forward_only_are_found_agains
                 m.squareness_urad["XY"] = 25.0
             elif kind == "reversal":
                 m.reversal_um["XZ"] = 5.0
-            runs = full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0)
+            runs = _forward_only(full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0), "diagonal")
             truth = {}
             for r in runs:
-                if r["test"][0] == "diagonal":
-                    keep = np.array([t == "forward" for t in r["travel"]])
-                    for k, v in r.items():
-                        r[k] = [x for x, f in zip(v, keep) if f] if isinstance(v, list) else np.asarray(v)[keep]
-                    rid = str(r["run_id"][0])
-                    if with_errors and rid in wrong:
-                        i, e = wrong[rid]
-                        r["error_um"] = np.asarray(r["error_um"], float)
-                        r["error_um"][i] += e
-                        truth[(rid, round(float(r["x_mm"][i]), 2))] = e  # as the file writes it, to 0.1 um
+                rid = str(r["run_id"][0])
+                if with_errors and r["test"][0] == "diagonal" and rid in wrong:
+                    i, e = wrong[rid]
+                    r["error_um"] = np.asarray(r["error_um"], float)
+                    r["error_um"][i] += e
+                    truth[(rid, round(float(r["x_mm"][i]), 2))] = e  # as the file writes it, to 0.1 um
             write_csv(concat(runs), tmp_path / "fwd.csv")
             rep = diagnose(table_columns(read_v1(tmp_path / "fwd.csv").table)).to_report("FWD", 1)
             got = {(p["run_id"], round(p["x_mm"], 2)): p for p in rep["outliers"]["points"]}
