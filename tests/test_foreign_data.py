@@ -1278,6 +1278,20 @@ def _two_instrument_campaign(seed: int, straightness_noise_um: float, diagonal_n
     return m, runs
 
 
+def _two_instrument_effect(rep: dict, m, kind: str, seed: int):
+    """``(effect, true value)`` of :func:`_two_instrument_campaign`'s machine of ``kind`` in the
+    report ``rep``, asserted alone and at its place; ``(None, None)`` for 'none'."""
+    found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
+    if kind == "none":
+        assert found == [], found
+        return None, None
+    plane = ("XY", "YZ", "ZX")[seed % 3]
+    place, truth = ((("squareness", plane), m.effective_squareness_urad(plane)) if kind == "squareness"
+                    else (("reversal", "YZ"), 5.0))
+    assert found == [place], found
+    return rep["effects"][0], truth
+
+
 @pytest.mark.parametrize("straightness_noise_um,diagonal_noise_um", [(0.8, 0.1), (0.3, 1.2), (0.8, 0.02)])
 def test_instruments_of_different_noise_are_weighted_by_their_repeatability(tmp_path, straightness_noise_um,
                                                                             diagonal_noise_um):
@@ -1304,16 +1318,9 @@ def test_instruments_of_different_noise_are_weighted_by_their_repeatability(tmp_
         m, runs = _two_instrument_campaign(seed, straightness_noise_um, diagonal_noise_um, kind)
         write_csv(concat(runs), tmp_path / "h.csv")
         rep = diagnose(table_columns(read_v1(tmp_path / "h.csv").table)).to_report("HET", 1)
-        found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
-        if kind == "none":
-            assert found == [], found
-        elif kind == "squareness":
-            plane = ("XY", "YZ", "ZX")[seed % 3]
-            assert found == [("squareness", plane)], found
-            assert rep["effects"][0]["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad(plane), rel=0.03)
-        else:
-            assert found == [("reversal", "YZ")], found
-            assert rep["effects"][0]["parameters"]["um"] == pytest.approx(5.0, rel=0.03)
+        e, truth = _two_instrument_effect(rep, m, kind, seed)
+        if e is not None:
+            assert list(e["parameters"].values())[0] == pytest.approx(truth, rel=0.03)
         assert rep["unexplained"] == [], rep["unexplained"]
         assert rep["noise_um"] == pytest.approx(straightness_noise_um, rel=0.08)
         groups = {g["runs_kind"]: g for g in rep["noise_by_instrument"]}
@@ -1356,17 +1363,11 @@ def test_body_diagonals_measured_forward_only_by_a_noisier_instrument_are_weight
         m, runs = _two_instrument_campaign(seed, 0.3, 1.2, kind)
         write_csv(concat(_forward_only(runs, "diagonal")), tmp_path / "fwd.csv")
         rep = diagnose(table_columns(read_v1(tmp_path / "fwd.csv").table)).to_report("HET", 1)
-        found = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
-        if kind == "none":
-            assert found == [], found
-        elif kind == "squareness":
-            plane = ("XY", "YZ", "ZX")[seed % 3]
-            (e,) = rep["effects"]
-            assert found == [("squareness", plane)], found
-            assert abs(e["parameters"]["urad"] - m.effective_squareness_urad(plane)) <= 4.0 * e["uncertainty"]["urad"]
-        else:
-            assert found == [("reversal", "YZ")], found
-            assert rep["effects"][0]["parameters"]["um"] == pytest.approx(5.0, rel=0.03)
+        e, truth = _two_instrument_effect(rep, m, kind, seed)
+        if kind == "squareness":  # from the noisy diagonals alone
+            assert abs(e["parameters"]["urad"] - truth) <= 4.0 * e["uncertainty"]["urad"]
+        elif kind == "reversal":
+            assert e["parameters"]["um"] == pytest.approx(truth, rel=0.03)
         assert rep["unexplained"] == [], rep["unexplained"]
         assert rep["noise_um"] == pytest.approx(0.3, rel=0.08)
         groups = {g["runs_kind"]: g for g in rep["noise_by_instrument"]}
