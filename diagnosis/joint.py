@@ -85,6 +85,16 @@ def _inv_spd(A: np.ndarray) -> np.ndarray:
     return sla.cho_solve(c, np.eye(A.shape[0]), check_finite=False)
 
 
+def _schur_inverse(S: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """Inverse of extra columns' Schur complement S (k, k), pseudo-inverse if singular. It is
+    equilibrated by the diagonal of their E'E = D before the rank check, so that a combination of
+    the columns the state already holds is found whatever the columns' units (a scale in um/mm
+    beside spline coefficients): it gets the pseudo-inverse's zero, not a 1/rounding gain."""
+    sc = np.sqrt(np.diag(D))
+    sc = np.where(sc > 0.0, sc, 1.0)
+    return _inv_spd(S / np.outer(sc, sc)) / np.outer(sc, sc)
+
+
 def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve A x = b for symmetric positive (semi)definite A (minimum-norm solution if singular)."""
     c = _cholesky_ok(A)
@@ -214,12 +224,7 @@ class FitState:
         Z = self.Ainv @ C
         S = D - C.T @ Z
         S = 0.5 * (S + S.T)
-        # equilibrated (unit diagonal of E'E) before the rank check, so that a combination of the
-        # columns the state already holds is found whatever the columns' units (a scale in um/mm
-        # beside spline coefficients): it gets the pseudo-inverse's zero, not a 1/rounding gain
-        sc = np.sqrt(np.diag(D))
-        sc = np.where(sc > 0.0, sc, 1.0)
-        Sinv = _inv_spd(S / np.outer(sc, sc)) / np.outer(sc, sc)
+        Sinv = _schur_inverse(S, D)
         th_e = Sinv @ (e - Z.T @ self.b)
         th_x = self.theta - Z @ th_e
         rss = float(self.yy - 2 * (th_x @ self.b + th_e @ e)
@@ -392,9 +397,9 @@ class BlockPenaltyPath:
         solve_OO, logdet_OO = _spd_solver(G[np.ix_(O, O)] + P_OO)
         # every solve with A_OO at once: G_OJ, b_O, C_O
         Ob = O[O < st.n_base]  # the base block's other columns (for the marginal likelihood)
-        sol = solve_OO(np.hstack([G[np.ix_(O, J)], b[O][:, None], C[O]]))
-        H, a, cO = sol[:, : self.k], sol[:, self.k], sol[:, self.k + 1:]
         GOJ, CO, CJ = G[np.ix_(O, J)], C[O], C[J]
+        sol = solve_OO(np.hstack([GOJ, b[O][:, None], CO]))
+        H, a, cO = sol[:, : self.k], sol[:, self.k], sol[:, self.k + 1:]
         self.M = _sym(G[np.ix_(J, J)] - GOJ.T @ H)
         self.r = b[J] - H.T @ b[O]
         self.rho = CJ - H.T @ CO
@@ -430,9 +435,8 @@ def _spd_solver(A: np.ndarray):
     c = _cholesky_ok(A)
     if c is not None:
         return (lambda B: sla.cho_solve(c, B, check_finite=False)), 2.0 * float(np.sum(np.log(np.diag(c[0]))))
-    e = np.linalg.eigvalsh(_sym(A))
-    W = whitener(A)
-    return (lambda B: W @ (W.T @ B)), float(np.sum(np.log(e[e > RCOND_SINGULAR * max(float(e.max()), 1e-300)])))
+    W = whitener(A)  # its columns are eigenvectors over sqrt(eigenvalue)
+    return (lambda B: W @ (W.T @ B)), -2.0 * float(np.sum(np.log(np.linalg.norm(W, axis=0))))
 
 
 @dataclass
@@ -488,9 +492,7 @@ class _PathAtPrior:
         CAb = pa.aC + U.T @ self.z
         S = _sym(pa.D - CAC)
         r_e = pa.e - CAb
-        sc = np.sqrt(np.diag(pa.D))
-        sc = np.where(sc > 0.0, sc, 1.0)
-        Sinv = _inv_spd(S / np.outer(sc, sc)) / np.outer(sc, sc)
+        Sinv = _schur_inverse(S, pa.D)
         th_e = Sinv @ r_e
         q1 = q0 - float(r_e @ th_e)
         # Z' P Z and Z' P theta: the block part and the others' (Z_O = c_O - H Z_J)

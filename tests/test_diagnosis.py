@@ -370,6 +370,22 @@ def test_block_penalty_path_equals_the_direct_penalised_fits_at_every_smoothing(
             assert pt.q1 < pt.q0
 
 
+def test_spd_solver_solves_and_gives_the_log_determinant_also_when_singular():
+    """BlockPenaltyPath's solves with the fixed block: Cholesky and log det of a positive
+    definite matrix; for a singular one (a direction no data determine) the minimum-norm
+    solution and the pseudo-determinant, as FitState treats its normal matrix."""
+    from diagnosis.joint import _spd_solver
+
+    rng = np.random.default_rng(3)
+    V = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    for e in (np.array([5.0, 3.0, 2.0, 1.0, 0.5, 0.1]), np.array([5.0, 3.0, 2.0, 1.0, 0.5, 0.0])):
+        A = (V * e) @ V.T
+        solve, logdet = _spd_solver(A)
+        B = rng.normal(size=(6, 2))
+        assert logdet == pytest.approx(np.sum(np.log(e[e > 0])), rel=1e-10)
+        assert solve(B) == pytest.approx(np.linalg.pinv(A) @ B, rel=1e-8, abs=1e-10)
+
+
 def test_periodic_period_sd_is_its_variance_given_every_column_of_the_joint_model():
     """The period's sd appends its derivative column J (linearised) to the final joint model, at
     GCV's smoothing of the component: _covariance's block inverse equals the direct inverse of
