@@ -285,7 +285,9 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     BIC-best smoothing of the component over :data:`JOINT_LAM_LOG10_OFFSETS` (a change of
     smoothing alone earns nothing). Sets ``fixed_delta_bic`` and ``lam_update``; ``fixed_delta_bic``
     is -inf unless the marginal likelihood (module docstring) also favours the sinusoid (its gain
-    in BIC units is ``evidence["marginal_delta_bic"]``)."""
+    in BIC units is ``evidence["marginal_delta_bic"]``). Only the component's penalty changes
+    along the scan: each (prior, lam) costs k x k operations on its block, the other columns
+    profiled out once (:class:`diagnosis.joint.BlockPenaltyPath`)."""
     st = ctx.state
     comp = cand.place["component"]
     idx, E = cand.projected(ctx.meas)
