@@ -51,7 +51,7 @@ from scipy import stats as sst
 from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, _solve_spd, make_folds, whitener
-from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights
+from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
 __all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA", "ablate"]
@@ -625,11 +625,11 @@ def _lack_of_fit(meas: Measurements, r: np.ndarray, noise: tuple | None) -> list
     is the classical lack-of-fit test against pure error (Draper & Smith 1998 §2.1). The
     model's edf are not taken off the residual's dof (that would need every row's leverage):
     conservative, and the shapes' smoothing bias (5-30 % over the repeatability on simulated
-    clean campaigns) keeps F above 1 anyway. A group
-    is reported when F is significant (Bonferroni over the groups at :data:`UNEXPLAINED_ALPHA`)
-    and the residual is at least :data:`MIN_NOISE_RATIO` (diagnosis.noise) times the repeatability
-    (structure at least as large as the noise itself); with it, the runs that carry it (each run
-    tested alike, Bonferroni over the group's runs), largest first. ``residual_sd_um`` is
+    clean campaigns) keeps F above 1 anyway. A group is reported when F is significant
+    (Bonferroni over the groups at :data:`UNEXPLAINED_ALPHA`) and the residual is at least
+    :data:`MIN_NOISE_RATIO` (diagnosis.noise) times the repeatability (structure at least as
+    large as the noise itself); with it, the runs that carry it (each run tested alike,
+    Bonferroni over the group's runs), largest first. ``residual_sd_um`` is
     ``sqrt(RSS_g / (n_g - nuisance_g))``, ``rms_over_repeatability`` its ratio to ``sigma_g``.
 
     ``r`` (n,) the final fit's residual (weighted rows); ``noise`` ``(groups, group (R,))`` of
@@ -638,9 +638,7 @@ def _lack_of_fit(meas: Measurements, r: np.ndarray, noise: tuple | None) -> list
     if not noise:
         return []
     report, group = noise
-    r_um = r / meas.row_weight
-    ss_run = np.bincount(meas.run, weights=r_um**2, minlength=meas.R)
-    dof_run = meas.counts - meas.nuisance_per_run
+    ss_run, dof_run = residual_by_run(meas, r / meas.row_weight)
     tested = []
     for g, grp in enumerate(report):
         sig = grp.get("repeatability_um")
@@ -1029,10 +1027,11 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                       "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra,
                       "identifiable": not aliases[f.candidate.key], "aliases": aliases[f.candidate.key]}
     rejected = _strongest_rejected(*last_step, {f.candidate.key for f in accepted})
-    structure = _runs_test(meas, state.residual(), sigma)
+    resid = state.residual()
+    structure = _runs_test(meas, resid, sigma)
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
-    unexplained += _lack_of_fit(meas, state.residual(), noise)
+    unexplained += _lack_of_fit(meas, resid, noise)
     # an effect seen on runs that still carry structure may stand in for part of an effect outside
     # the vocabulary (e.g. a load or Abbe shape taking up a thermal change that is not linear in
     # temperature): say so beside it

@@ -42,7 +42,7 @@ from fitting.outliers import repeatability
 from .data import Measurements
 
 __all__ = ["group_key", "instrument_groups", "instrument_labels", "noise_weights", "one_pass_groups", "one_pass_weights",
-           "MIN_NOISE_RATIO", "MAX_NOISE_RATIO", "ALPHA"]
+           "residual_by_run", "MIN_NOISE_RATIO", "MAX_NOISE_RATIO", "ALPHA"]
 
 #: Smallest noise ratio between two groups that is weighted. Equal weights on two equal groups of
 #: variance ratio rho inflate the variance of a parameter both determine by (1 + rho)^2 / (4 rho)
@@ -134,6 +134,16 @@ def noise_weights(meas: Measurements, columns: Mapping[str, np.ndarray],
     return weight[gid], gid, report
 
 
+def residual_by_run(meas: Measurements, r_um: np.ndarray, leverage: np.ndarray | None = None):
+    """``(ss (R,), dof (R,))``: each run's sum of squared residuals ``r_um`` (n,), um^2, and its
+    residual dof, its points less its nuisance parameters (less its rows' leverages h_ii, (n,),
+    when given)."""
+    dof = (meas.counts - meas.nuisance_per_run).astype(float)
+    if leverage is not None:
+        dof = dof - np.bincount(meas.run, weights=leverage, minlength=meas.R)
+    return np.bincount(meas.run, weights=r_um**2, minlength=meas.R), dof
+
+
 def one_pass_groups(report: list[dict], group: np.ndarray) -> list[int]:
     """Groups of :func:`noise_weights`' ``report`` with rows but no repeatability (every run of
     them measured once at its targets) whose noise :func:`one_pass_weights` has not yet estimated."""
@@ -168,8 +178,7 @@ def one_pass_weights(meas: Measurements, r_um: np.ndarray, leverage: np.ndarray,
     if not ref or not one:
         return None
     sig_ref, dof_ref = report[ref[0]]["repeatability_um"], report[ref[0]]["dof"]
-    ss_run = np.bincount(meas.run, weights=r_um**2, minlength=meas.R)
-    dof_run = meas.counts - meas.nuisance_per_run - np.bincount(meas.run, weights=leverage, minlength=meas.R)
+    ss_run, dof_run = residual_by_run(meas, r_um, leverage)
     new = [dict(grp) for grp in report]
     changed = False
     for g in one:
