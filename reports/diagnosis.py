@@ -165,10 +165,17 @@ def _short_place(d: dict) -> str:
     return where + (f", offset {d['offset_axis']}" if d.get("offset_axis") else "")
 
 
+def _on_positioning(effect: dict) -> bool:
+    """Whether ``effect`` sits on an axis' positioning component ``"PP"`` (lost motion, scale)."""
+    comp = str(effect.get("component") or "")
+    return len(comp) == 2 and comp[0] == comp[1]
+
+
 def _alias_lines(effect: dict, aliases: list) -> list[str]:
     alt = "; ".join(f"{a['effect']} {_short_place(a)}"
                     + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f})" for a in aliases)
-    hint = _SEPARATE.get(effect["effect"], "measure runs that see one and not the other")
+    hint = _SEPARATE.get("positioning" if _on_positioning(effect) else effect["effect"],
+                         "measure runs that see one and not the other")
     return [f"   NOT IDENTIFIABLE: these runs explain the data as well with {alt}. The value is one "
             "resolution of their combination, not a finding about this place; it is not applied to the "
             f"model. To separate them, {hint}."]
@@ -244,6 +251,10 @@ def report_text(report: dict) -> str:
     for i, e in enumerate(effects, 1):
         lines.append(f"{i}. {_headline(e)}")
         lines.append(f"   error before {_fmt_err(e['error_before_um'])} -> after {_fmt_err(e['error_after_um'])}")
+        if e["effect"] == "reversal" and _on_positioning(e):
+            a = e["component"][0]
+            lines.append(f"   lost motion of the {a} drive (backlash; ISO 230-2's reversal value B), seen along the "
+                         f"diagonals: the control's backlash compensation of {a} takes it, not a cross-error table.")
         shared = (e.get("evidence") or {}).get("scale_seen_only_with") or []
         if shared and "scale_um_per_m" in (e.get("evidence") or {}):
             lines.append(f"   its scale is seen only in one sum with the scales of {', '.join(shared)} (along body "

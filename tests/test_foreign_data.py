@@ -1175,6 +1175,82 @@ def _forward_only(runs: list[dict], test: str = "straightness") -> list[dict]:
     return out
 
 
+def _lost_motion_campaign(seed: int, axis: str, lost_motion_um: float, face_diagonals: bool):
+    """This tool's campaign on a machine whose ``axis`` drive has a lost motion (backlash):
+    forward minus reverse along the axis itself, which only the diagonals measure."""
+    rng = np.random.default_rng([77, seed])
+    tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
+    n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("BKL", tr, shapes, noise_um=0.4, reversal_um={axis + axis: lost_motion_um})
+    return m, full_plan(m, rng, n_t, T0, face_diagonals=face_diagonals)
+
+
+@pytest.mark.parametrize("seed,axis,lost_motion_um", [(1, "X", 6.0), (3, "Z", -5.0), (5, "Y", 4.0)])
+def test_lost_motion_of_a_drive_seen_by_the_face_diagonals_is_the_reversal_of_its_positioning_component(
+        tmp_path, capsys, seed, axis, lost_motion_um):
+    """Backlash of a drive (ISO 230-2's reversal value B) is forward minus reverse along the axis
+    itself: no straightness run sees it, every diagonal that moves the axis does. Before it was
+    tested there, the diagonals' residual was reported as unexplained (signs and repeatability of
+    all diagonals). With the face diagonals of the three planes: found on the right axis within
+    10 % and 4 sd, identifiable, nothing else; applied, the prediction differs by it between the
+    travels along that axis only. The sd is 0.04-0.2 um at 0.4 um noise over 10 diagonals (the
+    shorter the axis, the less of it is in the path); on a 726 mm Y among 2-3 m axes (seed 5)
+    the estimate is 3.63 +- 0.14 um, 2.7 sd off (12 seeds of this Y case: mean z -0.55, sd 0.99)."""
+    m, runs = _lost_motion_campaign(seed, axis, lost_motion_um, face_diagonals=True)
+    path = tmp_path / "bkl.csv"
+    write_csv(concat(runs), path)
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", "BKL"]) == 0
+    capsys.readouterr()
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "BKL", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", axis + axis)]
+    (e,) = rep["effects"]
+    assert e["parameters"]["um"] == pytest.approx(lost_motion_um, rel=0.1)
+    assert abs(e["parameters"]["um"] - lost_motion_um) < 4 * e["uncertainty"]["um"]
+    assert e["evidence"]["identifiable"] and not rep["unexplained"]
+    # held out, on its runs (the diagonals; the straightness runs do not see it): down to the noise
+    assert e["error_after_um"]["rms"] < 1.5 * m.noise_um < e["error_before_um"]["rms"]
+    assert rep["error_after_um"]["rms"] < 1.5 * m.noise_um
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "BKL", "--apply")
+    assert code == 0, err
+    assert f"lost motion of the {axis} drive" in out
+    pts = tmp_path / "points.csv"
+    pts.write_text("x_mm,y_mm,z_mm,travel\n300,300,300,forward\n300,300,300,reverse\n")
+    code, out, err = _run(capsys, "--home", home, "predict", "--machine", "BKL", "--points", str(pts))
+    assert code == 0, err
+    fwd, rev = list(csv.DictReader(out.splitlines()))
+    diff = {a: float(fwd[f"d{a.lower()}_um"]) - float(rev[f"d{a.lower()}_um"]) for a in "XYZ"}
+    assert diff[axis] == pytest.approx(e["parameters"]["um"], abs=2e-4)  # predict writes 4 decimals
+    assert all(abs(diff[a]) < 1e-9 for a in "XYZ" if a != axis)
+
+
+def test_lost_motion_seen_by_the_body_diagonals_alone_is_their_sum_reported_not_applied(tmp_path):
+    """Along the four body diagonals every axis' lost motion gives the same column (u_P has the
+    motion's sign in every run): the runs see the sum of B_P u_P only. The diagnosis takes one
+    axis, names the other two as aliases and does not apply it; what it reports times its axis'
+    u equals the true lost motion times the true axis' u (within 5 %)."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    for seed, axis, b_um in ((0, "X", 6.0), (2, "Z", -5.0)):
+        m, runs = _lost_motion_campaign(seed, axis, b_um, face_diagonals=False)
+        write_csv(concat(runs), tmp_path / "bkl.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "bkl.csv").table)).to_report("BKL", 1)
+        (e,) = rep["effects"]
+        comp = e["component"]
+        assert e["effect"] == "reversal" and comp[0] == comp[1]
+        assert not e["evidence"]["identifiable"]
+        assert sorted(a["component"] for a in e["evidence"]["aliases"]) == sorted(a + a for a in "XYZ" if a != comp[0])
+        span = {a: m.travel_mm[a][1] - m.travel_mm[a][0] for a in "XYZ"}
+        assert e["parameters"]["um"] * span[comp[0]] == pytest.approx(b_um * span[axis], rel=0.05)
+        assert not rep["unexplained"]
+
+
 @pytest.mark.parametrize("seed", [1, 3, 8])
 def test_reading_errors_of_runs_measured_forward_only_are_found_against_their_neighbours(tmp_path, seed):
     """Straightness runs measured forward only have no other pass to hold a reading against.
