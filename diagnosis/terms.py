@@ -214,6 +214,11 @@ class _ShapeTerm(_Term):
             out[nz, _axis(self.component[1]), :] = self.design(pos[nz, _axis(self.component[0])]) * f[nz, None]
         return out
 
+    def size_design(self, p_mm) -> np.ndarray:
+        """(m, len(theta)) the basis of the part of the term whose largest value is its reported
+        size (:func:`diagnosis.effects.base.shape_summary`): the whole :meth:`design` here."""
+        return self.design(p_mm)
+
     def shape(self, p_mm) -> np.ndarray:
         """The shape s(p) (um/°C, um or urad) at moving-axis positions p_mm."""
         p = np.asarray(p_mm, dtype=float)
@@ -227,16 +232,59 @@ class _ShapeTerm(_Term):
         return {"component": self.component, "spline": self.spline.to_dict(), "theta": self.theta.tolist()}
 
 
+class _SlopedShapeTerm(_ShapeTerm):
+    """A line-free shape s(p) plus, if ``sloped``, a slope about the middle of its domain:
+    theta = [s coefficients..., slope (um/mm) if ``sloped``]; the slope is reported per metre
+    (or, in um/mm = mrad, in urad) as ``evidence[SLOPE_KEY]``."""
+
+    SLOPE_KEY = ""
+
+    def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool):
+        self.sloped = bool(sloped)
+        super().__init__(component, spline, theta, n_extra=int(self.sloped))
+
+    def design(self, p_mm) -> np.ndarray:
+        s = self.spline.design(p_mm)
+        return np.hstack([s, self._slope_column(p_mm)]) if self.sloped else s
+
+    def extra_evidence(self, theta, cov) -> dict:
+        """The slope (x 1e3: um/m, or urad for a slope in um/mm) with its sd."""
+        if not self.sloped:
+            return {}
+        k = self.spline.k
+        return {self.SLOPE_KEY: float(theta[k] * 1e3), self.SLOPE_KEY + "_sd": float(np.sqrt(max(cov[k, k], 0.0)) * 1e3)}
+
+    def to_dict(self):
+        return {**super().to_dict(), "sloped": self.sloped}
+
+
 @register_term("thermal")
-class ThermalTerm(_ShapeTerm):
-    """Component PQ: ΔQ += (T - 20 °C) * g(p), g line-free (um/°C)."""
+class ThermalTerm(_SlopedShapeTerm):
+    """Component PQ: ΔQ += (T - 20 °C) * (g(p) + slope * (p - p_mid)), g line-free (um/°C),
+    the slope (um/mm per °C, reported in urad/°C) only if ``sloped``.
+
+    The slope is the component's line changing with temperature: the squareness of plane PQ
+    changing as the structure warms (a column tilting). A straightness run at one temperature
+    sees it as a line, taken by its set-up line; diagonals measured at different temperatures
+    see it. The reported size is max |g| (the shape, ISO 230-1's straightness is line-free);
+    the slope is in the evidence."""
+
+    SLOPE_KEY = "slope_urad_per_c"
+
+    def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool = False):
+        super().__init__(component, spline, theta, sloped)
+
+    def size_design(self, p_mm) -> np.ndarray:
+        D = self.design(p_mm)
+        return np.hstack([D[:, : self.spline.k], np.zeros((D.shape[0], D.shape[1] - self.spline.k))])
 
     def factor(self, pos, state):
         return state["temperature_c"] - REFERENCE_TEMPERATURE_C
 
     @classmethod
     def from_dict(cls, d):
-        return cls(d["component"], LineFreeSpline.from_dict(d["spline"]), d["theta"])
+        # models registered before the slope have none
+        return cls(d["component"], LineFreeSpline.from_dict(d["spline"]), d["theta"], sloped=bool(d.get("sloped", False)))
 
 
 @register_term("load")
@@ -320,7 +368,7 @@ class AbbeTerm(_ShapeTerm):
 
 
 @register_term("positioning")
-class PositioningTerm(_ShapeTerm):
+class PositioningTerm(_SlopedShapeTerm):
     """Axis P's positioning error (ISO 230-2's linear deviation E_PP), component ``"PP"``:
     ΔP += e(p) um, e(p) = s(p) + scale * (p - p_mid), s line-free over the domain, ``scale``
     (um/mm) its slope about the middle of the domain, if ``sloped``.
@@ -333,30 +381,13 @@ class PositioningTerm(_ShapeTerm):
     values beyond the domain, as the other shapes.
     """
 
+    SLOPE_KEY = "scale_um_per_m"
+
     def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool = True):
-        self.sloped = bool(sloped)
-        super().__init__(component, spline, theta, n_extra=int(self.sloped))
-
-    @property
-    def scale_um_per_mm(self) -> float:
-        return float(self.theta[self.spline.k]) if self.sloped else 0.0
-
-    def design(self, p_mm) -> np.ndarray:
-        s = self.spline.design(p_mm)
-        return np.hstack([s, self._slope_column(p_mm)]) if self.sloped else s
+        super().__init__(component, spline, theta, sloped)
 
     def factor(self, pos, state):
         return np.ones(pos.shape[0])
-
-    def extra_evidence(self, theta, cov) -> dict:
-        """The scale (um per metre of travel) with its sd."""
-        if not self.sloped:
-            return {}
-        k = self.spline.k
-        return {"scale_um_per_m": float(theta[k] * 1e3), "scale_um_per_m_sd": float(np.sqrt(max(cov[k, k], 0.0)) * 1e3)}
-
-    def to_dict(self):
-        return {**super().to_dict(), "sloped": self.sloped}
 
     @classmethod
     def from_dict(cls, d):

@@ -122,10 +122,10 @@ def _fmt_params(effect: dict) -> str:
 
 def _fmt_angular(evidence: Mapping) -> str:
     """An Abbe term's tilt and level (the parts of its angular error only diagonals see), a
-    positioning error's scale."""
+    positioning error's scale, a thermal change's slope (its plane's squareness per °C)."""
     out = ""
     for key, label, unit in (("tilt_urad_per_m", "tilt", "urad/m"), ("level_urad", "level", "urad"),
-                             ("scale_um_per_m", "scale", "um/m")):
+                             ("scale_um_per_m", "scale", "um/m"), ("slope_urad_per_c", "slope", "urad/°C")):
         v, sd = evidence.get(key), evidence.get(key + "_sd")
         if isinstance(v, (int, float)):
             out += f", {label} = {v:.3g}" + (f" +- {sd:.2g}" if isinstance(sd, (int, float)) else "") + f" {unit}"

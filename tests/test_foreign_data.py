@@ -1304,6 +1304,56 @@ def test_reading_errors_of_runs_measured_forward_only_are_found_against_their_ne
         assert {w.split("run ")[1].split()[0].strip("'") for w in notes} == {r for r, _ in spikes.values()}
 
 
+def _diagonals_at_two_temperatures_campaign(seed: int, slope_urad_per_c: float):
+    """This tool's straightness campaign (runs at 16.8-24.5 °C) with the four body diagonals
+    measured twice, at 18 and at 23 °C; a thermal change of one component of 2 um/°C whose line
+    changes too, by ``slope_urad_per_c``. Returns (machine, component, rows)."""
+    rng = np.random.default_rng([91, seed])
+    tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
+    n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
+    comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in comps}
+    comp = str(rng.choice(comps))
+    g0, lo = _smooth(rng, *tr[comp[0]], 2.0), tr[comp[0]][0]
+    m = ForeignMachine("THD", tr, shapes, noise_um=0.4,
+                       thermal={comp: lambda p: g0(p) + slope_urad_per_c * 1e-3 * (p - lo)})
+    runs = [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"]
+    lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
+    for j, (a, b) in enumerate(BODY_DIAGONALS):
+        for k, temp in enumerate((18.0, 23.0)):
+            runs.append(diagonal_path_run(m, rng, f"D{j}{k}", lo3 + (hi3 - lo3) * np.array(a),
+                                          lo3 + (hi3 - lo3) * np.array(b), 40,
+                                          T0 + dt.timedelta(days=3 + k, minutes=30 * j), "XYZ", temperature_c=temp))
+    return m, comp, runs
+
+
+@pytest.mark.parametrize("slope_urad_per_c", [2.0, 0.0])
+def test_a_thermal_change_of_slope_is_seen_by_diagonals_at_two_temperatures(tmp_path, slope_urad_per_c):
+    """A component's line changing with temperature (its plane's squareness drifting as the
+    structure warms) is invisible to straightness runs, which take it in their set-up lines;
+    body diagonals measured at 18 and 23 °C see it. Before the thermal term carried that slope,
+    the diagonals' residual was reported as unexplained on every such machine, and one size came
+    out 15 % low. Now: thermal on the right component and nothing else, its size (max of the
+    line-free g, 2 um/°C) within 15 %, its slope within 4 sd of the truth (sd 0.01-0.05 urad/°C),
+    nothing unexplained; with no slope change, the term without the slope (BIC's choice) or a
+    slope within 4 sd of 0."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    for seed in range(4):
+        m, comp, runs = _diagonals_at_two_temperatures_campaign(seed, slope_urad_per_c)
+        write_csv(concat(runs), tmp_path / "thd.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "thd.csv").table)).to_report("THD", 1)
+        assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("thermal", comp)], seed
+        (e,) = rep["effects"]
+        assert e["parameters"]["um_per_c"] == pytest.approx(2.0, rel=0.15), seed
+        ev = e["evidence"]
+        if slope_urad_per_c or "slope_urad_per_c" in ev:  # with none, BIC may leave the slope out
+            assert abs(ev["slope_urad_per_c"] - slope_urad_per_c) < 4 * ev["slope_urad_per_c_sd"], (seed, ev)
+        assert not rep["unexplained"], (seed, rep["unexplained"])
+
+
 def test_thermal_change_with_every_run_warming_while_measured(tmp_path):
     """Each straightness run warms by 1.6 °C while it is measured (per-point temperature_c). The
     thermal term is then also a change in time within every run that measures its direction (a

@@ -148,13 +148,14 @@ def shape_summary(term, param: str, unit_scale: float = 1.0, size_range_mm=None)
     over ``term.spline``'s domain): ``{param: max |s|}`` and its standard error.
 
     The size of a shape is its largest absolute value over the basis domain (the simulator's and
-    DESIGN's definition), or over ``size_range_mm`` (lo, hi) within it; its uncertainty by the
-    delta method at the arg-max.
+    DESIGN's definition), or over ``size_range_mm`` (lo, hi) within it, of the part the term
+    sizes (:meth:`~diagnosis.terms._ShapeTerm.size_design`: a thermal term's slope is left out);
+    its uncertainty by the delta method at the arg-max.
     """
     spline = term.spline
     lo, hi = (spline.lo, spline.hi) if size_range_mm is None else size_range_mm
     grid = np.linspace(lo, hi, SHAPE_GRID_POINTS)
-    D = term.design(grid)
+    D = term.size_design(grid)
 
     def summarize(theta, cov):
         v = D @ theta
@@ -174,7 +175,7 @@ def shape_summary(term, param: str, unit_scale: float = 1.0, size_range_mm=None)
 
 def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm: float, n_targets: int,
                     make_term, param: str, n_extra: int = 0, variant_key=(), size_range_mm=None,
-                    evidence: dict | None = None) -> Candidate | None:
+                    evidence: dict | None = None, more_terms: tuple = ()) -> Candidate | None:
     """One candidate per place for a shape effect (thermal, load, abbe).
 
     Screened at :data:`SCREEN_SEGMENTS` (or the finest resolution the targets allow below it);
@@ -185,25 +186,33 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
     ``size_range_mm``: where the reported size is taken (default the whole [lo_mm, hi_mm]).
     ``evidence``: entries for the report's evidence at every resolution (they must not depend on
     the current model: the candidates are built once per diagnosis).
+    ``more_terms``: other terms of the same place, ``(make_term, n_extra, variant_key, label)``
+    each (thermal: with the slope's change), at every resolution too: alternatives of the
+    screened one, chosen among by BIC as the resolutions are, and counted in ``n_tests``.
     """
     allowed = [s for s in SHAPE_SEGMENTS if s + 1 <= n_targets - 3]
     if not allowed:
         return None
+    terms = [(make_term, n_extra, tuple(variant_key), "")] + [tuple(t) for t in more_terms]
+    n_tests = float(len(allowed) * len(terms))
 
-    def build(nseg):
+    def build(nseg, t):
+        make, extra, _, label = terms[t]
         spline = LineFreeSpline.uniform(lo_mm, hi_mm, nseg)
-        term0 = make_term(spline, np.zeros(spline.k + n_extra))
+        term0 = make(spline, np.zeros(spline.k + extra))
         X = columns_of(term0, ctx)
-        return Candidate(effect, dict(place), X, term=lambda th, spline=spline: make_term(spline, th),
-                         summarize=shape_summary(term0, param, size_range_mm=size_range_mm), variant=f"{nseg} segments",
-                         n_tests=float(len(allowed)), evidence=dict(evidence or {}))
+        return Candidate(effect, dict(place), X, term=lambda th, spline=spline, make=make: make(spline, th),
+                         summarize=shape_summary(term0, param, size_range_mm=size_range_mm),
+                         variant=f"{nseg} segments" + (f", {label}" if label else ""),
+                         n_tests=n_tests, evidence=dict(evidence or {}))
 
-    def get(nseg):
-        return ctx.memo(("shape", effect, tuple(sorted(place.items())), tuple(variant_key), nseg), lambda: build(nseg))
+    def get(nseg, t=0):
+        return ctx.memo(("shape", effect, tuple(sorted(place.items())), terms[t][2], n_tests, nseg),
+                        lambda: build(nseg, t))
 
     screen = max([s for s in allowed if s <= SCREEN_SEGMENTS] or [allowed[0]])
     cand = get(screen)
-    cand.alternatives = lambda: [get(s) for s in allowed if s != screen]
+    cand.alternatives = lambda: [get(s, t) for t in range(len(terms)) for s in allowed if (s, t) != (screen, 0)]
     return cand
 
 

@@ -3,17 +3,37 @@
 Observable when the component's runs are taken at different temperatures: the runs' shapes then
 differ by (T_r - T_s) g. The part of g common to all runs at their mean temperature sits in the
 straightness shape, which the joint model refits together with g. Reported size: max |g|.
+
+The component's slope may change with temperature too (the squareness of plane PQ as the
+structure warms: a column tilting). A straightness run takes it in its set-up line; diagonals
+measured at different temperatures see it, as a squareness that differs between them. The
+candidate's family then has the term with that slope (:class:`diagnosis.terms.ThermalTerm`,
+``sloped``) beside the one without at each resolution, chosen by BIC, whose log n charges the
+slope. (Carried always, from simulated diagonals under a degree apart its estimate was noise,
+-3.3 +- 1.8 urad/°C, and extrapolated to 5 sigma of volumetric error at 23 °C.) Offered where
+diagonal rows that see the component span :data:`MIN_TEMPERATURE_SPREAD_C`, the twin place (component
+QP: the same column up to a rigid rotation, which no run sees) has not taken it, and the
+diagonals determine it apart from the squareness of the planes not yet in the model
+(:func:`.base.share_apart_from_squareness`): at one temperature the slope change is a
+squareness.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..data import COMPONENTS
 from ..terms import ThermalTerm
-from .base import Candidate, Context, rows_vary, shape_candidate
+from .base import Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate, share_apart_from_squareness
 
 #: Temperature spread (°C) below which a component's runs carry no thermal information: 0.1 °C is
 #: the resolution of a workshop structure-temperature sensor.
 MIN_TEMPERATURE_SPREAD_C = 0.1
+#: Least share of the slope's information (given the current model) that must remain once the
+#: squareness of every plane not yet in the model is given too, as for an Abbe tilt
+#: (:data:`.abbe.TILT_OWN_INFORMATION_FRAC`): diagonals at one temperature see the slope change
+#: only as a squareness (share ~0), diagonals at two or more see it apart (share ~1).
+SLOPE_OWN_INFORMATION_FRAC = 0.5
 
 
 class ThermalEffect:
@@ -29,8 +49,32 @@ class ThermalEffect:
             sb = ctx.shape_of(comp)
             if sb is None or not rows_vary(m.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C):
                 continue
+            sloped = ((lambda spline, th, comp=comp: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,),
+                      "with the slope's change") if _sloped(ctx, comp, sb.spline) else None
             c = shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_targets,
-                                lambda spline, th, comp=comp: ThermalTerm(comp, spline, th), "um_per_c")
+                                lambda spline, th, comp=comp: ThermalTerm(comp, spline, th), "um_per_c",
+                                more_terms=(sloped,) if sloped else ())
             if c is not None:
                 out.append(c)
         return out
+
+
+def _sloped(ctx: Context, comp: str, spline) -> bool:
+    """Whether the thermal candidate of ``comp`` ("PQ") is offered with the change of its slope
+    with temperature too (module docstring): diagonal rows that see the component (P moves, the
+    measuring direction has a Q part) span :data:`MIN_TEMPERATURE_SPREAD_C`, the twin
+    ``thermal:QP`` is not in the model (if it is, its own family, re-chosen after each step, is
+    where the slope goes), and at least :data:`SLOPE_OWN_INFORMATION_FRAC` of the slope's
+    information is left apart from the squareness of the planes not yet in the model."""
+    m = ctx.meas
+    P, Q = axis_index(comp[0]), axis_index(comp[1])
+    rows = (m.run_test[m.run] == "diagonal") & (m.motion[:, P] != 0.0) & (m.u[:, Q] != 0.0)
+    if not rows_vary(m.temperature_c, rows, MIN_TEMPERATURE_SPREAD_C) or f"thermal:{comp[::-1]}" in ctx.accepted:
+        return False
+
+    def slope_column():
+        term = ThermalTerm(comp, spline, np.zeros(spline.k + 1), sloped=True)
+        return m.project(columns_of(term, ctx)[:, -1:])
+
+    x = ctx.memo(("thermal-slope", comp), slope_column)
+    return bool(np.any(x)) and share_apart_from_squareness(ctx, x) >= SLOPE_OWN_INFORMATION_FRAC
