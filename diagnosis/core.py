@@ -887,6 +887,11 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 continue
             ext = c.extend(state, meas, Xsp)
             d_bic = state.bic - (ext.bic + log_n * c.extra_params)
+            for o in c.co_screens() if c.co_screens is not None else ():
+                ext_o = o.extend(state, meas, Xsp)
+                d_o = state.bic - (ext_o.bic + log_n * o.extra_params)
+                if d_o > d_bic:
+                    c, ext, d_bic = o, ext_o, d_o
             step_gains.append((d_bic, c))
             if best is None or d_bic > best[0]:
                 best = (d_bic, c, state, ext)

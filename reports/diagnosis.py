@@ -255,6 +255,13 @@ def report_text(report: dict) -> str:
             a = e["component"][0]
             lines.append(f"   lost motion of the {a} drive (backlash; ISO 230-2's reversal value B), seen along the "
                          f"diagonals: the control's backlash compensation of {a} takes it, not a cross-error table.")
+        slope = (e.get("evidence") or {}).get("slope_urad_per_c")
+        if e["effect"] == "thermal" and isinstance(slope, (int, float)):
+            comp = e["component"]
+            plane = next(p for p in ("XY", "YZ", "ZX") if set(p) == set(comp))
+            lines.append(f"   its slope is the squareness of plane {plane} changing by {slope:+.3g} urad per °C (a column "
+                         "or cross-rail tilting as the structure warms), seen by the diagonals at their different "
+                         f"temperatures; on component {comp[::-1]} it would be the same term.")
         shared = (e.get("evidence") or {}).get("scale_seen_only_with") or []
         if shared and "scale_um_per_m" in (e.get("evidence") or {}):
             lines.append(f"   its scale is seen only in one sum with the scales of {', '.join(shared)} (along body "

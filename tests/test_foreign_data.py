@@ -1304,17 +1304,18 @@ def test_reading_errors_of_runs_measured_forward_only_are_found_against_their_ne
         assert {w.split("run ")[1].split()[0].strip("'") for w in notes} == {r for r, _ in spikes.values()}
 
 
-def _diagonals_at_two_temperatures_campaign(seed: int, slope_urad_per_c: float):
+def _diagonals_at_two_temperatures_campaign(seed: int, slope_urad_per_c: float, size_um_per_c: float):
     """This tool's straightness campaign (runs at 16.8-24.5 °C) with the four body diagonals
-    measured twice, at 18 and at 23 °C; a thermal change of one component of 2 um/°C whose line
-    changes too, by ``slope_urad_per_c``. Returns (machine, component, rows)."""
+    measured twice, at 18 and at 23 °C; a thermal change of one component of ``size_um_per_c``
+    (max of its line-free shape) whose line changes too, by ``slope_urad_per_c``. Returns
+    (machine, component, rows)."""
     rng = np.random.default_rng([91, seed])
     tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
     n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
     comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
     shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in comps}
     comp = str(rng.choice(comps))
-    g0, lo = _smooth(rng, *tr[comp[0]], 2.0), tr[comp[0]][0]
+    g0, lo = _smooth(rng, *tr[comp[0]], size_um_per_c), tr[comp[0]][0]
     m = ForeignMachine("THD", tr, shapes, noise_um=0.4,
                        thermal={comp: lambda p: g0(p) + slope_urad_per_c * 1e-3 * (p - lo)})
     runs = [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"]
@@ -1327,8 +1328,9 @@ def _diagonals_at_two_temperatures_campaign(seed: int, slope_urad_per_c: float):
     return m, comp, runs
 
 
-@pytest.mark.parametrize("slope_urad_per_c", [2.0, 0.0])
-def test_a_thermal_change_of_slope_is_seen_by_diagonals_at_two_temperatures(tmp_path, slope_urad_per_c):
+@pytest.mark.parametrize("slope_urad_per_c,size_um_per_c", [(2.0, 2.0), (0.0, 2.0), (3.0, 0.0)])
+def test_a_thermal_change_of_slope_is_seen_by_diagonals_at_two_temperatures(tmp_path, slope_urad_per_c,
+                                                                             size_um_per_c):
     """A component's line changing with temperature (its plane's squareness drifting as the
     structure warms) is invisible to straightness runs, which take it in their set-up lines;
     body diagonals measured at 18 and 23 °C see it. Before the thermal term carried that slope,
@@ -1336,18 +1338,25 @@ def test_a_thermal_change_of_slope_is_seen_by_diagonals_at_two_temperatures(tmp_
     out 15 % low. Now: thermal on the right component and nothing else, its size (max of the
     line-free g, 2 um/°C) within 15 %, its slope within 4 sd of the truth (sd 0.01-0.05 urad/°C),
     nothing unexplained; with no slope change, the term without the slope (BIC's choice) or a
-    slope within 4 sd of 0."""
+    slope within 4 sd of 0. A change of slope alone (no change of shape) is found too, on the
+    component or on its twin (QP for PQ: the same term up to a rigid rotation), with a size
+    under 0.1 um/°C: before the variant with the slope was screened beside the one without,
+    nothing tested it and all of it was left unexplained."""
     from diagnosis import diagnose
     from schemas import read_v1
     from service.modeling import table_columns
 
     for seed in range(4):
-        m, comp, runs = _diagonals_at_two_temperatures_campaign(seed, slope_urad_per_c)
+        m, comp, runs = _diagonals_at_two_temperatures_campaign(seed, slope_urad_per_c, size_um_per_c)
         write_csv(concat(runs), tmp_path / "thd.csv")
         rep = diagnose(table_columns(read_v1(tmp_path / "thd.csv").table)).to_report("THD", 1)
-        assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("thermal", comp)], seed
+        places = [("thermal", comp)] + ([("thermal", comp[::-1])] if not size_um_per_c else [])
+        assert len(rep["effects"]) == 1 and (rep["effects"][0]["effect"], rep["effects"][0]["component"]) in places, seed
         (e,) = rep["effects"]
-        assert e["parameters"]["um_per_c"] == pytest.approx(2.0, rel=0.15), seed
+        if size_um_per_c:
+            assert e["parameters"]["um_per_c"] == pytest.approx(size_um_per_c, rel=0.15), seed
+        else:
+            assert e["parameters"]["um_per_c"] < 0.1, seed
         ev = e["evidence"]
         if slope_urad_per_c or "slope_urad_per_c" in ev:  # with none, BIC may leave the slope out
             assert abs(ev["slope_urad_per_c"] - slope_urad_per_c) < 4 * ev["slope_urad_per_c_sd"], (seed, ev)

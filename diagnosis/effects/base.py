@@ -52,6 +52,10 @@ class Candidate:
     #: not the model's (periodic: GCV's; see :func:`diagnosis.core._covariance`)
     covariance_lam: dict | None = None
     alternatives: Callable[[], list] | None = None  # other resolutions of the same place
+    #: Other terms of the same place at the screened resolution (thermal: with the slope's
+    #: change), screened beside this one: the place's screen gain is the best of them. A term
+    #: that only its variant can carry (a pure change of slope) would otherwise never be tested.
+    co_screens: Callable[[], list] | None = None
     #: A candidate whose BIC gain against the current model must exceed the step's threshold for
     #: this one to be tested at all: the evidence the effect's definition rests on, where other
     #: runs could carry the same columns for another cause (abbe: its shape on the component's
@@ -188,7 +192,8 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
     the current model: the candidates are built once per diagnosis).
     ``more_terms``: other terms of the same place, ``(make_term, n_extra, variant_key, label)``
     each (thermal: with the slope's change), at every resolution too: alternatives of the
-    screened one, chosen among by BIC as the resolutions are, and counted in ``n_tests``.
+    screened one, chosen among by BIC as the resolutions are, and counted in ``n_tests``; at the
+    screened resolution they are its ``co_screens``.
     """
     allowed = [s for s in SHAPE_SEGMENTS if s + 1 <= n_targets - 3]
     if not allowed:
@@ -211,8 +216,11 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
                         lambda: build(nseg, t))
 
     screen = max([s for s in allowed if s <= SCREEN_SEGMENTS] or [allowed[0]])
+    family = [(s, t) for t in range(len(terms)) for s in allowed]
+    for t in range(len(terms)):  # each term's screen stands for the whole family
+        get(screen, t).alternatives = lambda t=t: [get(s, u) for s, u in family if (s, u) != (screen, t)]
     cand = get(screen)
-    cand.alternatives = lambda: [get(s, t) for t in range(len(terms)) for s in allowed if (s, t) != (screen, 0)]
+    cand.co_screens = (lambda: [get(screen, t) for t in range(1, len(terms))]) if len(terms) > 1 else None
     return cand
 
 

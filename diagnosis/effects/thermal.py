@@ -24,7 +24,7 @@ import numpy as np
 
 from ..data import COMPONENTS
 from ..terms import ThermalTerm
-from .base import Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate, share_apart_from_squareness
+from .base import Candidate, Context, axis_index, rows_vary, shape_candidate, share_apart_from_squareness
 
 #: Temperature spread (°C) below which a component's runs carry no thermal information: 0.1 °C is
 #: the resolution of a workshop structure-temperature sensor.
@@ -72,9 +72,10 @@ def _sloped(ctx: Context, comp: str, spline) -> bool:
     if not rows_vary(m.temperature_c, rows, MIN_TEMPERATURE_SPREAD_C) or f"thermal:{comp[::-1]}" in ctx.accepted:
         return False
 
-    def slope_column():
+    def slope_column():  # the sloped term's last column, without its spline part
         term = ThermalTerm(comp, spline, np.zeros(spline.k + 1), sloped=True)
-        return m.project(columns_of(term, ctx)[:, -1:])
+        x = m.u[:, Q] * term.factor(m.pos_mm, ctx.row_state) * term._slope_column(m.pos_mm[:, P])[:, 0]
+        return m.project(x[:, None])
 
     x = ctx.memo(("thermal-slope", comp), slope_column)
     return bool(np.any(x)) and share_apart_from_squareness(ctx, x) >= SLOPE_OWN_INFORMATION_FRAC
