@@ -247,12 +247,17 @@ class _SlopedShapeTerm(_ShapeTerm):
         s = self.spline.design(p_mm)
         return np.hstack([s, self._slope_column(p_mm)]) if self.sloped else s
 
+    @property
+    def slope_key(self) -> str:
+        """The evidence entry of the slope."""
+        return self.SLOPE_KEY
+
     def extra_evidence(self, theta, cov) -> dict:
         """The slope (x 1e3: um/m, or urad for a slope in um/mm) with its sd."""
         if not self.sloped:
             return {}
         k = self.spline.k
-        return {self.SLOPE_KEY: float(theta[k] * 1e3), self.SLOPE_KEY + "_sd": float(np.sqrt(max(cov[k, k], 0.0)) * 1e3)}
+        return {self.slope_key: float(theta[k] * 1e3), self.slope_key + "_sd": float(np.sqrt(max(cov[k, k], 0.0)) * 1e3)}
 
     def to_dict(self):
         return {**super().to_dict(), "sloped": self.sloped}
@@ -267,15 +272,32 @@ class ThermalTerm(_SlopedShapeTerm):
     changing as the structure warms (a column tilting). A straightness run at one temperature
     sees it as a line, taken by its set-up line; diagonals measured at different temperatures
     see it. The reported size is max |g| (the shape, ISO 230-1's straightness is line-free);
-    the slope is in the evidence."""
+    the slope is in the evidence.
+
+    On an axis' positioning component ``"PP"`` (outside contracts §2, as
+    :class:`PositioningTerm`): ΔP += (T - 20 °C) e(p), the change of P's positioning error with
+    temperature; its slope is the axis' thermal expansion (um/m per °C: the scale's or the
+    screw's expansion against the workpiece's, ISO 230-3), part of the reported size as the
+    scale is of a positioning error's, and in the evidence as ``expansion_um_per_m_per_c``.
+    """
 
     SLOPE_KEY = "slope_urad_per_c"
+
+    @property
+    def on_positioning(self) -> bool:
+        return self.component[0] == self.component[1]
+
+    @property
+    def slope_key(self) -> str:
+        return "expansion_um_per_m_per_c" if self.on_positioning else self.SLOPE_KEY
 
     def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool = False):
         super().__init__(component, spline, theta, sloped)
 
     def size_design(self, p_mm) -> np.ndarray:
         D = self.design(p_mm)
+        if self.on_positioning:
+            return D
         return np.hstack([D[:, : self.spline.k], np.zeros((D.shape[0], D.shape[1] - self.spline.k))])
 
     def factor(self, pos, state):

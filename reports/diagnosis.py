@@ -122,10 +122,12 @@ def _fmt_params(effect: dict) -> str:
 
 def _fmt_angular(evidence: Mapping) -> str:
     """An Abbe term's tilt and level (the parts of its angular error only diagonals see), a
-    positioning error's scale, a thermal change's slope (its plane's squareness per °C)."""
+    positioning error's scale, a thermal change's slope (its plane's squareness per °C) or, on
+    an axis' positioning, its expansion."""
     out = ""
     for key, label, unit in (("tilt_urad_per_m", "tilt", "urad/m"), ("level_urad", "level", "urad"),
-                             ("scale_um_per_m", "scale", "um/m"), ("slope_urad_per_c", "slope", "urad/°C")):
+                             ("scale_um_per_m", "scale", "um/m"), ("slope_urad_per_c", "slope", "urad/°C"),
+                             ("expansion_um_per_m_per_c", "expansion", "um/m/°C")):
         v, sd = evidence.get(key), evidence.get(key + "_sd")
         if isinstance(v, (int, float)):
             out += f", {label} = {v:.3g}" + (f" +- {sd:.2g}" if isinstance(sd, (int, float)) else "") + f" {unit}"
@@ -262,6 +264,12 @@ def report_text(report: dict) -> str:
             lines.append(f"   its slope is the squareness of plane {plane} changing by {slope:+.3g} urad per °C (a column "
                          "or cross-rail tilting as the structure warms), seen by the diagonals at their different "
                          f"temperatures; on component {comp[::-1]} it would be the same term.")
+        expansion = (e.get("evidence") or {}).get("expansion_um_per_m_per_c")
+        if e["effect"] == "thermal" and isinstance(expansion, (int, float)):
+            a = e["component"][0]
+            lines.append(f"   the {a} axis' positioning changes with temperature: it expands by {expansion:+.3g} um/m per °C "
+                         "against the parts (the scale's or the screw's expansion left uncompensated; ISO 230-3), "
+                         "seen by the diagonals at their different temperatures.")
         shared = (e.get("evidence") or {}).get("scale_seen_only_with") or []
         if shared and "scale_um_per_m" in (e.get("evidence") or {}):
             lines.append(f"   its scale is seen only in one sum with the scales of {', '.join(shared)} (along body "

@@ -249,11 +249,12 @@ def test_report_says_what_the_runs_could_test_and_what_they_need():
     method = diagnose(cols).to_report("M", 1)["method"]
     assert method["not_testable"] == {}
     assert [p["plane"] for p in method["tested"]["squareness"]] == ["XY", "YZ", "ZX"]
-    for eff in ("thermal", "periodic"):
-        assert sorted(p["component"] for p in method["tested"][eff]) == ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
-    # the drives' lost motion along the diagonals too (positioning components)
-    assert sorted(p["component"] for p in method["tested"]["reversal"]) == ["XX", "XY", "XZ", "YX", "YY", "YZ", "ZX",
-                                                                             "ZY", "ZZ"]
+    assert sorted(p["component"] for p in method["tested"]["periodic"]) == ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    # the drives' lost motion along the diagonals too (positioning components), and the axes'
+    # positioning errors' change with temperature where diagonals are measured at several
+    for eff in ("reversal", "thermal"):
+        assert sorted(p["component"] for p in method["tested"][eff]) == ["XX", "XY", "XZ", "YX", "YY", "YZ", "ZX", "ZY",
+                                                                         "ZZ"]
     assert sorted(p["component"] for p in method["tested"]["load"]) == ["XY", "XZ"]  # default cutting runs
     assert len(method["tested"]["abbe"]) == 12  # every component, both other axes
     assert sorted(p["component"] for p in method["tested"]["positioning"]) == ["XX", "YY", "ZZ"]  # the diagonals

@@ -1363,6 +1363,66 @@ def test_a_thermal_change_of_slope_is_seen_by_diagonals_at_two_temperatures(tmp_
         assert not rep["unexplained"], (seed, rep["unexplained"])
 
 
+def _expanding_axis_campaign(seed: int, axis: str, expansion_um_per_m_per_c: float, face_diagonals: bool):
+    """This tool's straightness campaign with the body diagonals (and, with ``face_diagonals``,
+    both diagonals of each face at mid-travel of the third axis) measured at 18 and at 23 °C,
+    on a machine whose ``axis`` expands uncompensated: its positioning error grows by
+    ``expansion_um_per_m_per_c`` per °C from 20 °C."""
+    rng = np.random.default_rng([93, seed])
+    tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
+    n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("THX", tr, shapes, noise_um=0.4,
+                       thermal={axis + axis: lambda p: expansion_um_per_m_per_c * 1e-3 * p})
+    runs = [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"]
+    lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
+    paths = [("XYZ", lo3 + (hi3 - lo3) * np.array(a), lo3 + (hi3 - lo3) * np.array(b)) for a, b in BODY_DIAGONALS]
+    for plane in ("XY", "YZ", "ZX") if face_diagonals else ():
+        i, j = "XYZ".index(plane[0]), "XYZ".index(plane[1])
+        for a, b in (((0, 0), (1, 1)), ((1, 0), (0, 1))):
+            start, end = 0.5 * (lo3 + hi3), 0.5 * (lo3 + hi3)
+            start[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(a)
+            end[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(b)
+            paths.append((plane, start, end))
+    for j, (axes, start, end) in enumerate(paths):
+        for k, temp in enumerate((18.0, 23.0)):
+            runs.append(diagonal_path_run(m, rng, f"D{j}{k}", start, end, 40, T0 + dt.timedelta(days=3 + k, minutes=30 * j),
+                                          axes, temperature_c=temp))
+    return m, runs
+
+
+def test_an_axis_expanding_with_temperature_is_seen_by_diagonals_at_two_temperatures(tmp_path):
+    """An axis' scale expanding against the parts (2 um/m per °C left uncompensated, ISO 230-3)
+    changes its positioning error by 10 um/m between body diagonals at 18 and 23 °C: before the
+    positioning components were tested for thermal change, every diagonal's residual was
+    reported as unexplained and nothing found. With the face diagonals at both temperatures too:
+    thermal on the expanding axis' positioning component, its expansion within 4 sd and 5 %,
+    identifiable, nothing else. Along the body diagonals alone the three axes' expansions are one column
+    (each k_P L_P^2): one is reported with the other two as aliases, not applied, and its
+    expansion times its travel squared equals the truth's within 5 %."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    for seed, axis, faces in ((0, "X", True), (1, "Y", True), (2, "Z", True), (0, "X", False), (3, "Y", False)):
+        m, runs = _expanding_axis_campaign(seed, axis, 2.0, faces)
+        write_csv(concat(runs), tmp_path / "thx.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "thx.csv").table)).to_report("THX", 1)
+        assert not rep["unexplained"], (seed, rep["unexplained"])
+        (e,) = rep["effects"]
+        comp, ev = e["component"], e["evidence"]
+        assert e["effect"] == "thermal" and comp[0] == comp[1], (seed, e)
+        k = ev["expansion_um_per_m_per_c"]
+        if faces:
+            assert comp == axis + axis and ev["identifiable"], (seed, e)
+            assert k == pytest.approx(2.0, rel=0.05) and abs(k - 2.0) < 4 * ev["expansion_um_per_m_per_c_sd"], seed
+        else:
+            assert not ev["identifiable"]
+            assert sorted(a["component"] for a in ev["aliases"]) == sorted(a + a for a in "XYZ" if a != comp[0])
+            span = {a: m.travel_mm[a][1] - m.travel_mm[a][0] for a in "XYZ"}
+            assert k * span[comp[0]] ** 2 == pytest.approx(2.0 * span[axis] ** 2, rel=0.05), seed
+
+
 def test_thermal_change_with_every_run_warming_while_measured(tmp_path):
     """Each straightness run warms by 1.6 °C while it is measured (per-point temperature_c). The
     thermal term is then also a change in time within every run that measures its direction (a

@@ -52,7 +52,7 @@ class PositioningEffect:
     def candidates(self, ctx: Context) -> list[Candidate]:
         out = []
         for a in AXES:
-            span = _span(ctx.meas, a)
+            span = diagonal_span(ctx.meas, a)
             if span is None:
                 continue
             lo, hi, n_targets = span
@@ -67,7 +67,7 @@ class PositioningEffect:
         return out
 
 
-def _span(m, a: str) -> tuple[float, float, int] | None:
+def diagonal_span(m, a: str) -> tuple[float, float, int] | None:
     """``(lo, hi, distinct positions)`` of axis ``a`` over the diagonal rows that see its
     positioning error (``a`` moves, the measuring direction has an ``a`` part), or None where
     they span :data:`MIN_SPAN_MM` or less."""
@@ -87,7 +87,7 @@ def _scale_columns(ctx: Context) -> dict:
     def build():
         out = {}
         for a in AXES:
-            span = _span(ctx.meas, a)
+            span = diagonal_span(ctx.meas, a)
             if span is None:
                 continue
             spline = LineFreeSpline.uniform(span[0], span[1], 2)

@@ -22,9 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import COMPONENTS
+from ..data import AXES, COMPONENTS
 from ..terms import ThermalTerm
 from .base import Candidate, Context, axis_index, rows_vary, shape_candidate, share_apart_from_squareness
+from .positioning import diagonal_span
 
 #: Temperature spread (°C) below which a component's runs carry no thermal information: 0.1 °C is
 #: the resolution of a workshop structure-temperature sensor.
@@ -56,7 +57,31 @@ class ThermalEffect:
                                 more_terms=(sloped,) if sloped else ())
             if c is not None:
                 out.append(c)
+        for a in AXES:  # the axes' positioning errors changing with temperature (ISO 230-3)
+            c = _positioning_candidate(ctx, a + a)
+            if c is not None:
+                out.append(c)
         return out
+
+
+def _positioning_candidate(ctx: Context, comp: str) -> Candidate | None:
+    """The thermal candidate of positioning component ``comp`` ("PP"): where diagonal rows that
+    see P's positioning error (:func:`.positioning.diagonal_span`) span
+    :data:`MIN_TEMPERATURE_SPREAD_C`, a line-free change of e(p) with temperature, and beside it
+    the same with the axis' expansion (the slope), each screened (a uniform expansion has no
+    shape part for the first to see)."""
+    m = ctx.meas
+    span = diagonal_span(m, comp[0])
+    if span is None:
+        return None
+    P = axis_index(comp[0])
+    rows = (m.run_test[m.run] == "diagonal") & (m.motion[:, P] != 0.0) & (m.u[:, P] != 0.0)
+    if not rows_vary(m.temperature_c, rows, MIN_TEMPERATURE_SPREAD_C):
+        return None
+    lo, hi, n_targets = span
+    expansion = (lambda spline, th: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,), "with the expansion"
+    return shape_candidate("thermal", {"component": comp}, ctx, lo, hi, n_targets,
+                           lambda spline, th: ThermalTerm(comp, spline, th), "um_per_c", more_terms=(expansion,))
 
 
 def _sloped(ctx: Context, comp: str, spline) -> bool:
