@@ -1401,13 +1401,15 @@ def test_an_axis_expanding_with_temperature_is_seen_by_diagonals_at_two_temperat
     (each k_P L_P^2): one is reported with the other two as aliases, not applied, and its
     expansion times its travel squared equals the truth's within 5 %."""
     from diagnosis import diagnose
+    from fitting import SpatialModel
     from schemas import read_v1
     from service.modeling import table_columns
 
     for seed, axis, faces in ((0, "X", True), (1, "Y", True), (2, "Z", True), (0, "X", False), (3, "Y", False)):
         m, runs = _expanding_axis_campaign(seed, axis, 2.0, faces)
         write_csv(concat(runs), tmp_path / "thx.csv")
-        rep = diagnose(table_columns(read_v1(tmp_path / "thx.csv").table)).to_report("THX", 1)
+        d = diagnose(table_columns(read_v1(tmp_path / "thx.csv").table))
+        rep = d.to_report("THX", 1)
         assert not rep["unexplained"], (seed, rep["unexplained"])
         (e,) = rep["effects"]
         comp, ev = e["component"], e["evidence"]
@@ -1416,6 +1418,15 @@ def test_an_axis_expanding_with_temperature_is_seen_by_diagonals_at_two_temperat
         if faces:
             assert comp == axis + axis and ev["identifiable"], (seed, e)
             assert k == pytest.approx(2.0, rel=0.05) and abs(k - 2.0) < 4 * ev["expansion_um_per_m_per_c_sd"], seed
+            # the registered model (JSON round trip) predicts the expansion: between the axis' ends,
+            # 2 um/m per °C x its travel x 5 °C more at 25 °C than at 20 °C
+            model = SpatialModel.from_dict(json.loads(json.dumps(d.extended_model().to_dict())))
+            i = "XYZ".index(axis)
+            pts = np.tile([0.5 * (lo + hi) for lo, hi in m.travel_mm.values()], (2, 1))
+            pts[:, i] = m.travel_mm[axis]
+            grow = [np.asarray(model.predict(*pts.T, temperature_c=t))[i] for t in (20.0, 25.0)]
+            span = m.travel_mm[axis][1] - m.travel_mm[axis][0]
+            assert np.diff(grow[1] - grow[0])[0] == pytest.approx(2.0e-3 * span * 5.0, rel=0.05), seed
         else:
             assert not ev["identifiable"]
             assert sorted(a["component"] for a in ev["aliases"]) == sorted(a + a for a in "XYZ" if a != comp[0])
