@@ -235,9 +235,7 @@ class _ShapeTerm(_Term):
 class _SlopedShapeTerm(_ShapeTerm):
     """A line-free shape s(p) plus, if ``sloped``, a slope about the middle of its domain:
     theta = [s coefficients..., slope (um/mm) if ``sloped``]; the slope is reported per metre
-    (or, in um/mm = mrad, in urad) as ``evidence[SLOPE_KEY]``."""
-
-    SLOPE_KEY = ""
+    (or, in um/mm = mrad, in urad) as ``evidence[slope_key]``."""
 
     def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool):
         self.sloped = bool(sloped)
@@ -248,9 +246,9 @@ class _SlopedShapeTerm(_ShapeTerm):
         return np.hstack([s, self._slope_column(p_mm)]) if self.sloped else s
 
     @property
-    def slope_key(self) -> str:
+    def slope_key(self) -> str:  # pragma: no cover - each term names its slope
         """The evidence entry of the slope."""
-        return self.SLOPE_KEY
+        raise NotImplementedError
 
     def extra_evidence(self, theta, cov) -> dict:
         """The slope (x 1e3: um/m, or urad for a slope in um/mm) with its sd."""
@@ -281,7 +279,8 @@ class ThermalTerm(_SlopedShapeTerm):
     scale is of a positioning error's, and in the evidence as ``expansion_um_per_m_per_c``.
     """
 
-    SLOPE_KEY = "slope_urad_per_c"
+    def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool = False):
+        super().__init__(component, spline, theta, sloped)
 
     @property
     def on_positioning(self) -> bool:
@@ -289,10 +288,7 @@ class ThermalTerm(_SlopedShapeTerm):
 
     @property
     def slope_key(self) -> str:
-        return "expansion_um_per_m_per_c" if self.on_positioning else self.SLOPE_KEY
-
-    def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool = False):
-        super().__init__(component, spline, theta, sloped)
+        return "expansion_um_per_m_per_c" if self.on_positioning else "slope_urad_per_c"
 
     def size_design(self, p_mm) -> np.ndarray:
         D = self.design(p_mm)
@@ -403,10 +399,12 @@ class PositioningTerm(_SlopedShapeTerm):
     values beyond the domain, as the other shapes.
     """
 
-    SLOPE_KEY = "scale_um_per_m"
-
     def __init__(self, component: str, spline: LineFreeSpline, theta, sloped: bool = True):
         super().__init__(component, spline, theta, sloped)
+
+    @property
+    def slope_key(self) -> str:
+        return "scale_um_per_m"
 
     def factor(self, pos, state):
         return np.ones(pos.shape[0])

@@ -118,6 +118,19 @@ def _run(capsys, *argv):
     return code, out.out, out.err
 
 
+def _ingest_fit_diagnose(capsys, tmp_path, path, machine_id: str, *diagnose_args) -> tuple[str, dict, str]:
+    """The command line on one written file: ingest and fit into a new home under ``tmp_path``,
+    then ``diagnose --json`` (plus ``diagnose_args``). Returns (home, the parsed report, what
+    diagnose wrote to standard error)."""
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", machine_id]) == 0
+    capsys.readouterr()
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", machine_id, "--json", *diagnose_args)
+    assert code == 0, err
+    return home, json.loads(out), err
+
+
 @pytest.fixture(scope="module")
 def gantry_home(tmp_path_factory):
     root = tmp_path_factory.mktemp("foreign-gantry")
@@ -179,13 +192,7 @@ def test_vmc_parquet_float32_body_diagonals_squareness(tmp_path, capsys):
     m, runs = _vmc(np.random.default_rng(6))
     path = tmp_path / "vmc.parquet"
     write_parquet(concat(runs), path, float32=True)
-    home = str(tmp_path / "home")
-    assert main(["--home", home, "ingest", str(path)]) == 0
-    assert main(["--home", home, "fit", "--machine", "VMC.12"]) == 0
-    capsys.readouterr()
-    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "VMC.12", "--json")
-    assert code == 0, err
-    rep = json.loads(out)
+    _, rep, _ = _ingest_fit_diagnose(capsys, tmp_path, path, "VMC.12")
     truth = {p: m.effective_squareness_urad(p) for p in ("XY", "YZ", "ZX")}
     found = {e["plane"]: e["parameters"]["urad"] for e in rep["effects"] if e["effect"] == "squareness"}
     assert {e["effect"] for e in rep["effects"]} == {"squareness"}
@@ -241,13 +248,7 @@ def test_two_body_diagonals_squareness_planes_not_identifiable_reported_and_not_
     m, runs = _vmc(np.random.default_rng(7), n_diagonals=2, squareness={"XY": 30.0})
     path = tmp_path / "vmc2.csv"
     write_csv(concat(runs), path)
-    home = str(tmp_path / "home")
-    assert main(["--home", home, "ingest", str(path)]) == 0
-    assert main(["--home", home, "fit", "--machine", "VMC.12"]) == 0
-    capsys.readouterr()
-    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "VMC.12", "--json", "--apply")
-    assert code == 0, err
-    rep = json.loads(out)
+    home, rep, err = _ingest_fit_diagnose(capsys, tmp_path, path, "VMC.12", "--apply")
     truth = {p: m.effective_squareness_urad(p) for p in ("XY", "YZ", "ZX")}
     by_plane = {e["plane"]: e for e in rep["effects"] if e["effect"] == "squareness"}
     assert {e["effect"] for e in rep["effects"]} == {"squareness"}
@@ -1200,13 +1201,7 @@ def test_lost_motion_of_a_drive_seen_by_the_face_diagonals_is_the_reversal_of_it
     m, runs = _lost_motion_campaign(seed, axis, lost_motion_um, face_diagonals=True)
     path = tmp_path / "bkl.csv"
     write_csv(concat(runs), path)
-    home = str(tmp_path / "home")
-    assert main(["--home", home, "ingest", str(path)]) == 0
-    assert main(["--home", home, "fit", "--machine", "BKL"]) == 0
-    capsys.readouterr()
-    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "BKL", "--json")
-    assert code == 0, err
-    rep = json.loads(out)
+    home, rep, _ = _ingest_fit_diagnose(capsys, tmp_path, path, "BKL")
     assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", axis + axis)]
     (e,) = rep["effects"]
     assert e["parameters"]["um"] == pytest.approx(lost_motion_um, rel=0.1)

@@ -25,7 +25,8 @@ from ..basis import LineFreeSpline
 from ..data import AXES
 from ..shapes import distinct_positions
 from ..terms import PositioningTerm
-from .base import Candidate, Context, axis_index, columns_of, shape_candidate, share_apart_from_squareness, visible
+from .base import (Candidate, Context, axis_index, columns_of, diagonal_rows, shape_candidate,
+                   share_apart_from_squareness, visible)
 
 #: Least travel of P along the diagonal rows (mm) for a positioning candidate: over 1 mm a
 #: 10 um/m scale is 0.01 um, far below any laser's noise.
@@ -72,7 +73,7 @@ def diagonal_span(m, a: str) -> tuple[float, float, int] | None:
     positioning error (``a`` moves, the measuring direction has an ``a`` part), or None where
     they span :data:`MIN_SPAN_MM` or less."""
     i = axis_index(a)
-    rows = (m.run_test[m.run] == "diagonal") & (m.motion[:, i] != 0.0) & (m.u[:, i] != 0.0)
+    rows = diagonal_rows(m, a, a)
     if not np.any(rows):
         return None
     p = m.pos_mm[rows, i]

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..data import AXES, COMPONENTS
 from ..terms import ReversalTerm
-from .base import Candidate, Context, axis_index, columns_of, visible
+from .base import Candidate, Context, columns_of, diagonal_rows, visible
 
 
 class ReversalEffect:
@@ -33,10 +33,7 @@ class ReversalEffect:
 
     def _candidates(self, ctx: Context) -> list[Candidate]:
         out = []
-        m = ctx.meas
-        diagonal = m.run_test[m.run] == "diagonal"
-        positioning = [a + a for a in AXES if np.any(diagonal & (m.motion[:, axis_index(a)] != 0.0)
-                                                       & (m.u[:, axis_index(a)] != 0.0))]
+        positioning = [a + a for a in AXES if np.any(diagonal_rows(ctx.meas, a, a))]
         for comp in [c for c in COMPONENTS if ctx.shape_of(c) is not None] + positioning:
             X = columns_of(ReversalTerm(comp, [1.0]), ctx)
             if not visible(ctx.meas, X):

@@ -24,7 +24,8 @@ import numpy as np
 
 from ..data import AXES, COMPONENTS
 from ..terms import ThermalTerm
-from .base import Candidate, Context, axis_index, rows_vary, shape_candidate, share_apart_from_squareness
+from .base import (Candidate, Context, axis_index, diagonal_rows, rows_vary, shape_candidate,
+                   share_apart_from_squareness)
 from .positioning import diagonal_span
 
 #: Temperature spread (°C) below which a component's runs carry no thermal information: 0.1 °C is
@@ -74,9 +75,7 @@ def _positioning_candidate(ctx: Context, comp: str) -> Candidate | None:
     span = diagonal_span(m, comp[0])
     if span is None:
         return None
-    P = axis_index(comp[0])
-    rows = (m.run_test[m.run] == "diagonal") & (m.motion[:, P] != 0.0) & (m.u[:, P] != 0.0)
-    if not rows_vary(m.temperature_c, rows, MIN_TEMPERATURE_SPREAD_C):
+    if not rows_vary(m.temperature_c, diagonal_rows(m, comp[0], comp[1]), MIN_TEMPERATURE_SPREAD_C):
         return None
     lo, hi, n_targets = span
     expansion = (lambda spline, th: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,), "with the expansion"
@@ -93,8 +92,8 @@ def _sloped(ctx: Context, comp: str, spline) -> bool:
     information is left apart from the squareness of the planes not yet in the model."""
     m = ctx.meas
     P, Q = axis_index(comp[0]), axis_index(comp[1])
-    rows = (m.run_test[m.run] == "diagonal") & (m.motion[:, P] != 0.0) & (m.u[:, Q] != 0.0)
-    if not rows_vary(m.temperature_c, rows, MIN_TEMPERATURE_SPREAD_C) or f"thermal:{comp[::-1]}" in ctx.accepted:
+    seen = diagonal_rows(m, comp[0], comp[1])
+    if not rows_vary(m.temperature_c, seen, MIN_TEMPERATURE_SPREAD_C) or f"thermal:{comp[::-1]}" in ctx.accepted:
         return False
 
     def slope_column():  # the sloped term's last column, without its spline part
