@@ -781,10 +781,10 @@ KNOWN_GAPS = {
                 "the period (Gaussian bumps one target spacing wide), more than the periodic error, and the "
                 "straightness spline carries both (86-95 % of the sinusoid). 4004: BIC and marginal likelihood "
                 "both favour the shape alone (also with locally adaptive or higher-order roughness priors). "
-                "4006: BIC passes (+11.6 against 10.2) and the marginal likelihood vetoes it (-3.7); on the same "
+                "4006: BIC passes (+11.6 against 10.7) and the marginal likelihood vetoes it (-3.7); on the same "
                 "machine a false candidate on the clean ZX passes BIC too (+11.1) with a marginal of -2.3, so "
                 "no looser veto takes the one without the other. 4028 (XZ, 968 mm, 2.1 um): BIC +8.3 against "
-                "10.4, marginal -6.7. The report lists each miss under strongest_rejected"),
+                "10.8, marginal -6.7. The report lists each miss under strongest_rejected"),
 }
 CASES = ["none", "squareness", "thermal", "reversal", "periodic", "load", "abbe", "pair", "mixed", "positioning"]
 

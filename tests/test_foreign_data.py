@@ -292,6 +292,39 @@ def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, l
     return m, runs
 
 
+def test_a_load_shape_of_a_few_waves_on_few_targets_is_fitted_at_the_finest_resolution_they_allow(tmp_path):
+    """18 targets on a 3.4 m X axis and a load of 4.5 waves (8 um) on XZ: the power-of-two
+    resolutions stop at 8 segments (16 needs 20 targets), whose knots 425 mm apart cannot follow
+    a 755 mm wave. Before the finest resolution the targets allow (14 segments) was among the
+    shape's resolutions, the cutting runs' residual was 10-20x their repeatability and the
+    no-load runs' 3-5x, reported as unexplained, and the held-out error on its runs 2.3-4.0 um.
+    Now: load on XZ alone at 14 segments, that error within 1.5x the noise, nothing unexplained,
+    its size within 20 % of the line-free truth's (4-19 % high over 8 seeds, sd 0.1-0.6 um: the
+    size is a maximum between targets 3.8 per wave apart, where the spline is least held)."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {"X": (0.0, 3400.0), "Y": (0.0, 1200.0), "Z": (0.0, 1100.0)}
+    grid = np.linspace(0.0, 3400.0, 4001)
+    for seed in range(3):
+        rng = np.random.default_rng([95, seed])
+        shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+        phase = rng.uniform(0, 6)
+        load = lambda p, phase=phase: 8.0 * np.sin(2 * np.pi * 4.5 * p / 3400.0 + phase)  # noqa: E731
+        m = ForeignMachine("LD", tr, shapes, noise_um=0.25, load={"XZ": load})
+        write_csv(concat(full_plan(m, rng, {"X": 18, "Y": 30, "Z": 20}, T0)), tmp_path / "ld.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "ld.csv").table)).to_report("LD", 1)
+        (e,) = rep["effects"]
+        assert (e["effect"], e["component"], e["evidence"]["variant"]) == ("load", "XZ", "14 segments"), seed
+        # held out, on its runs: 0.29-0.37 um at 0.25 um noise (2.3-4.0 um at 8 segments)
+        assert e["error_after_um"]["rms"] < 1.5 * m.noise_um, (seed, e["error_after_um"])
+        h = load(grid)
+        size = np.max(np.abs(h - np.polyval(np.polyfit(grid, h, 1), grid)))
+        assert e["parameters"]["um"] == pytest.approx(size, rel=0.2), (seed, size)
+        assert not rep["unexplained"], (seed, rep["unexplained"])
+
+
 @pytest.mark.parametrize("cutting_temperature_c", [20.0, 23.5])
 def test_load_and_thermal_confounded_when_every_cutting_run_is_warm(tmp_path, cutting_temperature_c):
     """Cutting runs 3.5 °C warmer than every no-load run: a shape change on them is load or

@@ -23,7 +23,10 @@ __all__ = ["Candidate", "Context", "Effect", "columns_of", "shape_summary", "SHA
 
 #: Resolutions tried for effect shapes (thermal g, load h, Abbe ε): uniform cubic segments over
 #: the travel. 2..32 covers a bow (2), an S or a few waves (4-8) up to local features of ~3 % of
-#: the travel (32); BIC picks the resolution, each one counted in the multiplicity.
+#: the travel (32); BIC picks the resolution, each one counted in the multiplicity. Below 32, the
+#: finest resolution the targets allow joins them where it is finer than the last power of two
+#: (:func:`shape_candidate`): with 18 targets the list stops at 8, whose knots cannot follow a
+#: wave 3.8 targets long, and 14 can.
 SHAPE_SEGMENTS = (2, 4, 8, 16, 32)
 #: Places are screened at this resolution; the winning place then gets every resolution.
 SCREEN_SEGMENTS = 8
@@ -183,7 +186,8 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
     """One candidate per place for a shape effect (thermal, load, abbe).
 
     Screened at :data:`SCREEN_SEGMENTS` (or the finest resolution the targets allow below it);
-    ``alternatives`` builds the other resolutions of :data:`SHAPE_SEGMENTS`, and ``n_tests``
+    ``alternatives`` builds the other resolutions of :data:`SHAPE_SEGMENTS` that ``n_targets``
+    allow (s + 1 <= n_targets - 3) and the finest they allow below 32, and ``n_tests``
     counts them all in the multiplicity. ``make_term(spline, theta)`` builds the term; its
     parameters are the line-free spline's plus ``n_extra`` (abbe: its tilt and level). ``variant_key``
     tells apart candidates of one place with other terms (it is part of the cache key).
@@ -198,6 +202,9 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
     allowed = [s for s in SHAPE_SEGMENTS if s + 1 <= n_targets - 3]
     if not allowed:
         return None
+    finest = n_targets - 4  # the most segments the targets allow (s + 1 <= n_targets - 3)
+    if allowed[-1] < finest < SHAPE_SEGMENTS[-1]:
+        allowed.append(finest)
     terms = [(make_term, n_extra, tuple(variant_key), "")] + [tuple(t) for t in more_terms]
     n_tests = float(len(allowed) * len(terms))
 
