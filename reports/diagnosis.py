@@ -178,6 +178,8 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
                     + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f})" for a in aliases)
     hint = _SEPARATE.get("positioning" if _on_positioning(effect) else effect["effect"],
                          "measure runs that see one and not the other")
+    if effect["effect"] == "thermal" and _on_positioning(effect):
+        hint += ", at two or more temperatures"
     return [f"   NOT IDENTIFIABLE: these runs explain the data as well with {alt}. The value is one "
             "resolution of their combination, not a finding about this place; it is not applied to the "
             f"model. To separate them, {hint}."]
