@@ -1332,9 +1332,31 @@ def test_reading_errors_of_runs_measured_forward_only_are_found_against_their_ne
         assert {w.split("run ")[1].split()[0].strip("'") for w in notes} == {r for r, _ in spikes.values()}
 
 
+def _diagonals_at_18_and_23_c(m: ForeignMachine, rng, n_t: dict, face_diagonals: bool) -> list[dict]:
+    """This tool's straightness runs (:func:`full_plan`, at 16.8-24.5 °C) with its diagonals
+    measured twice, at 18 and at 23 °C: the four body diagonals and, with ``face_diagonals``,
+    both diagonals of each face at mid-travel of the third axis."""
+    tr = m.travel_mm
+    runs = [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"]
+    lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
+    paths = [("XYZ", lo3 + (hi3 - lo3) * np.array(a), lo3 + (hi3 - lo3) * np.array(b)) for a, b in BODY_DIAGONALS]
+    for plane in ("XY", "YZ", "ZX") if face_diagonals else ():
+        i, j = "XYZ".index(plane[0]), "XYZ".index(plane[1])
+        for a, b in (((0, 0), (1, 1)), ((1, 0), (0, 1))):
+            start, end = 0.5 * (lo3 + hi3), 0.5 * (lo3 + hi3)
+            start[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(a)
+            end[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(b)
+            paths.append((plane, start, end))
+    for j, (axes, start, end) in enumerate(paths):
+        for k, temp in enumerate((18.0, 23.0)):
+            runs.append(diagonal_path_run(m, rng, f"D{j}{k}", start, end, 40, T0 + dt.timedelta(days=3 + k, minutes=30 * j),
+                                          axes, temperature_c=temp))
+    return runs
+
+
 def _diagonals_at_two_temperatures_campaign(seed: int, slope_urad_per_c: float, size_um_per_c: float):
-    """This tool's straightness campaign (runs at 16.8-24.5 °C) with the four body diagonals
-    measured twice, at 18 and at 23 °C; a thermal change of one component of ``size_um_per_c``
+    """This tool's campaign with the four body diagonals at 18 and 23 °C
+    (:func:`_diagonals_at_18_and_23_c`); a thermal change of one component of ``size_um_per_c``
     (max of its line-free shape) whose line changes too, by ``slope_urad_per_c``. Returns
     (machine, component, rows)."""
     rng = np.random.default_rng([91, seed])
@@ -1346,14 +1368,7 @@ def _diagonals_at_two_temperatures_campaign(seed: int, slope_urad_per_c: float, 
     g0, lo = _smooth(rng, *tr[comp[0]], size_um_per_c), tr[comp[0]][0]
     m = ForeignMachine("THD", tr, shapes, noise_um=0.4,
                        thermal={comp: lambda p: g0(p) + slope_urad_per_c * 1e-3 * (p - lo)})
-    runs = [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"]
-    lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
-    for j, (a, b) in enumerate(BODY_DIAGONALS):
-        for k, temp in enumerate((18.0, 23.0)):
-            runs.append(diagonal_path_run(m, rng, f"D{j}{k}", lo3 + (hi3 - lo3) * np.array(a),
-                                          lo3 + (hi3 - lo3) * np.array(b), 40,
-                                          T0 + dt.timedelta(days=3 + k, minutes=30 * j), "XYZ", temperature_c=temp))
-    return m, comp, runs
+    return m, comp, _diagonals_at_18_and_23_c(m, rng, n_t, face_diagonals=False)
 
 
 @pytest.mark.parametrize("slope_urad_per_c,size_um_per_c", [(2.0, 2.0), (0.0, 2.0), (3.0, 0.0)])
@@ -1392,8 +1407,7 @@ def test_a_thermal_change_of_slope_is_seen_by_diagonals_at_two_temperatures(tmp_
 
 
 def _expanding_axis_campaign(seed: int, axis: str, expansion_um_per_m_per_c: float, face_diagonals: bool):
-    """This tool's straightness campaign with the body diagonals (and, with ``face_diagonals``,
-    both diagonals of each face at mid-travel of the third axis) measured at 18 and at 23 °C,
+    """This tool's campaign with its diagonals at 18 and 23 °C (:func:`_diagonals_at_18_and_23_c`),
     on a machine whose ``axis`` expands uncompensated: its positioning error grows by
     ``expansion_um_per_m_per_c`` per °C from 20 °C."""
     rng = np.random.default_rng([93, seed])
@@ -1402,21 +1416,7 @@ def _expanding_axis_campaign(seed: int, axis: str, expansion_um_per_m_per_c: flo
     shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
     m = ForeignMachine("THX", tr, shapes, noise_um=0.4,
                        thermal={axis + axis: lambda p: expansion_um_per_m_per_c * 1e-3 * p})
-    runs = [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"]
-    lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
-    paths = [("XYZ", lo3 + (hi3 - lo3) * np.array(a), lo3 + (hi3 - lo3) * np.array(b)) for a, b in BODY_DIAGONALS]
-    for plane in ("XY", "YZ", "ZX") if face_diagonals else ():
-        i, j = "XYZ".index(plane[0]), "XYZ".index(plane[1])
-        for a, b in (((0, 0), (1, 1)), ((1, 0), (0, 1))):
-            start, end = 0.5 * (lo3 + hi3), 0.5 * (lo3 + hi3)
-            start[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(a)
-            end[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(b)
-            paths.append((plane, start, end))
-    for j, (axes, start, end) in enumerate(paths):
-        for k, temp in enumerate((18.0, 23.0)):
-            runs.append(diagonal_path_run(m, rng, f"D{j}{k}", start, end, 40, T0 + dt.timedelta(days=3 + k, minutes=30 * j),
-                                          axes, temperature_c=temp))
-    return m, runs
+    return m, _diagonals_at_18_and_23_c(m, rng, n_t, face_diagonals)
 
 
 def test_an_axis_expanding_with_temperature_is_seen_by_diagonals_at_two_temperatures(tmp_path):

@@ -51,11 +51,11 @@ class ThermalEffect:
             sb = ctx.shape_of(comp)
             if sb is None or not rows_vary(m.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C):
                 continue
-            sloped = ((lambda spline, th, comp=comp: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,),
-                      "with the slope's change") if _sloped(ctx, comp, sb.spline) else None
+            sloped = (((lambda spline, th, comp=comp: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,),
+                       "with the slope's change"),) if _sloped(ctx, comp, sb.spline) else ()
             c = shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_targets,
                                 lambda spline, th, comp=comp: ThermalTerm(comp, spline, th), "um_per_c",
-                                more_terms=(sloped,) if sloped else ())
+                                more_terms=sloped)
             if c is not None:
                 out.append(c)
         for a in AXES:  # the axes' positioning errors changing with temperature (ISO 230-3)
