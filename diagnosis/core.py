@@ -50,7 +50,7 @@ from scipy import stats as sst
 
 from .data import AXES, Measurements
 from .effects import EFFECTS, Candidate, Context
-from .joint import FitState, _solve_spd, make_folds, whitener
+from .joint import FitState, _solve_spd, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
@@ -434,7 +434,9 @@ def _strongest_rejected(gains: list, threshold: float, accepted: set) -> list[di
             best[c.effect] = (float(d_bic), c)
     out = [{"effect": c.effect, **c.place, "variant": c.variant, "delta_bic": d, "threshold_bic": float(threshold),
             **({"marginal_delta_bic": float(c.evidence["marginal_delta_bic"])} if "marginal_delta_bic" in c.evidence
-               else {})}
+               else {}),
+            **({"delta_bic_small_sample": float(c.evidence["delta_bic_small_sample"])}
+               if "delta_bic_small_sample" in c.evidence else {})}
            for d, c in best.values()]
     return sorted(out, key=lambda r: -r["delta_bic"])
 
@@ -913,13 +915,17 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         if st is None:
             st = state.with_penalty(penalty_matrix(shapes, state.p, {**lam, **(c.lam_update or {})}))
             ext = st.extend(Ep)
-        log.append({"best": c.key, "variant": c.variant, "delta_bic": float(d_bic), "threshold": float(thr),
+        dof1 = state.n_eff - ext.edf
+        d_small = small_sample_gain(d_bic, state.rss, ext.rss, dof1, state.n_eff)
+        log.append({"best": c.key, "variant": c.variant, "delta_bic": float(d_bic),
+                    "delta_bic_small_sample": d_small, "threshold": float(thr),
                     "n_candidates": len(cands), "hypotheses": M})
-        if d_bic <= thr:
+        if min(d_bic, d_small) <= thr:
+            if d_bic > thr:  # reported beside the candidate: the F form is what refused it
+                c.evidence["delta_bic_small_sample"] = d_small
             break
         d_edf = ext.edf - state.edf
         f_stat = p_val = None
-        dof1 = state.n_eff - ext.edf
         if d_edf > 0.5 and dof1 > 0:
             f_stat = float(((state.rss - ext.rss) / d_edf) / (ext.rss / dof1))
             p_val = float(sst.f.sf(f_stat, d_edf, dof1))
@@ -947,7 +953,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             if f.candidate.lam_update:
                 continue  # periodic: decided by its own search, not re-tested at fixed lam
             abl = state.drop(np.arange(f.cols.start, f.cols.stop))
-            loss = abl.bic - state.bic
+            loss = min(abl.bic - state.bic,
+                       small_sample_gain(abl.bic - state.bic, abl.rss, state.rss, state.n_eff - state.edf, state.n_eff))
             if loss <= f.threshold and (worst is None or loss < worst[0]):
                 worst = (loss, f, abl)
         if worst is None:

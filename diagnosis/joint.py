@@ -26,7 +26,8 @@ import scipy.linalg as sla
 
 from .data import Measurements
 
-__all__ = ["FitState", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "make_folds", "whitener"]
+__all__ = ["FitState", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "small_sample_gain", "make_folds",
+           "whitener"]
 
 
 def bic(rss: float, edf: float, n_eff: int) -> float:
@@ -34,6 +35,22 @@ def bic(rss: float, edf: float, n_eff: int) -> float:
     every model): ``n log(RSS/n) + log(n) edf`` (Schwarz 1978; edf for penalised fits, Hastie &
     Tibshirani 1990 §3.5)."""
     return float(n_eff * np.log(max(rss, 1e-300) / n_eff) + np.log(n_eff) * edf)
+
+
+def small_sample_gain(delta_bic: float, rss_without: float, rss_with: float, dof_with: float, n_eff: int) -> float:
+    """``delta_bic`` (BIC without a term minus with it) with its likelihood-ratio part
+    ``n log(RSS0/RSS1)`` replaced by the F form ``dof1 (RSS0 - RSS1) / RSS1``: the drop in RSS
+    against the unbiased noise variance RSS1 / dof1 of the larger model, dof1 = n - edf1.
+
+    The likelihood ratio takes the noise variance as RSS1 / n, which is low by dof1 / n; when the
+    straightness shapes spend much of the data (one run per component: edf ~ half of n) that
+    inflates the statistic by n / dof1 and passes terms that an F test at the same level would not.
+    Where dof1 ~ n the two agree; for a large term (RSS0 >> RSS1) the F form is the larger.
+    The diagnosis accepts (and keeps) a term only when both forms pass its threshold."""
+    if not (rss_with > 0.0 and dof_with > 0.0):
+        return float(delta_bic)
+    lr = n_eff * np.log(max(rss_without, 1e-300) / rss_with)
+    return float(delta_bic - lr + dof_with * (rss_without - rss_with) / rss_with)
 
 
 #: Reciprocal condition number below which a normal matrix counts as singular: some combination of

@@ -302,6 +302,9 @@ def report_text(report: dict) -> str:
                     f"{r['delta_bic']:+.1f} (needs > {r['threshold_bic']:.1f})")
             if r.get("marginal_delta_bic") is not None:  # null in JSON when not finite
                 line += f", marginal likelihood {r['marginal_delta_bic']:+.1f} (needs > 0)"
+            if r.get("delta_bic_small_sample") is not None:
+                line += (f", F form {r['delta_bic_small_sample']:+.1f} (noise variance on the residual's degrees "
+                         "of freedom; needs the same)")
             lines.append(line)
     lines += _coverage_lines(method)
     unexplained = report.get("unexplained") or []

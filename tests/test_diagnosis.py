@@ -332,6 +332,33 @@ def test_returned_models_are_the_reported_joint_models():
         d.extended_model(without=["thermal:XY"])
 
 
+def test_small_sample_gain_is_the_bic_gain_with_the_f_statistic_for_the_likelihood_ratio():
+    """For one added column, the F form of the BIC gain is t^2 - ln n, t the column's coefficient
+    over its standard error on the n - p residual degrees of freedom (the nested F test's
+    statistic); where the base model spends half the data, the likelihood-ratio form is ~n / (n - p)
+    = 2x larger for the same small term, and the two agree where it spends 2 %."""
+    from diagnosis.joint import bic, small_sample_gain
+
+    rng = np.random.default_rng(5)
+    n = 200
+    for p0, ratio in ((100, 200 / 99), (4, 200 / 195)):
+        X0 = rng.normal(size=(n, p0))
+        x = rng.normal(size=n)
+        y = rng.normal(size=n) + 0.25 * x
+        X1 = np.column_stack([X0, x])
+        rss0 = float(np.sum((y - X0 @ np.linalg.lstsq(X0, y, rcond=None)[0]) ** 2))
+        th1 = np.linalg.lstsq(X1, y, rcond=None)[0]
+        rss1 = float(np.sum((y - X1 @ th1) ** 2))
+        dof1 = n - p0 - 1
+        se = np.sqrt(rss1 / dof1 * np.linalg.inv(X1.T @ X1)[-1, -1])
+        d_bic = bic(rss0, p0, n) - bic(rss1, p0 + 1, n)
+        small = small_sample_gain(d_bic, rss0, rss1, dof1, n)
+        assert small == pytest.approx((th1[-1] / se) ** 2 - np.log(n), rel=1e-9)
+        # n log(1 + x) / (dof1 x), x = RSS0 / RSS1 - 1 ~ 0.03-0.1 here: n / dof1 less x / 2
+        assert (d_bic + np.log(n)) / (small + np.log(n)) == pytest.approx(ratio, rel=0.1)
+    assert small_sample_gain(3.0, 1.0, 0.0, 10, 20) == 3.0  # a perfect fit: no variance to scale by
+
+
 def test_block_penalty_path_equals_the_direct_penalised_fits_at_every_smoothing():
     """The periodic joint test scans one component's smoothing and roughness prior through
     BlockPenaltyPath (the other columns profiled out, k x k work per point) instead of a p x p

@@ -1770,3 +1770,76 @@ def test_cutting_runs_read_from_a_noisier_surface_are_a_group_of_their_own(tmp_p
                 assert g["weight"] == pytest.approx(ratio, rel=4.0 * np.sqrt(0.5 / g["dof"] + 0.5 / ref["dof"]))
             else:
                 assert g["weight"] == 1.0
+
+
+#: The six straightness components, in the contract's order.
+COMPONENTS = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
+
+
+def _one_run_per_component(tmp_path, rng, reversal_um: dict | None = None) -> tuple[ForeignMachine, dict]:
+    """The commonest acceptance campaign: one bidirectional laser run per straightness component
+    and nothing else (no diagonals, no temperatures). Travels 0.5-2.5 m, 10-19 uneven targets,
+    line-free shapes of 2-15 um, noise 0.1-0.5 um; half the machines' runs start at the far end
+    (the first pass moving down the axis). Returns the machine and the columns read back from CSV."""
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {a: (0.0, float(rng.uniform(500.0, 2500.0))) for a in "XYZ"}
+    n_targets = {a: int(rng.integers(10, 20)) for a in "XYZ"}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 15.0)) for c in COMPONENTS}
+    m = ForeignMachine("ONE1", tr, shapes, noise_um=float(rng.uniform(0.1, 0.5)), reversal_um=reversal_um or {})
+    from_far_end = bool(rng.integers(0, 2))
+    runs = []
+    for k, c in enumerate(COMPONENTS):
+        t = uneven_targets(rng, *tr[c[0]], n_targets[c[0]])
+        fixed = {a: tr[a][0] + rng.uniform(0.3, 0.7) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+        runs.append(straightness_run(m, rng, f"R{k + 1}", c[0], c[1], t[::-1] if from_far_end else t, fixed,
+                                     T0 + dt.timedelta(minutes=30 * k)))
+    write_csv(concat(runs), tmp_path / "one_run.csv")
+    return m, table_columns(read_v1(tmp_path / "one_run.csv").table)
+
+
+#: Clean machines of the one-run-per-component test.
+N_ONE_RUN_MACHINES = 40
+
+
+def test_one_run_per_component_reports_no_effect_on_the_noise_of_its_two_passes(tmp_path):
+    """With one run per component the shapes spend about half the data (edf ~ the targets), and
+    the likelihood ratio, which takes the noise variance as RSS / n, overstated every test by
+    n / (n - edf) ~ 1.5: forward-minus-reverse differences of 0.1-0.5 um at 2.3-3.2 sd were
+    accepted as reversals on 6 of these 40 clean machines (one with two). A term must now also
+    pass in the F form (RSS on the residual degrees of freedom, joint.small_sample_gain), which
+    here asks for about 3.1 sd. The issue's 95 % allows 2 of 40; the threshold's design rate
+    (2 ln M on ~10 hypotheses, about 0.2 % each) expects under one: one is found, at 3.2 sd."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+
+    found, refused_by_f = [], 0
+    for s in range(N_ONE_RUN_MACHINES):
+        _, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, s]))
+        rep = diagnose(cols).to_report("ONE1", 1)
+        if rep["effects"]:
+            found.append((s, [(e["effect"], e.get("component") or e.get("plane"), e["evidence"]["z_score"])
+                              for e in rep["effects"]]))
+        top = (rep["strongest_rejected"] or [{}])[0]
+        if top.get("delta_bic_small_sample") is not None:  # passed as a likelihood ratio, refused as F
+            assert top["delta_bic"] > top["threshold_bic"] >= top["delta_bic_small_sample"], top
+            assert f"F form {top['delta_bic_small_sample']:+.1f}" in report_text(rep)
+            refused_by_f += 1
+    assert len(found) <= 1, found
+    assert refused_by_f >= 5  # the six machines above: the report says what refused them
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_one_run_per_component_still_finds_a_real_reversal(tmp_path, seed):
+    """The F form does not cost a real effect: a 4 um reversal (the issue's floor) in the same
+    one-run plan is found on its component within 10 % (its sd is ~0.1 um at these noises), and
+    nothing else is."""
+    from diagnosis import diagnose
+
+    rng = np.random.default_rng([12, seed])
+    comp = COMPONENTS[int(rng.integers(0, 6))]
+    _, cols = _one_run_per_component(tmp_path, rng, reversal_um={comp: 4.0})
+    rep = diagnose(cols).to_report("ONE1", 1)
+    assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", comp)]
+    assert rep["effects"][0]["parameters"]["um"] == pytest.approx(4.0, rel=0.1)
