@@ -567,10 +567,57 @@ def _run_kinds(meas: Measurements) -> np.ndarray:
     return meas.run_kind
 
 
-def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
+def _pass_pair_correlation(meas: Measurements, state: FitState) -> np.ndarray:
+    """(R,) correlation, under the model with white noise, of the numbers of sign changes along a
+    run's forward and along its reverse pass (0 for runs without two passes of equal length).
+
+    Where the model fits each target's mean of the two passes (a component measured by one run:
+    its shape spends a degree of freedom per target), the passes' residuals are the two halves of
+    their difference, r_f = -r_r, and the two sign sequences are one: pooled as two independent
+    passes they count the same evidence twice (z too large by sqrt 2). Pairs are the passes' rows
+    in order of s. The residual covariance is sigma^2 (M - 2H + H^2), H = Xp A^-1 Xp^T the
+    penalised hat matrix and M the projector off the run's nuisance (a line in s, or a constant;
+    a drift rate is left out); for a pair correlation rho_i, E[sign r_f sign r_r] is
+    kappa_i = (2 / pi) arcsin rho_i, and two adjacent pairs change sign together with covariance
+    kappa_i kappa_(i+1) / 4 of the 1/4 each change's indicator has, so the counts' correlation is
+    the mean of kappa_i kappa_(i+1) over the run."""
+    fwd = meas.travel == "forward"
+    n_pass = np.bincount(meas.run * 2 + fwd, minlength=2 * meas.R)
+    paired = (n_pass[0::2] == n_pass[1::2]) & (n_pass[1::2] > 2)
+    order = np.lexsort((meas.s_mm, meas.run))
+    keep = order[paired[meas.run[order]]]
+    f, rv = keep[fwd[keep]], keep[~fwd[keep]]  # aligned: the same runs, each in order of s
+    out = np.zeros(meas.R)
+    if not f.size:
+        return out
+    run = meas.run[f]
+    B = 2.0 * state.Ainv - state.Ainv @ state.G @ state.Ainv
+    XfB, XrB = state.Xp[f] @ B, state.Xp[rv] @ B
+    s_c, line = meas.s_c, meas.run_line[run]
+    sss = meas.sss[run]
+
+    def proj(a, b):  # the nuisance projector's element (a line per line run, else a constant)
+        return 1.0 / meas.counts[run] + np.where(line, s_c[a] * s_c[b] / np.where(line, sss, 1.0), 0.0)
+
+    c_fr = -proj(f, rv) - np.einsum("ij,ij->i", XfB, state.Xp[rv])
+    c_ff = 1.0 - proj(f, f) - np.einsum("ij,ij->i", XfB, state.Xp[f])
+    c_rr = 1.0 - proj(rv, rv) - np.einsum("ij,ij->i", XrB, state.Xp[rv])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where((c_ff > 0) & (c_rr > 0), c_fr / np.sqrt(c_ff * c_rr), 0.0)
+    kappa = (2.0 / np.pi) * np.arcsin(np.clip(rho, -1.0, 1.0))
+    same = run[1:] == run[:-1]
+    prod = np.where(same, kappa[1:] * kappa[:-1], 0.0)
+    k_sum = np.bincount(run[1:], weights=prod, minlength=meas.R)
+    k_n = np.bincount(run[1:], weights=same.astype(float), minlength=meas.R)
+    np.divide(k_sum, k_n, out=out, where=k_n > 0)
+    return out
+
+
+def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.ndarray | None = None) -> list[dict]:
     """Residual structure per run kind: pooled Wald-Wolfowitz runs test of signs along each pass.
     ``r`` (n,) the fit's residual (weighted rows, :meth:`Measurements.with_weights`), ``sigma``
-    its noise."""
+    its noise; ``pair_corr`` (R,) the correlation of each run's two passes' counts under the model
+    (:func:`_pass_pair_correlation`; none: independent), which the pooled variance carries."""
     kind = _run_kinds(meas)
     kind_r = kind[meas.run]
     fwd = meas.travel == "forward"
@@ -580,7 +627,7 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
     sign = rs > 0
     new_pass = np.concatenate([[True], ps[1:] != ps[:-1]])
     change = np.concatenate([[True], sign[1:] != sign[:-1]]) | new_pass
-    n_p = int(ps.max()) + 1
+    n_p = 2 * meas.R  # pass 2k: run k's reverse rows, 2k + 1: its forward rows
     runs_obs = np.bincount(ps, weights=change.astype(float), minlength=n_p)
     n1 = np.bincount(ps, weights=sign.astype(float), minlength=n_p)
     nn = np.bincount(ps, minlength=n_p).astype(float)
@@ -597,12 +644,18 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float) -> list[dict]:
     pass_kind = np.empty(n_p, dtype=kind.dtype)
     pass_kind[ps] = kind_r[order]
     out = []
+    v = np.where(ok, var, 0.0)
+    both = ok[0::2] & ok[1::2]
+    cov = np.where(both, (0.0 if pair_corr is None else pair_corr) * np.sqrt(v[0::2] * v[1::2]), 0.0)  # (R,)
     for k in kinds:
         sel = (pass_kind == k) & ok
         rows = kind_r == k
         if not np.any(sel):
             continue
-        z = float((runs_obs[sel].sum() - mean[sel].sum()) / np.sqrt(var[sel].sum()))
+        var_k = var[sel].sum() + 2.0 * cov[kind == k].sum()
+        # +0.5: continuity correction of the integer count (a pass of 11 targets, 4 signs
+        # negative, 2 runs: exactly P = 0.0061, by the normal 0.0023 without it, 0.0064 with it)
+        z = float((runs_obs[sel].sum() - mean[sel].sum() + 0.5) / np.sqrt(var_k))
         p = float(sst.norm.cdf(z))  # too few sign runs = structure
         rk = r[rows]
         rho = float(prod[np.isin(ps, np.flatnonzero(sel))].sum() / max(np.sum(rk**2), 1e-300))
@@ -1040,7 +1093,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                       "identifiable": not aliases[f.candidate.key], "aliases": aliases[f.candidate.key]}
     rejected = _strongest_rejected(*last_step, {f.candidate.key for f in accepted})
     resid = state.residual()
-    structure = _runs_test(meas, resid, sigma)
+    structure = _runs_test(meas, resid, sigma, _pass_pair_correlation(meas, state))
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
     unexplained += _lack_of_fit(meas, resid, noise)

@@ -1810,14 +1810,21 @@ def test_one_run_per_component_reports_no_effect_on_the_noise_of_its_two_passes(
     accepted as reversals on 6 of these 40 clean machines (one with two). A term must now also
     pass in the F form (RSS on the residual degrees of freedom, joint.small_sample_gain), which
     here asks for about 3.1 sd. The issue's 95 % allows 2 of 40; the threshold's design rate
-    (2 ln M on ~10 hypotheses, about 0.2 % each) expects under one: one is found, at 3.2 sd."""
+    (2 ln M on ~10 hypotheses, about 0.2 % each) expects under one: one is found, at 3.2 sd.
+
+    The same shapes made the residual of a run's two passes mirror images (r_f = -r_r), and the
+    signs test, pooling them as two independent passes, counted each sequence twice: 5 of the 40
+    reported "structure no effect explains" at residuals of 0.6-1.1x the noise. The passes' null
+    correlation now enters the pooled variance (core._pass_pair_correlation), with a continuity
+    correction of the count; the Bonferroni 1 % allows none of 40 at its design rate."""
     from diagnosis import diagnose
     from reports.diagnosis import report_text
 
-    found, refused_by_f = [], 0
+    found, refused_by_f, structure = [], 0, []
     for s in range(N_ONE_RUN_MACHINES):
         _, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, s]))
         rep = diagnose(cols).to_report("ONE1", 1)
+        structure += [(s, u["runs"], u["test"]) for u in rep["unexplained"]]
         if rep["effects"]:
             found.append((s, [(e["effect"], e.get("component") or e.get("plane"), e["evidence"]["z_score"])
                               for e in rep["effects"]]))
@@ -1828,6 +1835,43 @@ def test_one_run_per_component_reports_no_effect_on_the_noise_of_its_two_passes(
             refused_by_f += 1
     assert len(found) <= 1, found
     assert refused_by_f >= 5  # the six machines above: the report says what refused them
+    assert len(structure) <= 1, structure
+
+
+def test_the_two_passes_of_a_run_are_correlated_under_the_model_as_simulated_noise_shows(tmp_path):
+    """core._pass_pair_correlation against 4000 draws of white noise through the same fit (nuisance
+    projection, then the penalised shapes): the correlation of the forward and the reverse pass's
+    numbers of sign changes, per run. With one run per component it is 0.4-1.0 (the stiffer the
+    shape, the less it mirrors); the estimate from 4000 draws has an sd under 0.016, so 0.05 is
+    3 sd. With the other tool's full plan (6 runs per component) it is about 0."""
+    from diagnosis import diagnose
+    from diagnosis.core import _pass_pair_correlation
+
+    _, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, 2]))
+    d = diagnose(cols)
+    meas, st = d.meas, d.final_state
+    predicted = _pass_pair_correlation(meas, st)
+    Yp = meas.project(np.random.default_rng(0).normal(size=(meas.n, 4000)))
+    R = Yp - st.Xp @ (st.Ainv @ (st.Xp.T @ Yp))  # the fit's residual of each draw
+    fwd = meas.travel == "forward"
+    for k in range(meas.R):
+        counts = []
+        for way in (True, False):
+            rows = np.flatnonzero((meas.run == k) & (fwd == way))
+            sign = R[rows[np.argsort(meas.s_mm[rows])]] > 0
+            counts.append(np.sum(sign[1:] != sign[:-1], axis=0))
+        assert predicted[k] == pytest.approx(np.corrcoef(*counts)[0, 1], abs=0.05), meas.run_ids[k]
+    assert predicted.min() > 0.35 and predicted.max() > 0.9
+
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(3)
+    tr = {a: (0.0, float(rng.uniform(500.0, 2500.0))) for a in "XYZ"}
+    m = ForeignMachine("FULL1", tr, {c: _smooth(rng, *tr[c[0]], 8.0) for c in COMPONENTS}, noise_um=0.3)
+    write_csv(concat(full_plan(m, rng, {a: 15 for a in "XYZ"}, T0)), tmp_path / "full.csv")
+    d = diagnose(table_columns(read_v1(tmp_path / "full.csv").table))
+    assert np.abs(_pass_pair_correlation(d.meas, d.final_state)).max() < 0.05
 
 
 @pytest.mark.parametrize("seed", range(3))
