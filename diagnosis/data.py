@@ -42,9 +42,15 @@ MIN_RUN_POINTS = 3
 #: Microseconds per hour (drift rates are in um/h).
 US_PER_HOUR = 3.6e9
 #: Share of a run's centred time (sum of squares) that must remain once its set-up line is
-#: removed for the run to carry a drift of its own. One pass at one speed leaves ~0 (time is a
-#: line in s); forward then reverse leaves 1/4 (ramp up and down about a shared line).
+#: removed for the run to carry a drift of its own. Forward then reverse leaves 1/4 (ramp up and
+#: down about a shared line).
 DRIFT_MIN_SHARE = 1e-6
+#: A run carries a drift only if it goes back over its positions: it rises and falls in s, each
+#: by more than this share of its span (forward then reverse, or repeated cycles). A single pass
+#: takes each position once, so its time is a function of position and a drift is a shape of
+#: that run; uneven targets at a steady pace leave ~1 % of the time off the set-up line, and a
+#: rate on that (up to 6 mm/h on one-pass runs) took the shapes' misfit at single targets.
+DRIFT_MIN_RETURN_SHARE = 0.5
 #: Largest correlation, within a run and after its nuisance, between time and the pass a row is
 #: in for the run to carry a drift. A steady run (forward then reverse at one speed) gives
 #: sqrt(3)/2 = 0.87; one time stamp per pass gives 1, and its "drift" is a reversal of that run.
@@ -358,8 +364,18 @@ class Measurements:
         with np.errstate(invalid="ignore", divide="ignore"):
             pass_corr = np.where((ii > 0) & (tt > 0), np.abs(ti) / np.sqrt(ii * tt), 0.0)
         kept = (np.asarray(runs, dtype=bool) & (tt > DRIFT_MIN_SHARE * tt0) & (tt0 > 0)
-                & (pass_corr < DRIFT_MAX_PASS_CORRELATION))
+                & (pass_corr < DRIFT_MAX_PASS_CORRELATION) & self._returns())
         return np.where(kept[self.run], tp, 0.0), kept
+
+    def _returns(self) -> np.ndarray:
+        """(R,) bool: the run goes back over its positions (:data:`DRIFT_MIN_RETURN_SHARE`): in
+        time order, its largest rise and its largest fall in s both exceed that share of its span."""
+        s = self.s_mm
+        span = np.maximum.reduceat(s, self.starts) - np.minimum.reduceat(s, self.starts)
+        shift = (float(np.ptp(s)) + 1.0) * self.run  # runs are contiguous: accumulate each on its own
+        rise = np.maximum.reduceat(s - np.minimum.accumulate(s - shift) - shift, self.starts)
+        fall = np.maximum.reduceat(np.maximum.accumulate(s + shift) - shift - s, self.starts)
+        return (rise > DRIFT_MIN_RETURN_SHARE * span) & (fall > DRIFT_MIN_RETURN_SHARE * span) & (span > 0)
 
     @property
     def _drift(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

@@ -1887,3 +1887,47 @@ def test_one_run_per_component_still_finds_a_real_reversal(tmp_path, seed):
     rep = diagnose(cols).to_report("ONE1", 1)
     assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", comp)]
     assert rep["effects"][0]["parameters"]["um"] == pytest.approx(4.0, rel=0.1)
+
+
+def _forward_only_single_runs(tmp_path, rng, runs_per_component: int = 1) -> tuple[ForeignMachine, dict]:
+    """Straightness runs measured in one forward pass each (a laser routine without the return
+    pass), ``runs_per_component`` per component at the same uneven targets, 20 s per point at a
+    steady pace; travels, shapes and noise as :func:`_one_run_per_component`."""
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    tr = {a: (0.0, float(rng.uniform(500.0, 2500.0))) for a in "XYZ"}
+    n_targets = {a: int(rng.integers(10, 20)) for a in "XYZ"}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 15.0)) for c in COMPONENTS}
+    m = ForeignMachine("FWD1", tr, shapes, noise_um=float(rng.uniform(0.1, 0.5)))
+    runs, k = [], 0
+    for c in COMPONENTS:
+        t = uneven_targets(rng, *tr[c[0]], n_targets[c[0]])
+        for _ in range(runs_per_component):
+            k += 1
+            fixed = {a: tr[a][0] + rng.uniform(0.3, 0.7) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+            runs.append(straightness_run(m, rng, f"R{k}", c[0], c[1], t, fixed, T0 + dt.timedelta(minutes=30 * k),
+                                         bidirectional=False))
+    write_csv(concat(runs), tmp_path / "forward_only.csv")
+    return m, table_columns(read_v1(tmp_path / "forward_only.csv").table)
+
+
+def test_a_run_measured_in_one_pass_carries_no_drift(tmp_path):
+    """A single pass takes each position once: its time is a function of position, and a drift
+    rate is one more shape of that run. With uneven targets at a steady pace ~1 % of the time is
+    off the set-up line, and a rate on it took the shapes' misfit at single targets: 9 of these
+    12 campaigns were reported to drift, at up to 6 mm/h. A run now carries a drift only if it goes back over its positions
+    (data.DRIFT_MIN_RETURN_SHARE); with two forward-only runs per component the noise comes out
+    within 25 % of the truth (24 target readings per component shared by two set-ups)."""
+    from diagnosis import diagnose
+
+    for s in range(12):
+        _, cols = _forward_only_single_runs(tmp_path, np.random.default_rng([21, s]))
+        rep = diagnose(cols).to_report("FWD1", 1)
+        assert rep["measurement_drift"] is None, (s, rep["measurement_drift"]["rate_um_per_h"])
+        assert rep["effects"] == [], s
+    for s in range(4):
+        m, cols = _forward_only_single_runs(tmp_path, np.random.default_rng([21, s]), runs_per_component=2)
+        rep = diagnose(cols).to_report("FWD1", 1)
+        assert rep["measurement_drift"] is None and rep["effects"] == [], s
+        assert rep["noise_um"] == pytest.approx(m.noise_um, rel=0.25), s
