@@ -311,7 +311,18 @@ class Diagnosis:
                 "noise_by_instrument": self.noise_by_instrument,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
-                           "runs_not_cross_validated": self.not_cross_validated, **self.coverage}}
+                           "runs_not_cross_validated": self.not_cross_validated,
+                           "runs_alone_on_their_component": self.runs_alone_on_their_component(),
+                           **self.coverage}}
+
+    def runs_alone_on_their_component(self) -> list[str]:
+        """Straightness runs that are the only run of their component, among those no fold could
+        predict: a held-out run has no other data on its component's shape."""
+        first = self.meas.starts
+        comp = self.meas.component[first]
+        names, count = np.unique(comp, return_counts=True)
+        alone = {str(self.meas.run_ids[i]) for i, c in enumerate(comp) if c and count[np.searchsorted(names, c)] == 1}
+        return [r for r in self.not_cross_validated if r in alone]
 
 
 def ablate(state: FitState, accepted: list, drop: list, shapes, lam: dict):

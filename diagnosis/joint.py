@@ -64,6 +64,13 @@ RCOND_SINGULAR = 1e-12
 #: space of the training normal matrix is below this fraction of the row: ~sqrt(RCOND_SINGULAR),
 #: the relative accuracy of that row space's basis.
 ESTIMABLE_TOL = 1e-6
+#: A held-out run is predicted from the training data, not from the roughness prior alone, when
+#: some row of it has more than this share of its design (squared, per column) on columns the
+#: training rows measure, each column counted by the share of its information (Gram diagonal)
+#: the training rows hold. Exactly 0 for a component measured by one run (or by runs all in the
+#: held-out fold): its penalised shape is then solved by the prior, which predicts it flat, and
+#: the "error" is the shape itself. The bound is the tolerance of "none" (ESTIMABLE_TOL).
+PRIOR_ONLY_SHARE = ESTIMABLE_TOL
 
 
 def _cholesky_ok(A: np.ndarray):
@@ -355,19 +362,30 @@ class FitState:
         prediction is estimable (its design row lies in the row space of the normal matrix:
         every solution then predicts it alike, Searle 1971 §5.4) on every row of its run; other
         runs are NaN: they cannot be predicted from the other runs, so they give no
-        out-of-sample error.
+        out-of-sample error. So are runs that see only columns the training rows do not measure
+        (:data:`PRIOR_ONLY_SHARE`: a component measured by that one run), which the penalty
+        alone would predict.
         """
         if self.folds is None:
             raise ValueError("no folds")
         out = np.empty(self.meas.n)
+        g_diag = np.diag(self.G)
         for f in range(self.K):
             r = self.row_fold == f
             A = self.G - self.Gf[f] + self.pen
             rhs = self.b - self.bf[f]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                kept = np.where(g_diag > 0, np.clip(1.0 - np.diag(self.Gf[f]) / g_diag, 0.0, 1.0), 0.0)
+            X2 = self.Xp[r] ** 2
+            share = (X2 @ kept) / np.maximum(X2.sum(axis=1), 1e-300)
+            runs = self.meas.run[r]
+            seen = np.zeros(self.meas.R, dtype=bool)
+            seen[runs[share > PRIOR_ONLY_SHARE]] = True
+            prior_only = ~seen[runs]
             c = _cholesky_ok(A)
             if c is not None:
                 th = sla.cho_solve(c, rhs, check_finite=False)
-                out[r] = self.yp[r] - self.Xp[r] @ th
+                out[r] = np.where(prior_only, np.nan, self.yp[r] - self.Xp[r] @ th)
                 continue
             e, V = np.linalg.eigh(0.5 * (A + A.T))
             keep = e > RCOND_SINGULAR * max(float(e.max()), 0.0)
@@ -379,7 +397,7 @@ class FitState:
             # a run is compared whole (its set-up line is refitted over all its rows)
             runs = self.meas.run[r]
             bad_runs = np.unique(runs[~estimable])
-            estimable &= ~np.isin(runs, bad_runs)
+            estimable &= ~np.isin(runs, bad_runs) & ~prior_only
             out[r] = np.where(estimable, self.yp[r] - Xr @ th, np.nan)
         return out
 

@@ -219,10 +219,18 @@ def report_text(report: dict) -> str:
             f"model by '{method.get('base_method', '?')}'; errors by {method.get('cv_folds_over_runs', '?')}-fold "
             "cross-validation over runs (never on the fitted points)."
         )
-        if method.get("runs_not_cross_validated"):
+        alone = method.get("runs_alone_on_their_component") or []
+        if alone:
+            lines.append(
+                "Runs that are the only run of their component, so that no other run can predict them, left out "
+                "of the errors: " + ", ".join(alone) + ". Measure each component in a second set-up (at other "
+                "positions of the other axes) to validate its shape out of sample."
+            )
+        others = [r for r in method.get("runs_not_cross_validated") or [] if r not in set(alone)]
+        if others:
             lines.append(
                 "Runs that no fold can predict without them (the others do not determine the model), left out "
-                "of the errors: " + ", ".join(method["runs_not_cross_validated"]) + ". Measure the full diagonal "
+                "of the errors: " + ", ".join(others) + ". Measure the full diagonal "
                 "set (ISO 230-6: four body diagonals) to validate the effects they carry."
             )
     if "noise_um" in report:

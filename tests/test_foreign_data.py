@@ -1776,11 +1776,14 @@ def test_cutting_runs_read_from_a_noisier_surface_are_a_group_of_their_own(tmp_p
 COMPONENTS = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
 
 
-def _one_run_per_component(tmp_path, rng, reversal_um: dict | None = None) -> tuple[ForeignMachine, dict]:
+def _one_run_per_component(tmp_path, rng, reversal_um: dict | None = None,
+                           second_run: tuple = ()) -> tuple[ForeignMachine, dict]:
     """The commonest acceptance campaign: one bidirectional laser run per straightness component
     and nothing else (no diagonals, no temperatures). Travels 0.5-2.5 m, 10-19 uneven targets,
     line-free shapes of 2-15 um, noise 0.1-0.5 um; half the machines' runs start at the far end
-    (the first pass moving down the axis). Returns the machine and the columns read back from CSV."""
+    (the first pass moving down the axis); the components in ``second_run`` get a second set-up
+    at other fixed positions, after the others. Returns the machine and the columns read back
+    from CSV."""
     from schemas import read_v1
     from service.modeling import table_columns
 
@@ -1795,6 +1798,10 @@ def _one_run_per_component(tmp_path, rng, reversal_um: dict | None = None) -> tu
         fixed = {a: tr[a][0] + rng.uniform(0.3, 0.7) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
         runs.append(straightness_run(m, rng, f"R{k + 1}", c[0], c[1], t[::-1] if from_far_end else t, fixed,
                                      T0 + dt.timedelta(minutes=30 * k)))
+        if c in second_run:
+            fixed = {a: tr[a][0] + rng.uniform(0.1, 0.9) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+            runs.append(straightness_run(m, rng, f"B{k + 1}", c[0], c[1], t[::-1] if from_far_end else t, fixed,
+                                         T0 + dt.timedelta(hours=4, minutes=30 * k)))
     write_csv(concat(runs), tmp_path / "one_run.csv")
     return m, table_columns(read_v1(tmp_path / "one_run.csv").table)
 
@@ -1931,3 +1938,29 @@ def test_a_run_measured_in_one_pass_carries_no_drift(tmp_path):
         rep = diagnose(cols).to_report("FWD1", 1)
         assert rep["measurement_drift"] is None and rep["effects"] == [], s
         assert rep["noise_um"] == pytest.approx(m.noise_um, rel=0.25), s
+
+
+def test_a_component_measured_by_one_run_has_no_out_of_sample_error(tmp_path):
+    """Held out, the only run of a component leaves no data on its shape: the penalised fit
+    predicts it flat from the prior, and the "error of the straightness-only model" was the shape
+    itself (5-7 um on these campaigns, at 0.1-0.5 um of noise). Such runs are now left out of the
+    errors (joint.PRIOR_ONLY_SHARE), listed as alone on their component, and the report says to
+    measure a second set-up. Where two components have a second run, the errors are measured on
+    those four runs: each predicted by its twin within 0.7-2x the noise (a shape from one other
+    run carries that run's noise too; the held-out run's own line, refitted, takes 2 of its ~30
+    readings' worth)."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+
+    for s in range(3):
+        _, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, s]))
+        rep = diagnose(cols).to_report("ONE1", 1)
+        assert rep["error_before_um"] == {"rms": None, "max": None} == rep["error_after_um"]
+        assert sorted(rep["method"]["runs_alone_on_their_component"]) == [f"R{k}" for k in range(1, 7)]
+        assert "only run of their component" in report_text(rep) and "no fold can predict" not in report_text(rep)
+
+        m, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, s]), second_run=("XY", "YZ"))
+        rep = diagnose(cols).to_report("ONE1", 1)
+        assert sorted(rep["method"]["runs_alone_on_their_component"]) == ["R2", "R3", "R5", "R6"]
+        assert sorted(rep["method"]["runs_not_cross_validated"]) == ["R2", "R3", "R5", "R6"]
+        assert 0.7 * m.noise_um < rep["error_before_um"]["rms"] < 2.0 * m.noise_um, (s, rep["error_before_um"], m.noise_um)
