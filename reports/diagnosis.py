@@ -233,7 +233,15 @@ def report_text(report: dict) -> str:
                 "of the errors: " + ", ".join(others) + ". Measure the full diagonal "
                 "set (ISO 230-6: four body diagonals) to validate the effects they carry."
             )
-    if "noise_um" in report:
+    groups = report.get("noise_by_instrument") or []
+    unrepeated = bool(groups) and all(g.get("repeatability_um") is None for g in groups)
+    if "noise_um" in report and unrepeated:
+        lines.append(
+            f"Residual scatter: {report['noise_um']:.2f} um. No run read a target twice, so the measurement noise "
+            "is not measured apart from the form the targets cannot resolve: this is an upper bound of the noise. "
+            "Measure the runs forward and back (ISO 230-2: five bidirectional cycles) to separate them."
+        )
+    elif "noise_um" in report:
         lines.append(f"Measurement noise (estimated from the data): {report['noise_um']:.2f} um")
     lines += _instrument_lines(report.get("noise_by_instrument"))
     drift = report.get("measurement_drift")
@@ -321,6 +329,9 @@ def report_text(report: dict) -> str:
         lines.append("Structure left that no known effect explains (residual not like noise):")
         for u in unexplained:
             lines.append("  - " + _unexplained_line(u))
+    elif unrepeated:
+        lines.append("What is left shows no structure to the runs tests of the signs along each pass (Bonferroni-"
+                     "corrected at 1 %); with no target read twice it could not be tested against a repeatability.")
     else:
         lines.append("What is left looks like measurement noise (runs tests of the signs along each pass, and each "
                      "instrument group's residual against its own repeatability; Bonferroni-corrected at 1 %).")

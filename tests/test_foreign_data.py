@@ -1925,14 +1925,22 @@ def test_a_run_measured_in_one_pass_carries_no_drift(tmp_path):
     off the set-up line, and a rate on it took the shapes' misfit at single targets: 9 of these
     12 campaigns were reported to drift, at up to 6 mm/h. A run now carries a drift only if it goes back over its positions
     (data.DRIFT_MIN_RETURN_SHARE); with two forward-only runs per component the noise comes out
-    within 25 % of the truth (24 target readings per component shared by two set-ups)."""
+    within 25 % of the truth (24 target readings per component shared by two set-ups).
+
+    With no target read twice the report does not call the residual scatter the measurement
+    noise (one campaign's shapes leave 3.9 um at 0.43 um of noise, form its 10-19 targets cannot
+    resolve): it gives it as an upper bound and asks for bidirectional runs."""
     from diagnosis import diagnose
+    from reports.diagnosis import report_text
 
     for s in range(12):
         _, cols = _forward_only_single_runs(tmp_path, np.random.default_rng([21, s]))
         rep = diagnose(cols).to_report("FWD1", 1)
         assert rep["measurement_drift"] is None, (s, rep["measurement_drift"]["rate_um_per_h"])
         assert rep["effects"] == [], s
+        text = report_text(rep)
+        assert f"Residual scatter: {rep['noise_um']:.2f} um" in text and "upper bound of the noise" in text
+        assert "Measurement noise (estimated" not in text and "looks like measurement noise" not in text
     for s in range(4):
         m, cols = _forward_only_single_runs(tmp_path, np.random.default_rng([21, s]), runs_per_component=2)
         rep = diagnose(cols).to_report("FWD1", 1)
