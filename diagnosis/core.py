@@ -48,7 +48,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy import stats as sst
 
-from .data import AXES, Measurements
+from .data import AXES, COMPONENTS, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, _solve_spd, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
@@ -307,7 +307,10 @@ class Diagnosis:
         return {"machine_id": machine_id, "model_version": model_version, "effects": effects,
                 "error_before_um": self.error_before_um, "error_after_um": self.error_after_um,
                 "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
-                "measurement_drift": self.drift, "outliers": self.outliers,
+                "measurement_drift": self.drift,
+                "outliers": None if self.outliers is None else {k: v for k, v in self.outliers.items()
+                                                                if k != "beyond_straightness"},
+                "beyond_straightness": (self.outliers or {}).get("beyond_straightness"),
                 "noise_by_instrument": self.noise_by_instrument,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
@@ -788,6 +791,11 @@ def _screened(columns) -> tuple[Measurements, dict, tuple]:
     from .noise import noise_weights
 
     meas = Measurements.from_columns(columns)
+    beyond, beyond_report = _beyond_straightness(meas)
+    exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
+    if beyond.any():
+        exclude[meas.order[beyond]] = True
+        meas = Measurements.from_columns(columns, exclude=exclude)
     sc = screen_outliers(meas.run, meas.s_mm, meas.y_um, meas.travel == "forward", group=meas.run_line[meas.run])
     idx = np.flatnonzero(sc.flagged)
     rows = meas.order[idx]
@@ -806,7 +814,8 @@ def _screened(columns) -> tuple[Measurements, dict, tuple]:
     report = {"alpha": ALPHA, "threshold_z": sc.threshold_z, "n_points_tested": sc.n_tested,
               "n_runs_tested": sc.n_runs_tested, "not_isolated_runs": [str(meas.run_ids[r]) for r in sc.not_isolated_runs],
               "points": points}
-    exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
+    if beyond_report is not None:
+        report["beyond_straightness"] = beyond_report
     exclude[rows] = True
     tested_ids = meas.run_ids[np.unique(meas.run[np.isfinite(sc.deviation_um)])]
     if idx.size:
@@ -825,6 +834,55 @@ def _screened(columns) -> tuple[Measurements, dict, tuple]:
     if weight is not None:
         meas = meas.with_weights(weight)
     return meas, report, (noise, group)
+
+
+#: Share of a component's mean target spacing that a diagonal row may lie beyond its first or
+#: last target and still read the measured shape: the end value held over 1 % of a spacing is
+#: under 0.1 um for the steepest shapes tested (a 12 um wave of two cycles over 2 m, 0.075 um/mm,
+#: at 100 mm spacing), and a diagonal's end that only rounding puts beyond the last target (0.1
+#: mm targets, a corner at 2345.67 mm) is kept.
+BEYOND_TOL_SPACING = 0.01
+
+
+def _beyond_straightness(meas: Measurements) -> tuple[np.ndarray, dict | None]:
+    """Diagonal rows where a component shape they see is not measured: ``(rows (n,) bool, report)``.
+
+    A diagonal row sees component PQ (delta_Q(P)) in proportion to u_Q; along a run that moves P
+    it reads the shape at the row's P position. Beyond the range of PQ's straightness targets
+    (by more than :data:`BEYOND_TOL_SPACING` of their spacing) the shape is not measured: the basis holds
+    its end value, and what the diagonal reads there (the real shape going on: a 12 um wave's
+    slope is ~2 um over half a target spacing) was taken for squareness, positioning and
+    periodic errors and unexplained structure on 6 of 6 campaigns whose straightness runs covered
+    80 % of the travel and whose body diagonals ran corner to corner. Such rows are left out; a
+    diagonal run left with fewer than MIN_RUN_POINTS rows is
+    left out whole. ``report`` (None when no row is): ``{"n_points", "n_points_diagonal",
+    "runs": {run_id: points left out}, "components": {comp: {"lo_mm", "hi_mm", "n_points"}}}``."""
+    from .data import MIN_RUN_POINTS
+
+    diag = meas.run_test[meas.run] == "diagonal"
+    out = np.zeros(meas.n, dtype=bool)
+    per_comp = {}
+    for c in COMPONENTS:
+        rows = meas.component_rows(c)
+        if not rows.any() or not diag.any():
+            continue
+        ip, iq = AXES.index(c[0]), AXES.index(c[1])
+        targets = distinct_positions(meas.pos_mm[rows, ip])
+        lo, hi = float(targets[0]), float(targets[-1])
+        tol = max(TARGET_TOL_MM, BEYOND_TOL_SPACING * (hi - lo) / max(targets.size - 1, 1))
+        p = meas.pos_mm[:, ip]
+        bad = diag & (meas.u[:, iq] != 0.0) & (meas.motion[:, ip] != 0) & ((p < lo - tol) | (p > hi + tol))
+        if bad.any():
+            per_comp[c] = {"lo_mm": lo, "hi_mm": hi, "n_points": int(bad.sum())}
+            out |= bad
+    if not out.any():
+        return out, None
+    left = np.bincount(meas.run[~out], minlength=meas.R)
+    out |= (left < MIN_RUN_POINTS)[meas.run] & diag
+    runs = np.bincount(meas.run[out], minlength=meas.R)
+    return out, {"n_points": int(out.sum()), "n_points_diagonal": int(diag.sum()),
+                 "runs": {str(meas.run_ids[r]): int(runs[r]) for r in np.flatnonzero(runs)},
+                 "components": per_comp}
 
 
 def _one_pass_readings(meas: Measurements, untested: np.ndarray) -> dict | None:

@@ -256,6 +256,14 @@ def report_text(report: dict) -> str:
         )
         lines += _drift_caveat(drift.get("by_kind", {}))
     lines += _outlier_lines(report.get("outliers"))
+    beyond = report.get("beyond_straightness")
+    if beyond:
+        comps = "; ".join(f"{c} measured over {v['lo_mm']:.0f}-{v['hi_mm']:.0f} mm" for c, v in beyond["components"].items())
+        lines.append(
+            f"Diagonal points beyond the straightness runs' travel, left out: {beyond['n_points']} of "
+            f"{beyond['n_points_diagonal']} in {len(beyond['runs'])} runs ({comps}). The shapes are not measured there; "
+            "measure the straightness runs over the diagonals' whole travel to use them."
+        )
     lines += [
         f"Error of the straightness-only model: {_fmt_err(report['error_before_um'])}",
         f"Error with the effects found:        {_fmt_err(report['error_after_um'])}",

@@ -1972,3 +1972,57 @@ def test_a_component_measured_by_one_run_has_no_out_of_sample_error(tmp_path):
         assert sorted(rep["method"]["runs_alone_on_their_component"]) == ["R2", "R3", "R5", "R6"]
         assert sorted(rep["method"]["runs_not_cross_validated"]) == ["R2", "R3", "R5", "R6"]
         assert 0.7 * m.noise_um < rep["error_before_um"]["rms"] < 2.0 * m.noise_um, (s, rep["error_before_um"], m.noise_um)
+
+
+def test_diagonal_points_beyond_the_straightness_runs_travel_are_left_out(tmp_path):
+    """Straightness runs over 10-90 % of each travel (the optics could not reach the ends), body
+    diagonals corner to corner. Beyond the last target a shape is not measured (its basis holds
+    the end value) while the diagonal reads the real shape going on: squareness, positioning and
+    periodic errors appeared on every one of 6 such campaigns (clean, squareness or reversal).
+    The diagonal points beyond are now left out (core._beyond_straightness) and reported; what is
+    found is the truth as the runs define it: the declared squareness plus the shapes' slopes
+    over the measured 80 % (a component is line-free over its measured range), within 0.5 urad,
+    and the reversal within 5 %."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    for s in range(6):
+        rng = np.random.default_rng([41, s])
+        tr = {a: (0.0, float(rng.uniform(600.0, 2500.0))) for a in "XYZ"}
+        square = {"XY": 30.0} if s % 3 == 1 else {}
+        reversal = {"YZ": 5.0} if s % 3 == 2 else {}
+        m = ForeignMachine("PART1", tr, {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 12.0)) for c in COMPONENTS},
+                           noise_um=0.3, squareness_urad=square, reversal_um=reversal)
+        runs, k = [], 0
+        for c in COMPONENTS:
+            lo, hi = tr[c[0]]
+            t = uneven_targets(rng, lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), 15)
+            for _ in range(3):
+                k += 1
+                fixed = {a: tr[a][0] + rng.uniform(0.3, 0.7) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+                runs.append(straightness_run(m, rng, f"S{k}", c[0], c[1], t, fixed, T0 + dt.timedelta(minutes=30 * k)))
+        runs += _body_diagonals(m, rng, 40)
+        write_csv(concat(runs), tmp_path / "part.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "part.csv").table)).to_report("PART1", 1)
+
+        def measured_squareness(plane):  # the declared angle plus the shapes' slopes over what was measured
+            total = square.get(plane, 0.0)
+            for c in (plane[1] + plane[0], plane):
+                lo, hi = tr[c[0]]
+                u = np.linspace(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), 2001)
+                total += 1e3 * np.polyfit(u, m.shapes[c](u), 1)[0]
+            return total
+
+        got = {(e["effect"], e.get("plane") or e.get("component")): e["parameters"] for e in rep["effects"]}
+        assert {k for k in got if k[0] != "squareness"} == ({("reversal", "YZ")} if reversal else set()), (s, got)
+        for plane in ("XY", "YZ", "ZX"):
+            urad = got.get(("squareness", plane), {"urad": 0.0})["urad"]
+            assert urad == pytest.approx(measured_squareness(plane), abs=0.5), (s, plane, got)
+        if reversal:
+            assert got[("reversal", "YZ")]["um"] == pytest.approx(5.0, rel=0.05)
+        assert rep["unexplained"] == [] and rep["noise_um"] == pytest.approx(0.3, rel=0.15)
+        beyond = rep["beyond_straightness"]
+        assert 0 < beyond["n_points"] < beyond["n_points_diagonal"] == 320 and len(beyond["runs"]) == 4
+        assert "beyond the straightness runs' travel, left out" in report_text(rep)
