@@ -848,15 +848,15 @@ def _beyond_straightness(meas: Measurements) -> tuple[np.ndarray, dict | None]:
     """Diagonal rows where a component shape they see is not measured: ``(rows (n,) bool, report)``.
 
     A diagonal row sees component PQ (delta_Q(P)) in proportion to u_Q; along a run that moves P
-    it reads the shape at the row's P position. Beyond the range of PQ's straightness targets
-    (by more than :data:`BEYOND_TOL_SPACING` of their spacing) the shape is not measured: the basis holds
-    its end value, and what the diagonal reads there (the real shape going on: a 12 um wave's
-    slope is ~2 um over half a target spacing) was taken for squareness, positioning and
-    periodic errors and unexplained structure on 6 of 6 campaigns whose straightness runs covered
-    80 % of the travel and whose body diagonals ran corner to corner. Such rows are left out; a
-    diagonal run left with fewer than MIN_RUN_POINTS rows is
-    left out whole. ``report`` (None when no row is): ``{"n_points", "n_points_diagonal",
-    "runs": {run_id: points left out}, "components": {comp: {"lo_mm", "hi_mm", "n_points"}}}``."""
+    it reads the shape at the row's P position. Beyond the range of PQ's straightness targets (by
+    more than :data:`BEYOND_TOL_SPACING` of their spacing) the shape is not measured: the basis
+    holds its end value, and what the diagonal reads there (the real shape going on: a 12 um
+    wave's slope gives ~2 um over half a target spacing) was taken for squareness, positioning
+    and periodic errors and unexplained structure on 6 of 6 campaigns whose straightness runs
+    covered 80 % of the travel and whose body diagonals ran corner to corner. Such rows are left
+    out, and a diagonal run left with fewer than MIN_RUN_POINTS rows is left out whole.
+    ``report`` (None when no row is): ``{"n_points", "n_points_diagonal", "runs": {run_id:
+    points left out}, "components": {comp: {"lo_mm", "hi_mm", "n_points"}}}``."""
     from .data import MIN_RUN_POINTS
 
     diag = meas.run_test[meas.run] == "diagonal"

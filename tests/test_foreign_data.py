@@ -1776,34 +1776,38 @@ def test_cutting_runs_read_from_a_noisier_surface_are_a_group_of_their_own(tmp_p
 COMPONENTS = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
 
 
-def _one_run_per_component(tmp_path, rng, reversal_um: dict | None = None,
-                           second_run: tuple = ()) -> tuple[ForeignMachine, dict]:
-    """The commonest acceptance campaign: one bidirectional laser run per straightness component
-    and nothing else (no diagonals, no temperatures). Travels 0.5-2.5 m, 10-19 uneven targets,
-    line-free shapes of 2-15 um, noise 0.1-0.5 um; half the machines' runs start at the far end
-    (the first pass moving down the axis); the components in ``second_run`` get a second set-up
-    at other fixed positions, after the others. Returns the machine and the columns read back
-    from CSV."""
+def _laser_runs(tmp_path, rng, *, bidirectional: bool = True, runs_per_component: int = 1,
+                reversal_um: dict | None = None, second_run: tuple = ()) -> tuple[ForeignMachine, dict]:
+    """The commonest acceptance campaign: laser straightness runs and nothing else (no diagonals,
+    no temperatures), ``runs_per_component`` per component at the same uneven targets, 20 s per
+    point at a steady pace. Travels 0.5-2.5 m, 10-19 targets, line-free shapes of 2-15 um, noise
+    0.1-0.5 um. Bidirectional runs: on half the machines they start at the far end (the first
+    pass moving down the axis); one-way runs (a routine without the return pass) go up. The
+    components in ``second_run`` get one more set-up at other fixed positions, after the others.
+    Returns the machine and the columns read back from CSV."""
     from schemas import read_v1
     from service.modeling import table_columns
 
     tr = {a: (0.0, float(rng.uniform(500.0, 2500.0))) for a in "XYZ"}
     n_targets = {a: int(rng.integers(10, 20)) for a in "XYZ"}
     shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 15.0)) for c in COMPONENTS}
-    m = ForeignMachine("ONE1", tr, shapes, noise_um=float(rng.uniform(0.1, 0.5)), reversal_um=reversal_um or {})
-    from_far_end = bool(rng.integers(0, 2))
-    runs = []
-    for k, c in enumerate(COMPONENTS):
+    m = ForeignMachine("LASER1", tr, shapes, noise_um=float(rng.uniform(0.1, 0.5)), reversal_um=reversal_um or {})
+    from_far_end = bidirectional and bool(rng.integers(0, 2))
+    runs, k = [], 0
+    for i, c in enumerate(COMPONENTS):
         t = uneven_targets(rng, *tr[c[0]], n_targets[c[0]])
-        fixed = {a: tr[a][0] + rng.uniform(0.3, 0.7) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
-        runs.append(straightness_run(m, rng, f"R{k + 1}", c[0], c[1], t[::-1] if from_far_end else t, fixed,
-                                     T0 + dt.timedelta(minutes=30 * k)))
+        t = t[::-1] if from_far_end else t
+        for _ in range(runs_per_component):
+            k += 1
+            fixed = {a: tr[a][0] + rng.uniform(0.3, 0.7) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+            runs.append(straightness_run(m, rng, f"R{k}", c[0], c[1], t, fixed, T0 + dt.timedelta(minutes=30 * k),
+                                         bidirectional=bidirectional))
         if c in second_run:
             fixed = {a: tr[a][0] + rng.uniform(0.1, 0.9) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
-            runs.append(straightness_run(m, rng, f"B{k + 1}", c[0], c[1], t[::-1] if from_far_end else t, fixed,
-                                         T0 + dt.timedelta(hours=4, minutes=30 * k)))
-    write_csv(concat(runs), tmp_path / "one_run.csv")
-    return m, table_columns(read_v1(tmp_path / "one_run.csv").table)
+            runs.append(straightness_run(m, rng, f"B{i + 1}", c[0], c[1], t, fixed,
+                                         T0 + dt.timedelta(hours=4, minutes=30 * i), bidirectional=bidirectional))
+    write_csv(concat(runs), tmp_path / "laser_runs.csv")
+    return m, table_columns(read_v1(tmp_path / "laser_runs.csv").table)
 
 
 #: Clean machines of the one-run-per-component test.
@@ -1829,7 +1833,7 @@ def test_one_run_per_component_reports_no_effect_on_the_noise_of_its_two_passes(
 
     found, refused_by_f, structure = [], 0, []
     for s in range(N_ONE_RUN_MACHINES):
-        _, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, s]))
+        _, cols = _laser_runs(tmp_path, np.random.default_rng([11, s]))
         rep = diagnose(cols).to_report("ONE1", 1)
         structure += [(s, u["runs"], u["test"]) for u in rep["unexplained"]]
         if rep["effects"]:
@@ -1854,7 +1858,7 @@ def test_the_two_passes_of_a_run_are_correlated_under_the_model_as_simulated_noi
     from diagnosis import diagnose
     from diagnosis.core import _pass_pair_correlation
 
-    _, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, 2]))
+    _, cols = _laser_runs(tmp_path, np.random.default_rng([11, 2]))
     d = diagnose(cols)
     meas, st = d.meas, d.final_state
     predicted = _pass_pair_correlation(meas, st)
@@ -1890,33 +1894,10 @@ def test_one_run_per_component_still_finds_a_real_reversal(tmp_path, seed):
 
     rng = np.random.default_rng([12, seed])
     comp = COMPONENTS[int(rng.integers(0, 6))]
-    _, cols = _one_run_per_component(tmp_path, rng, reversal_um={comp: 4.0})
+    _, cols = _laser_runs(tmp_path, rng, reversal_um={comp: 4.0})
     rep = diagnose(cols).to_report("ONE1", 1)
     assert [(e["effect"], e["component"]) for e in rep["effects"]] == [("reversal", comp)]
     assert rep["effects"][0]["parameters"]["um"] == pytest.approx(4.0, rel=0.1)
-
-
-def _forward_only_single_runs(tmp_path, rng, runs_per_component: int = 1) -> tuple[ForeignMachine, dict]:
-    """Straightness runs measured in one forward pass each (a laser routine without the return
-    pass), ``runs_per_component`` per component at the same uneven targets, 20 s per point at a
-    steady pace; travels, shapes and noise as :func:`_one_run_per_component`."""
-    from schemas import read_v1
-    from service.modeling import table_columns
-
-    tr = {a: (0.0, float(rng.uniform(500.0, 2500.0))) for a in "XYZ"}
-    n_targets = {a: int(rng.integers(10, 20)) for a in "XYZ"}
-    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 15.0)) for c in COMPONENTS}
-    m = ForeignMachine("FWD1", tr, shapes, noise_um=float(rng.uniform(0.1, 0.5)))
-    runs, k = [], 0
-    for c in COMPONENTS:
-        t = uneven_targets(rng, *tr[c[0]], n_targets[c[0]])
-        for _ in range(runs_per_component):
-            k += 1
-            fixed = {a: tr[a][0] + rng.uniform(0.3, 0.7) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
-            runs.append(straightness_run(m, rng, f"R{k}", c[0], c[1], t, fixed, T0 + dt.timedelta(minutes=30 * k),
-                                         bidirectional=False))
-    write_csv(concat(runs), tmp_path / "forward_only.csv")
-    return m, table_columns(read_v1(tmp_path / "forward_only.csv").table)
 
 
 def test_a_run_measured_in_one_pass_carries_no_drift(tmp_path):
@@ -1934,7 +1915,7 @@ def test_a_run_measured_in_one_pass_carries_no_drift(tmp_path):
     from reports.diagnosis import report_text
 
     for s in range(12):
-        _, cols = _forward_only_single_runs(tmp_path, np.random.default_rng([21, s]))
+        _, cols = _laser_runs(tmp_path, np.random.default_rng([21, s]), bidirectional=False)
         rep = diagnose(cols).to_report("FWD1", 1)
         assert rep["measurement_drift"] is None, (s, rep["measurement_drift"]["rate_um_per_h"])
         assert rep["effects"] == [], s
@@ -1942,7 +1923,7 @@ def test_a_run_measured_in_one_pass_carries_no_drift(tmp_path):
         assert f"Residual scatter: {rep['noise_um']:.2f} um" in text and "upper bound of the noise" in text
         assert "Measurement noise (estimated" not in text and "looks like measurement noise" not in text
     for s in range(4):
-        m, cols = _forward_only_single_runs(tmp_path, np.random.default_rng([21, s]), runs_per_component=2)
+        m, cols = _laser_runs(tmp_path, np.random.default_rng([21, s]), bidirectional=False, runs_per_component=2)
         rep = diagnose(cols).to_report("FWD1", 1)
         assert rep["measurement_drift"] is None and rep["effects"] == [], s
         assert rep["noise_um"] == pytest.approx(m.noise_um, rel=0.25), s
@@ -1961,13 +1942,13 @@ def test_a_component_measured_by_one_run_has_no_out_of_sample_error(tmp_path):
     from reports.diagnosis import report_text
 
     for s in range(3):
-        _, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, s]))
+        _, cols = _laser_runs(tmp_path, np.random.default_rng([11, s]))
         rep = diagnose(cols).to_report("ONE1", 1)
         assert rep["error_before_um"] == {"rms": None, "max": None} == rep["error_after_um"]
         assert sorted(rep["method"]["runs_alone_on_their_component"]) == [f"R{k}" for k in range(1, 7)]
         assert "only run of their component" in report_text(rep) and "no fold can predict" not in report_text(rep)
 
-        m, cols = _one_run_per_component(tmp_path, np.random.default_rng([11, s]), second_run=("XY", "YZ"))
+        m, cols = _laser_runs(tmp_path, np.random.default_rng([11, s]), second_run=("XY", "YZ"))
         rep = diagnose(cols).to_report("ONE1", 1)
         assert sorted(rep["method"]["runs_alone_on_their_component"]) == ["R2", "R3", "R5", "R6"]
         assert sorted(rep["method"]["runs_not_cross_validated"]) == ["R2", "R3", "R5", "R6"]
