@@ -50,6 +50,7 @@ from scipy import stats as sst
 
 from .data import AXES, COMPONENTS, Measurements
 from .effects import EFFECTS, Candidate, Context
+from .effects.base import diagonal_rows
 from .joint import FitState, _solve_spd, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
@@ -866,12 +867,12 @@ def _beyond_straightness(meas: Measurements) -> tuple[np.ndarray, dict | None]:
         rows = meas.component_rows(c)
         if not rows.any() or not diag.any():
             continue
-        ip, iq = AXES.index(c[0]), AXES.index(c[1])
+        ip = AXES.index(c[0])
         targets = distinct_positions(meas.pos_mm[rows, ip])
         lo, hi = float(targets[0]), float(targets[-1])
         tol = max(TARGET_TOL_MM, BEYOND_TOL_SPACING * (hi - lo) / max(targets.size - 1, 1))
         p = meas.pos_mm[:, ip]
-        bad = diag & (meas.u[:, iq] != 0.0) & (meas.motion[:, ip] != 0) & ((p < lo - tol) | (p > hi + tol))
+        bad = diagonal_rows(meas, c[0], c[1]) & ((p < lo - tol) | (p > hi + tol))
         if bad.any():
             per_comp[c] = {"lo_mm": lo, "hi_mm": hi, "n_points": int(bad.sum())}
             out |= bad
