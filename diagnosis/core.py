@@ -582,30 +582,39 @@ def _run_kinds(meas: Measurements) -> np.ndarray:
     return meas.run_kind
 
 
-def _pass_pair_correlation(meas: Measurements, state: FitState) -> np.ndarray:
-    """(R,) correlation, under the model with white noise, of the numbers of sign changes along a
-    run's forward and along its reverse pass (0 for runs without two passes of equal length).
+@dataclass(frozen=True)
+class PassPairs:
+    """Rows of the runs' forward and reverse passes paired at the same targets, and the residual
+    covariance of each pair under the model with white noise, in units of the noise variance.
 
-    Where the model fits each target's mean of the two passes (a component measured by one run:
-    its shape spends a degree of freedom per target), the passes' residuals are the two halves of
-    their difference, r_f = -r_r, and the two sign sequences are one: pooled as two independent
-    passes they count the same evidence twice (z too large by sqrt 2). Pairs are the passes' rows
-    in order of s. The residual covariance is sigma^2 (M - 2H + H^2), H = Xp A^-1 Xp^T the
-    penalised hat matrix and M the projector off the run's nuisance (a line in s, or a constant;
-    a drift rate is left out); for a pair correlation rho_i, E[sign r_f sign r_r] is
-    kappa_i = (2 / pi) arcsin rho_i, and two adjacent pairs change sign together with covariance
-    kappa_i kappa_(i+1) / 4 of the 1/4 each change's indicator has, so the counts' correlation is
-    the mean of kappa_i kappa_(i+1) over the run."""
+    ``f``, ``rv`` (m,) row indices, aligned: the same run, each pass in order of s (runs whose two
+    travels have equal numbers of rows; ISO 230-2's repeated cycles pair cycle by cycle);
+    ``run`` (m,) their run; ``c_ff``, ``c_rr``, ``c_fr`` (m,) Var r_f, Var r_r, Cov(r_f, r_r)
+    over sigma^2 (:func:`_pass_pairs`)."""
+
+    f: np.ndarray
+    rv: np.ndarray
+    run: np.ndarray
+    c_ff: np.ndarray
+    c_rr: np.ndarray
+    c_fr: np.ndarray
+
+
+def _pass_pairs(meas: Measurements, state: FitState) -> PassPairs:
+    """Each run's passes paired in order of s, with their residual covariance under the model.
+    The residual covariance is sigma^2 (M - 2H + H^2), H = Xp A^-1 Xp^T the penalised hat matrix
+    and M the projector off the run's nuisance (a line in s, or a constant; a drift rate is left
+    out)."""
     fwd = meas.travel == "forward"
     n_pass = np.bincount(meas.run * 2 + fwd, minlength=2 * meas.R)
     paired = (n_pass[0::2] == n_pass[1::2]) & (n_pass[1::2] > 2)
     order = np.lexsort((meas.s_mm, meas.run))
     keep = order[paired[meas.run[order]]]
     f, rv = keep[fwd[keep]], keep[~fwd[keep]]  # aligned: the same runs, each in order of s
-    out = np.zeros(meas.R)
-    if not f.size:
-        return out
     run = meas.run[f]
+    if not f.size:
+        e = np.zeros(0)
+        return PassPairs(f, rv, run, e, e, e)
     B = 2.0 * state.Ainv - state.Ainv @ state.G @ state.Ainv
     XfB, XrB = state.Xp[f] @ B, state.Xp[rv] @ B
     s_c, line = meas.s_c, meas.run_line[run]
@@ -617,8 +626,28 @@ def _pass_pair_correlation(meas: Measurements, state: FitState) -> np.ndarray:
     c_fr = -proj(f, rv) - np.einsum("ij,ij->i", XfB, state.Xp[rv])
     c_ff = 1.0 - proj(f, f) - np.einsum("ij,ij->i", XfB, state.Xp[f])
     c_rr = 1.0 - proj(rv, rv) - np.einsum("ij,ij->i", XrB, state.Xp[rv])
+    return PassPairs(f, rv, run, c_ff, c_rr, c_fr)
+
+
+def _pass_pair_correlation(meas: Measurements, pairs: PassPairs) -> np.ndarray:
+    """(R,) correlation, under the model with white noise, of the numbers of sign changes along a
+    run's forward and along its reverse pass (0 for runs without two passes of equal length).
+
+    Where the model fits each target's mean of the two passes (a component measured by one run:
+    its shape spends a degree of freedom per target), the passes' residuals are the two halves of
+    their difference, r_f = -r_r, and the two sign sequences are one: pooled as two independent
+    passes they count the same evidence twice (z too large by sqrt 2). For a pair correlation
+    rho_i (:func:`_pass_pairs`), E[sign r_f sign r_r] is kappa_i = (2 / pi) arcsin rho_i, and two
+    adjacent pairs change sign together with covariance kappa_i kappa_(i+1) / 4 of the 1/4 each
+    change's indicator has, so the counts' correlation is the mean of kappa_i kappa_(i+1) over
+    the run."""
+    out = np.zeros(meas.R)
+    if not pairs.f.size:
+        return out
+    run = pairs.run
     with np.errstate(invalid="ignore", divide="ignore"):
-        rho = np.where((c_ff > 0) & (c_rr > 0), c_fr / np.sqrt(c_ff * c_rr), 0.0)
+        ok = (pairs.c_ff > 0) & (pairs.c_rr > 0)
+        rho = np.where(ok, pairs.c_fr / np.sqrt(pairs.c_ff * pairs.c_rr), 0.0)
     kappa = (2.0 / np.pi) * np.arcsin(np.clip(rho, -1.0, 1.0))
     same = run[1:] == run[:-1]
     prod = np.where(same, kappa[1:] * kappa[:-1], 0.0)
@@ -628,11 +657,75 @@ def _pass_pair_correlation(meas: Measurements, state: FitState) -> np.ndarray:
     return out
 
 
-def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.ndarray | None = None) -> list[dict]:
+#: Fewest pass pairs (targets read both ways) of a kind of run for :func:`_pass_pattern`.
+PATTERN_MIN_PAIRS = 10
+#: Largest lag-1 correlation the variance correction of :func:`_pass_pattern` takes (beyond it
+#: (1 + rho^2) / (1 - rho^2) grows without bound on a handful of pairs).
+PATTERN_MAX_RHO = 0.9
+
+
+def _pass_pattern(r: np.ndarray, sigma: float, pairs: PassPairs, runs: np.ndarray, alpha: float) -> dict | None:
+    """How the residual of the runs ``runs`` ((R,) bool, one kind) shows in their two passes.
+
+    At a target read both ways, the passes' sum S = r_f + r_r holds what the machine repeats in
+    both directions (a shape the model lacks), their difference D = r_f - r_r what changes with
+    the direction of motion (a reversal that is not constant along the travel); noise that
+    changes slowly in time (air turbulence in the beam path, vibration, a drift within a pass)
+    is in both alike, since the two passes are measured at different times. Under the model with
+    white noise E S^2 = sigma^2 (c_ff + c_rr + 2 c_fr), E D^2 = sigma^2 (c_ff + c_rr - 2 c_fr)
+    (:class:`PassPairs`), so the two mean squares over their expectations are each 1; their
+    log ratio has variance 2 (1 + rho^2) / ((1 - rho^2) n) each (Bartlett 1946: a sample variance
+    of n terms with lag-1 correlation rho), rho the lag-1 correlation of D along the pass (the
+    noise's, if neither carries a machine error). ``pattern``:
+
+    - ``"both_passes"``: S over D beyond the two-sided level ``alpha`` (the structure tests'
+      :data:`UNEXPLAINED_ALPHA` over the kinds of run: on 16 campaigns of time-correlated noise
+      alone, 3 of 100 kinds passed 0.01 each, none the corrected level);
+    - ``"between_passes"``: D over S beyond it;
+    - ``"in_time"``: neither, and D is correlated along the pass (rho sqrt(n) beyond the one-sided
+      level): the structure is in both alike, noise correlated in time;
+    - ``None``: the passes do not tell.
+
+    Returns None with fewer than :data:`PATTERN_MIN_PAIRS` pairs. ``r`` (n,) the residual
+    (weighted rows) and ``sigma`` its noise, as for :func:`_runs_test`.
+    """
+    sel = runs[pairs.run]
+    if sel.sum() < PATTERN_MIN_PAIRS:
+        return None
+    f, rv, run = pairs.f[sel], pairs.rv[sel], pairs.run[sel]
+    S, D = (r[f] + r[rv]) / sigma, (r[f] - r[rv]) / sigma
+    c_ff, c_rr, c_fr = pairs.c_ff[sel], pairs.c_rr[sel], pairs.c_fr[sel]
+    e_S, e_D = np.maximum(c_ff + c_rr + 2 * c_fr, 0.0), np.maximum(c_ff + c_rr - 2 * c_fr, 0.0)
+    if e_S.sum() <= 0.0 or e_D.sum() <= 0.0:
+        return None
+    ratio_S, ratio_D = float(np.sum(S**2) / e_S.sum()), float(np.sum(D**2) / e_D.sum())
+    n_S, n_D = e_S.sum() ** 2 / np.sum(e_S**2), e_D.sum() ** 2 / np.sum(e_D**2)  # Satterthwaite
+    same = run[1:] == run[:-1]
+    rho = float(np.sum(np.where(same, D[1:] * D[:-1], 0.0)) / max(np.sum(D**2), 1e-300)
+                * D.size / max(same.sum(), 1))
+    rc = float(np.clip(rho, 0.0, PATTERN_MAX_RHO))
+    infl = (1 + rc**2) / (1 - rc**2)
+    z = float(np.log(max(ratio_S, 1e-300) / max(ratio_D, 1e-300)) / np.sqrt(2 * infl * (1 / n_S + 1 / n_D)))
+    z_rho = float(rho * np.sqrt(n_D))
+    if abs(z) > sst.norm.isf(alpha / 2):
+        pattern = "both_passes" if z > 0 else "between_passes"
+    elif z_rho > sst.norm.isf(alpha):
+        pattern = "in_time"
+    else:
+        pattern = None
+    return {"pattern": pattern, "n_pairs": int(sel.sum()), "sum_over_noise": float(np.sqrt(ratio_S)),
+            "difference_over_noise": float(np.sqrt(ratio_D)), "sum_against_difference_z": z,
+            "difference_lag1_autocorrelation": rho, "difference_lag1_z": z_rho}
+
+
+def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.ndarray | None = None,
+               pairs: PassPairs | None = None) -> list[dict]:
     """Residual structure per run kind: pooled Wald-Wolfowitz runs test of signs along each pass.
     ``r`` (n,) the fit's residual (weighted rows, :meth:`Measurements.with_weights`), ``sigma``
     its noise; ``pair_corr`` (R,) the correlation of each run's two passes' counts under the model
-    (:func:`_pass_pair_correlation`; none: independent), which the pooled variance carries."""
+    (:func:`_pass_pair_correlation`; none: independent), which the pooled variance carries;
+    ``pairs`` the runs' passes paired (:func:`_pass_pairs`): each kind's entry then says how its
+    residual shows in the two passes (``passes``, :func:`_pass_pattern`; null without pairs)."""
     kind = _run_kinds(meas)
     kind_r = kind[meas.run]
     fwd = meas.travel == "forward"
@@ -678,7 +771,9 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.nd
         out.append({"runs": k, "test": "signs", "n_points": int(rows.sum()),
                     "rms_um": float(np.sqrt(np.mean(rk_um**2))),
                     "rms_over_noise": float(np.sqrt(np.mean(rk**2)) / sigma), "lag1_autocorrelation": rho,
-                    "runs_test_z": z, "p_value": p})
+                    "runs_test_z": z, "p_value": p,
+                    "passes": None if pairs is None else _pass_pattern(r, sigma, pairs, kind == k,
+                                                                        UNEXPLAINED_ALPHA / kinds.size)})
     return out
 
 
@@ -1163,10 +1258,14 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                       "identifiable": not aliases[f.candidate.key], "aliases": aliases[f.candidate.key]}
     rejected = _strongest_rejected(*last_step, {f.candidate.key for f in accepted})
     resid = state.residual()
-    structure = _runs_test(meas, resid, sigma, _pass_pair_correlation(meas, state))
+    pairs = _pass_pairs(meas, state)
+    structure = _runs_test(meas, resid, sigma, _pass_pair_correlation(meas, pairs), pairs)
     k = max(len(structure), 1)
     unexplained = [s for s in structure if s["p_value"] < UNEXPLAINED_ALPHA / k]
-    unexplained += _lack_of_fit(meas, resid, noise)
+    # the repeatability is taken from neighbouring readings of a pass, which noise correlated in
+    # time makes alike: where the signs show such noise, the lack-of-fit ratio is no evidence
+    in_time = {s["runs"] for s in unexplained if (s["passes"] or {}).get("pattern") == "in_time"}
+    unexplained += [{**u, "noise_correlated_in_time": u["runs"] in in_time} for u in _lack_of_fit(meas, resid, noise)]
     # an effect seen on runs that still carry structure may stand in for part of an effect outside
     # the vocabulary (e.g. a load or Abbe shape taking up a thermal change that is not linear in
     # temperature): say so beside it

@@ -334,7 +334,7 @@ def report_text(report: dict) -> str:
     unexplained = report.get("unexplained") or []
     lines.append("")
     if unexplained:
-        lines.append("Structure left that no known effect explains (residual not like noise):")
+        lines.append("Structure left that no known effect explains (residual not like independent noise):")
         for u in unexplained:
             lines.append("  - " + _unexplained_line(u))
     elif unrepeated:
@@ -348,6 +348,8 @@ def report_text(report: dict) -> str:
 
 def _unexplained_line(u: dict) -> str:
     """One entry of the report's ``unexplained`` list, in words."""
+    if u.get("test") == "signs":
+        return _signs_line(u)
     if u.get("test") != "repeatability":
         return ", ".join(f"{k} = {v}" for k, v in u.items())
     runs = u.get("run_ids") or []
@@ -358,9 +360,40 @@ def _unexplained_line(u: dict) -> str:
     return (f"{u['runs']} ({u['condition']}{inst}): residual {u['residual_sd_um']:.2f} um per reading against a "
             f"repeatability of {u['repeatability_um']:.2f} um ({u['rms_over_repeatability']:.1f}x, "
             f"p = {u['p_value']:.1g}){where}. "
-            "The runs differ from one another, or from the model, by more than their own passes do: a shape seen "
-            "in some runs only, or one that changes with a fixed axis or the time in a way no known effect "
-            "follows.")
+            + ("These runs' readings are correlated in time (above): neighbouring readings of a pass are alike, so "
+               "the repeatability, taken from them, is too small, and the ratio is no evidence of a shape."
+               if u.get("noise_correlated_in_time") else
+               "The runs differ from one another, or from the model, by more than their own passes do: a shape "
+               "seen in some runs only, or one that changes with a fixed axis or the time in a way no known effect "
+               "follows."))
+
+
+def _signs_line(u: dict) -> str:
+    """A ``"signs"`` entry of ``unexplained`` in words, with what its runs' two passes say of it
+    (``passes``, diagnosis.core._pass_pattern)."""
+    line = (f"{u['runs']}: the residual's signs along the passes change less often than noise's do (runs "
+            f"test z = {u['runs_test_z']:.1f}, p = {u['p_value']:.1g}; lag-1 autocorrelation "
+            f"{u['lag1_autocorrelation']:.2f}), RMS {u['rms_um']:.2f} um ({u['rms_over_noise']:.1f}x the noise).")
+    ps = u.get("passes")
+    if not ps:
+        return line + " Its runs are not read both ways at the same targets, so their passes cannot tell what it is."
+    sums = f"the passes' sum is {ps['sum_over_noise']:.1f}x the noise, their difference {ps['difference_over_noise']:.1f}x"
+    rho = ps["difference_lag1_autocorrelation"]
+    if ps["pattern"] == "both_passes":
+        return line + (f" Both passes of a run carry it ({sums}): a shape along the travel that the machine "
+                       "repeats and the model lacks.")
+    if ps["pattern"] == "between_passes":
+        return line + (f" It is in the difference between the passes ({sums}): the forward and reverse passes "
+                       "differ by a shape along the travel, a reversal that is not constant (lost motion or "
+                       "hysteresis that changes with position).")
+    if ps["pattern"] == "in_time":
+        optimism = np.sqrt((1 + rho) / (1 - rho)) if rho < 1 else float("inf")
+        return line + (f" It is in the passes' sum and difference alike ({sums}; lag-1 autocorrelation {rho:.2f} "
+                       "of the difference): noise correlated in time along each pass (air turbulence in the beam "
+                       "path, vibration, a drift within a pass), not a shape the machine repeats. The tests and "
+                       "uncertainties in this report treat readings as independent: for these runs they are "
+                       f"optimistic by up to about {optimism:.1f}x.")
+    return line + f" Its two passes do not tell whether the machine repeats it ({sums})."
 
 
 def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.ndarray], base_model, extended_model,

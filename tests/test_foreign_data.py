@@ -392,6 +392,14 @@ def test_effect_outside_the_vocabulary_is_reported_as_unexplained_not_forced(tmp
     write_csv(concat(runs), tmp_path / "oov.csv")
     rep = diagnose(table_columns(read_v1(tmp_path / "oov.csv").table)).to_report("OOV", 1)
     assert "straightness X Y" in [u["runs"] for u in rep["unexplained"]]
+    # how it shows in the runs' two passes: the hysteresis in their difference, the thermal change
+    # (the same in both passes of a run, measured at one temperature) in their sum
+    (signs,) = [u for u in rep["unexplained"] if (u["runs"], u["test"]) == ("straightness X Y", "signs")]
+    ps = signs["passes"]
+    assert ps["pattern"] == {"hysteresis": "between_passes", "quadratic_thermal": "both_passes"}[kind]
+    assert abs(ps["sum_against_difference_z"]) > 5.0
+    assert {"hysteresis": "It is in the difference between the passes",
+            "quadratic_thermal": "Both passes of a run carry it"}[kind] in report_text(rep)
     nearest = {"hysteresis": "reversal", "quadratic_thermal": "thermal"}[kind]
     assert not [e for e in rep["effects"] if e["effect"] == nearest and e["component"] == "XY"]
     on_xy = [e for e in rep["effects"] if e.get("component") == "XY"]
@@ -481,6 +489,8 @@ def test_reversal_growing_along_the_travel_is_told_from_a_drift_only_by_more_cyc
         assert rep["measurement_drift"] is None
         assert rev["parameters"]["um"] == pytest.approx(3.0, rel=0.1)
         assert "straightness X Y" in [u["runs"] for u in rep["unexplained"]]
+        (signs,) = [u for u in rep["unexplained"] if (u["runs"], u["test"]) == ("straightness X Y", "signs")]
+        assert signs["passes"]["pattern"] == "between_passes"  # what is left of it: 6 x / L - 3 um between them
         assert "drift is mostly in" not in text
 
 
@@ -1856,12 +1866,12 @@ def test_the_two_passes_of_a_run_are_correlated_under_the_model_as_simulated_noi
     shape, the less it mirrors); the estimate from 4000 draws has an sd under 0.016, so 0.05 is
     3 sd. With the other tool's full plan (6 runs per component) it is about 0."""
     from diagnosis import diagnose
-    from diagnosis.core import _pass_pair_correlation
+    from diagnosis.core import _pass_pair_correlation, _pass_pairs
 
     _, cols = _laser_runs(tmp_path, np.random.default_rng([11, 2]))
     d = diagnose(cols)
     meas, st = d.meas, d.final_state
-    predicted = _pass_pair_correlation(meas, st)
+    predicted = _pass_pair_correlation(meas, _pass_pairs(meas, st))
     Yp = meas.project(np.random.default_rng(0).normal(size=(meas.n, 4000)))
     R = Yp - st.Xp @ (st.Ainv @ (st.Xp.T @ Yp))  # the fit's residual of each draw
     fwd = meas.travel == "forward"
@@ -1873,6 +1883,16 @@ def test_the_two_passes_of_a_run_are_correlated_under_the_model_as_simulated_noi
             counts.append(np.sum(sign[1:] != sign[:-1], axis=0))
         assert predicted[k] == pytest.approx(np.corrcoef(*counts)[0, 1], abs=0.05), meas.run_ids[k]
     assert predicted.min() > 0.35 and predicted.max() > 0.9
+    # the passes' sum and difference at each target (core._pass_pattern): their mean squares per
+    # run against the covariance's, within 5 % of the two together (4000 draws: ~1 %)
+    pairs = _pass_pairs(meas, st)
+    S2, D2 = (np.mean((R[pairs.f] + sgn * R[pairs.rv]) ** 2, axis=1) for sgn in (1.0, -1.0))
+    e_S, e_D = pairs.c_ff + pairs.c_rr + 2 * pairs.c_fr, pairs.c_ff + pairs.c_rr - 2 * pairs.c_fr
+    for got, want in ((S2, e_S), (D2, e_D)):
+        got_r, want_r = (np.bincount(pairs.run, w, minlength=meas.R) for w in (got, want))
+        scale = np.bincount(pairs.run, e_S + e_D, minlength=meas.R)
+        assert np.all(np.abs(got_r - want_r) <= 0.05 * scale), (got_r, want_r)
+    assert np.sum(e_S) < 0.5 * np.sum(e_D)  # one run per component: the shape takes most of the sum
 
     from schemas import read_v1
     from service.modeling import table_columns
@@ -1882,7 +1902,7 @@ def test_the_two_passes_of_a_run_are_correlated_under_the_model_as_simulated_noi
     m = ForeignMachine("FULL1", tr, {c: _smooth(rng, *tr[c[0]], 8.0) for c in COMPONENTS}, noise_um=0.3)
     write_csv(concat(full_plan(m, rng, {a: 15 for a in "XYZ"}, T0)), tmp_path / "full.csv")
     d = diagnose(table_columns(read_v1(tmp_path / "full.csv").table))
-    assert np.abs(_pass_pair_correlation(d.meas, d.final_state)).max() < 0.05
+    assert np.abs(_pass_pair_correlation(d.meas, _pass_pairs(d.meas, d.final_state))).max() < 0.05
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -2007,3 +2027,59 @@ def test_diagonal_points_beyond_the_straightness_runs_travel_are_left_out(tmp_pa
         beyond = rep["beyond_straightness"]
         assert 0 < beyond["n_points"] < beyond["n_points_diagonal"] == 320 and len(beyond["runs"]) == 4
         assert "beyond the straightness runs' travel, left out" in report_text(rep)
+
+
+def _time_correlated_noise(table, rng, sd_um: float, rho: float):
+    """``table`` with AR(1) noise added along each run in time order (row order within a run):
+    lag-1 correlation ``rho`` between successive readings, stationary sd ``sd_um`` (air
+    turbulence in a laser's beam path changes over seconds, a reading every few)."""
+    import pyarrow as pa
+    from scipy.signal import lfilter
+
+    e = np.asarray(table["error_um"].to_numpy(), dtype=float).copy()
+    runs = np.asarray(table["run_id"].to_pylist())
+    for r in np.unique(runs):
+        ix = np.flatnonzero(runs == r)
+        z = rng.normal(0.0, sd_um * np.sqrt(1 - rho**2), ix.size)
+        z[0] = rng.normal(0.0, sd_um)  # the stationary start
+        e[ix] += lfilter([1.0], [1.0, -rho], z)
+    return table.set_column(table.column_names.index("error_um"), "error_um", pa.array(e))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes(tmp_path, seed):
+    """AR(1) noise along each run (lag-1 0.6, sd 0.4 um over 0.05 um of white noise), no effect,
+    the other tool's full plan: the signs along the passes find the correlation, and every kind of
+    run that shows it shows it in the passes' sum and their difference alike, so it is named as
+    noise correlated in time (or left undecided), never as a shape the machine repeats or one
+    that changes with the direction of motion (core._pass_pattern); the groups' residuals against
+    their repeatability are marked as no evidence of a shape. Its lag-1 autocorrelation
+    (median over the kinds) is the noise's within 0.15: each kind's is an estimate from 40-200
+    pairs (sd ~0.06-0.13), less the fit's share."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rho = 0.6
+    rng = np.random.default_rng([seed, 60])
+    tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
+    m = ForeignMachine("AR1", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
+                       noise_um=0.05)
+    table = concat(full_plan(m, rng, {a: int(rng.integers(20, 36)) for a in "XYZ"}, T0))
+    write_csv(_time_correlated_noise(table, rng, 0.4, rho), tmp_path / "ar.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "ar.csv").table)).to_report("AR1", 1)
+    signs = [u for u in rep["unexplained"] if u["test"] == "signs"]
+    assert len(signs) >= 3
+    patterns = [u["passes"]["pattern"] for u in signs]
+    assert set(patterns) <= {"in_time", None} and patterns.count("in_time") >= 0.8 * len(patterns), patterns
+    lag1 = np.median([u["passes"]["difference_lag1_autocorrelation"] for u in signs])
+    assert lag1 == pytest.approx(rho, abs=0.15)
+    # the repeatability is taken from neighbouring readings, which the correlation makes alike: the
+    # groups' residuals are 1.5-2x it, and the report says that this is no evidence of a shape
+    for u in rep["unexplained"]:
+        if u["test"] == "repeatability":
+            assert u["noise_correlated_in_time"], u
+    text = report_text(rep)
+    assert "noise correlated in time along each pass" in text and "optimistic by up to about" in text
+    assert "a shape along the travel that the machine repeats" not in text and "a shape seen in some runs" not in text
