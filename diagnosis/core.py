@@ -675,12 +675,14 @@ def _pass_pattern(r: np.ndarray, sigma: float, pairs: PassPairs, runs: np.ndarra
     white noise E S^2 = sigma^2 (c_ff + c_rr + 2 c_fr), E D^2 = sigma^2 (c_ff + c_rr - 2 c_fr)
     (:class:`PassPairs`), so the two mean squares over their expectations are each 1; their
     log ratio has variance 2 (1 + rho^2) / ((1 - rho^2) n) each (Bartlett 1946: a sample variance
-    of n terms with lag-1 correlation rho), rho the lag-1 correlation of D along the pass (the
-    noise's, if neither carries a machine error). ``pattern``:
+    of n terms with lag-1 correlation rho), rho the larger lag-1 correlation of S and D along the
+    pass (both the noise's if neither carries a machine error; with D's alone, 2 of 205 kinds of
+    AR(1) noise of lag-1 0.5-0.7 came out as ``both_passes``). ``pattern``:
 
     - ``"both_passes"``: S over D beyond the two-sided level ``alpha`` (the structure tests'
-      :data:`UNEXPLAINED_ALPHA` over the kinds of run: on 16 campaigns of time-correlated noise
-      alone, 3 of 100 kinds passed 0.01 each, none the corrected level);
+      :data:`UNEXPLAINED_ALPHA` over the kinds of run: on 40 campaigns of AR(1) noise alone,
+      lag-1 0.3-0.7, 295 of 305 kinds came out ``in_time``, 10 undecided, none either pattern;
+      2 of 100 passed 0.01 uncorrected);
     - ``"between_passes"``: D over S beyond it;
     - ``"in_time"``: neither, and D is correlated along the pass (rho sqrt(n) beyond the one-sided
       level): the structure is in both alike, noise correlated in time;
@@ -701,9 +703,13 @@ def _pass_pattern(r: np.ndarray, sigma: float, pairs: PassPairs, runs: np.ndarra
     ratio_S, ratio_D = float(np.sum(S**2) / e_S.sum()), float(np.sum(D**2) / e_D.sum())
     n_S, n_D = e_S.sum() ** 2 / np.sum(e_S**2), e_D.sum() ** 2 / np.sum(e_D**2)  # Satterthwaite
     same = run[1:] == run[:-1]
-    rho = float(np.sum(np.where(same, D[1:] * D[:-1], 0.0)) / max(np.sum(D**2), 1e-300)
-                * D.size / max(same.sum(), 1))
-    rc = float(np.clip(rho, 0.0, PATTERN_MAX_RHO))
+
+    def lag1(v):  # along the pass, over pairs of neighbours in one run
+        return float(np.sum(np.where(same, v[1:] * v[:-1], 0.0)) / max(np.sum(v**2), 1e-300)
+                     * v.size / max(same.sum(), 1))
+
+    rho = lag1(D)
+    rc = float(np.clip(max(rho, lag1(S)), 0.0, PATTERN_MAX_RHO))
     infl = (1 + rc**2) / (1 - rc**2)
     z = float(np.log(max(ratio_S, 1e-300) / max(ratio_D, 1e-300)) / np.sqrt(2 * infl * (1 / n_S + 1 / n_D)))
     z_rho = float(rho * np.sqrt(n_D))
