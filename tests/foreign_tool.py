@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
+from scipy.signal import lfilter
 
 AXES = "XYZ"
 
@@ -197,6 +198,20 @@ def write_parquet(table: pa.Table, path, float32: bool = False) -> None:
     pq.write_table(pa.table(cols), path)
 
 
+def with_time_correlated_noise(table: pa.Table, rng, sd_um: float, rho: float) -> pa.Table:
+    """``table`` with AR(1) noise added along each run in time order (row order within a run):
+    lag-1 correlation ``rho`` between successive readings, stationary sd ``sd_um`` (air
+    turbulence in a laser's beam path changes over seconds, a reading every few)."""
+    e = np.asarray(table["error_um"].to_numpy(), dtype=float).copy()
+    runs = np.asarray(table["run_id"].to_pylist())
+    for r in np.unique(runs):
+        ix = np.flatnonzero(runs == r)
+        z = rng.normal(0.0, sd_um * np.sqrt(1 - rho**2), ix.size)
+        z[0] = rng.normal(0.0, sd_um)  # the stationary start
+        e[ix] += lfilter([1.0], [1.0, -rho], z)
+    return table.set_column(table.column_names.index("error_um"), "error_um", pa.array(e))
+
+
 def uneven_targets(rng, lo: float, hi: float, n: int) -> np.ndarray:
     """n targets over [lo, hi], inner ones moved by up to +-20 % of the spacing (ISO 230-2's
     advice against periodic aliasing), rounded to 0.1 mm as an operator would type them."""
@@ -251,4 +266,4 @@ def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime, cycle
 
 
 __all__ = ["ForeignMachine", "straightness_run", "diagonal_path_run", "concat", "write_csv", "write_parquet",
-           "uneven_targets", "full_plan", "pacsv"]
+           "uneven_targets", "full_plan", "with_time_correlated_noise", "pacsv"]

@@ -22,7 +22,7 @@ import pytest
 
 from cli.main import main
 from foreign_tool import (ForeignMachine, concat, diagonal_path_run, full_plan, straightness_run, uneven_targets,
-                          write_csv, write_parquet)
+                          with_time_correlated_noise, write_csv, write_parquet)
 
 T0 = dt.datetime(2026, 3, 2, 7, 30, tzinfo=dt.timezone(dt.timedelta(hours=-5)))
 
@@ -2029,23 +2029,6 @@ def test_diagonal_points_beyond_the_straightness_runs_travel_are_left_out(tmp_pa
         assert "beyond the straightness runs' travel, left out" in report_text(rep)
 
 
-def _time_correlated_noise(table, rng, sd_um: float, rho: float):
-    """``table`` with AR(1) noise added along each run in time order (row order within a run):
-    lag-1 correlation ``rho`` between successive readings, stationary sd ``sd_um`` (air
-    turbulence in a laser's beam path changes over seconds, a reading every few)."""
-    import pyarrow as pa
-    from scipy.signal import lfilter
-
-    e = np.asarray(table["error_um"].to_numpy(), dtype=float).copy()
-    runs = np.asarray(table["run_id"].to_pylist())
-    for r in np.unique(runs):
-        ix = np.flatnonzero(runs == r)
-        z = rng.normal(0.0, sd_um * np.sqrt(1 - rho**2), ix.size)
-        z[0] = rng.normal(0.0, sd_um)  # the stationary start
-        e[ix] += lfilter([1.0], [1.0, -rho], z)
-    return table.set_column(table.column_names.index("error_um"), "error_um", pa.array(e))
-
-
 @pytest.mark.parametrize("seed", [0, 1])
 def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes(tmp_path, seed):
     """AR(1) noise along each run (lag-1 0.6, sd 0.4 um over 0.05 um of white noise), no effect,
@@ -2067,7 +2050,7 @@ def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes
     m = ForeignMachine("AR1", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
                        noise_um=0.05)
     table = concat(full_plan(m, rng, {a: int(rng.integers(20, 36)) for a in "XYZ"}, T0))
-    write_csv(_time_correlated_noise(table, rng, 0.4, rho), tmp_path / "ar.csv")
+    write_csv(with_time_correlated_noise(table, rng, 0.4, rho), tmp_path / "ar.csv")
     rep = diagnose(table_columns(read_v1(tmp_path / "ar.csv").table)).to_report("AR1", 1)
     signs = [u for u in rep["unexplained"] if u["test"] == "signs"]
     assert len(signs) >= 3

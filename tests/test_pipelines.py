@@ -5,6 +5,7 @@ the fit, and the nightly schedule asks for one refit per machine."""
 from __future__ import annotations
 
 import datetime
+import math
 import shutil
 
 import dagster as dg
@@ -125,6 +126,9 @@ def test_diagnosis_asset_metadata_are_the_reports_numbers(tmp_path, small_fleet)
     assert 0.0 < report["error_after_um"]["rms"] <= report["error_before_um"]["rms"]
     assert meta["noise_um"].value == pytest.approx(report["noise_um"]) and 0.1 < meta["noise_um"].value < 2.0
     assert meta["n_unexplained"].value == len(report["unexplained"])
+    # the simulator's noise is white: no kind of run shows noise correlated in time
+    assert meta["n_kinds_noise_correlated_in_time"].value == 0
+    assert math.isnan(meta["noise_lag1_autocorrelation_max"].value)
     # the simulator writes no reading errors: the screen tested every point of its bidirectional runs
     assert meta["n_outliers"].value == len(report["outliers"]["points"]) == 0
     assert report["outliers"]["n_points_tested"] == report["method"]["n_points"]
@@ -162,3 +166,33 @@ def test_dg_loads_the_code_location():
     done = subprocess.run([str(dg_cli), "check", "defs"], cwd=root, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "All definitions loaded successfully." in done.stdout + done.stderr
+
+
+def test_diagnosis_asset_plots_noise_correlated_in_time(tmp_path):
+    """Another tool's campaign whose readings carry AR(1) noise along each run (lag-1 0.6): the
+    diagnosis materialisation counts the kinds of run whose residual the two passes name as
+    noise correlated in time, and the largest lag-1 correlation, for the UI to plot over the
+    campaigns (air turbulence in a hall is a thing to watch, not a machine error)."""
+    import numpy as np
+    from foreign_tool import ForeignMachine, concat, full_plan, with_time_correlated_noise, write_csv
+
+    rng = np.random.default_rng([0, 60])
+    tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
+    shapes = {c: (lambda p, a=float(rng.uniform(3, 10)), L=tr[c[0]][1]: a * np.sin(2 * np.pi * 1.5 * p / L))
+              for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("AR-HALL", tr, shapes, noise_um=0.05)
+    table = concat(full_plan(m, rng, {a: 25 for a in "XYZ"}, NIGHT))
+    home = tmp_path / "home"
+    wh = Warehouse(home)
+    wh.layout.landing_dir.mkdir(parents=True, exist_ok=True)
+    write_csv(with_time_correlated_noise(table, rng, 0.4, 0.6), wh.layout.landing_dir / "AR-HALL.csv")
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(machines.name, ["AR-HALL"])
+    result = _materialize(home, instance, "AR-HALL", sensors.INGEST_SELECTION)
+    assert result.success
+    (mat,) = result.asset_materializations_for_node("machine_diagnosis")
+    meta = mat.metadata
+    in_time = [u for u in meta["report"].value["unexplained"]
+               if u["test"] == "signs" and (u["passes"] or {}).get("pattern") == "in_time"]
+    assert meta["n_kinds_noise_correlated_in_time"].value == len(in_time) >= 5  # 7 kinds of run
+    assert 0.45 <= meta["noise_lag1_autocorrelation_max"].value <= 0.9

@@ -18,6 +18,12 @@ def _num(v) -> float:
     return float("nan") if v is None else float(v)
 
 
+def _in_time(report: dict) -> list[dict]:
+    """The ``passes`` of the report's signs entries whose pattern is noise correlated in time."""
+    return [u["passes"] for u in report.get("unexplained") or []
+            if u.get("test") == "signs" and (u.get("passes") or {}).get("pattern") == "in_time"]
+
+
 @dg.asset(
     partitions_def=machines,
     deps=[error_model],
@@ -50,6 +56,11 @@ def machine_diagnosis(
         "error_after_max_um": dg.MetadataValue.float(_num(report["error_after_um"]["max"])),
         "noise_um": dg.MetadataValue.float(float(report.get("noise_um", float("nan")))),
         "n_unexplained": dg.MetadataValue.int(len(report.get("unexplained") or [])),
+        # kinds of run whose residual is noise correlated in time (in the passes' sum and
+        # difference alike: air turbulence, vibration), and the largest such lag-1 correlation
+        "n_kinds_noise_correlated_in_time": dg.MetadataValue.int(len(_in_time(report))),
+        "noise_lag1_autocorrelation_max": dg.MetadataValue.float(
+            max((p["difference_lag1_autocorrelation"] for p in _in_time(report)), default=float("nan"))),
         # median drift rate of the runs while measured, um/h (NaN: no drift in the runs)
         "measurement_drift_um_per_h": dg.MetadataValue.float(
             _num((report.get("measurement_drift") or {}).get("rate_um_per_h", {}).get("median"))),
