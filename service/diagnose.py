@@ -60,6 +60,12 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
         after = result.error_after_without(held_back) if held_back else report["error_after_um"]
         effects = [{k: v for k, v in e.items() if k in ("effect", "plane", "component", "offset_axis", "parameters")}
                    for e in applicable]
+        stats_t = {}
+        temperature = np.asarray(columns.get("temperature_c", []), dtype=float)
+        if any(e["effect"] == "thermal" for e in applicable) and np.isfinite(temperature).any():
+            # the thermal terms' range of validity: predict notes temperatures beyond it
+            stats_t = {"temperature_min_c": float(np.nanmin(temperature)),
+                       "temperature_max_c": float(np.nanmax(temperature))}
         applied = wh.register_model(
             machine_id,
             f"{base_method}+effects",
@@ -70,6 +76,7 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
                 "cv_before_rms_um": report["error_before_um"]["rms"],
                 "cv_after_rms_um": after["rms"],
                 "n_effects": float(len(effects)),
+                **stats_t,
             },
             parent_version=int(record["version"]),
             effects=effects,

@@ -57,14 +57,64 @@ def predict_table(model, points: pa.Table) -> pa.Table:
     return out
 
 
+def measured_travel_mm(model) -> dict[str, tuple[float, float]]:
+    """Per moving axis, the span its fitted components were measured over (mm): the union of
+    their travels. Axes without a component are absent."""
+    out: dict[str, tuple[float, float]] = {}
+    for name, comp in model.components.items():
+        lo, hi = (float(v) for v in comp.travel_mm)
+        a = name[0]
+        out[a] = (min(lo, out[a][0]), max(hi, out[a][1])) if a in out else (lo, hi)
+    return out
+
+
+def _span(v: np.ndarray, unit: str) -> str:
+    """``"a unit"`` or ``"a to b unit"`` for the values ``v`` (m,)."""
+    lo, hi = float(v.min()), float(v.max())
+    return f"{lo:g} {unit}" if lo == hi else f"{lo:g} to {hi:g} {unit}"
+
+
+def extrapolation_notes(model, record: dict, points: pa.Table) -> list[str]:
+    """One line per way the points reach beyond what the model was measured on: positions
+    outside an axis' measured travel (the model holds each component's end value there,
+    fitting.spatial: a value nobody measured), and temperatures outside those of the runs the
+    thermal terms were fitted on (``stats`` of the registered model, temperature_min_c /
+    temperature_max_c; the terms extrapolate linearly in temperature). Empty when neither."""
+    n = points.num_rows
+    notes = []
+    for a, (lo, hi) in sorted(measured_travel_mm(model).items()):
+        p = np.asarray(points.column(f"{a.lower()}_mm").to_numpy(zero_copy_only=False), float)
+        tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
+        out = (p < lo - tol) | (p > hi + tol)
+        if out.any():
+            notes.append(f"{int(out.sum())} of {n} points lie outside the measured travel of {a} "
+                         f"({lo:g} to {hi:g} mm; they are at {_span(p[out], 'mm')}): "
+                         "there the model holds each component's value at the nearest end of its travel")
+    stats = record.get("stats") or {}
+    t_lo, t_hi = stats.get("temperature_min_c"), stats.get("temperature_max_c")
+    thermal = any(getattr(t, "term_name", None) == "thermal" for t in getattr(model, "terms", ()))
+    if thermal and t_lo is not None and t_hi is not None:
+        t = np.asarray(points.column("temperature_c").to_numpy(zero_copy_only=False), float)
+        out = (t < t_lo) | (t > t_hi)
+        if out.any():
+            notes.append(f"{int(out.sum())} of {n} points are at temperatures outside those measured "
+                         f"({t_lo:g} to {t_hi:g} °C; they are at {_span(t[out], '°C')}, 20 °C where none is "
+                         "given): the thermal terms extrapolate linearly there")
+    return notes
+
+
 def predict_file(wh, machine_id: str, points_path: str, *, version: int | None = None, out: str | None = None) -> int:
-    """Read ``points_path``, predict with the model, write CSV to ``out`` (atomically) or stdout.
+    """Read ``points_path``, predict with the model, write CSV to ``out`` (atomically) or stdout;
+    each of :func:`extrapolation_notes` goes to standard error as a ``note:`` line (the rows are
+    written all the same: the contract's output).
 
     Returns the number of rows written.
     """
     points = read_query_points(points_path)
-    model, _ = load_spatial_model(wh, machine_id, version)
+    model, record = load_spatial_model(wh, machine_id, version)
     result = predict_table(model, points)
+    for line in extrapolation_notes(model, record, points):
+        print(f"note: {line}", file=sys.stderr)
     buf = io.BytesIO()
     pacsv.write_csv(result, buf, pacsv.WriteOptions(quoting_style="needed"))
     data = buf.getvalue()

@@ -2066,3 +2066,40 @@ def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes
     text = report_text(rep)
     assert "noise correlated in time along each pass" in text and "optimistic by up to about" in text
     assert "a shape along the travel that the machine repeats" not in text and "a shape seen in some runs" not in text
+
+
+def test_predict_notes_points_beyond_the_measured_travel_and_temperatures(tmp_path, capsys):
+    """A thermal change on XY (2 um/°C) measured at 16.8-24.5 °C, applied: ``predict`` writes every
+    row as the contract asks, and says on standard error which points reach beyond what the model
+    was measured on. Beyond the X travel the model holds each component's end value (the rows
+    there equal the end's); at 30 °C the thermal term extrapolates. Points inside both: no note."""
+    rng = np.random.default_rng(5)
+    tr = {"X": (0.0, 2500.0), "Y": (0.0, 1200.0), "Z": (0.0, 700.0)}
+    shapes = {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3, 12))) for c in COMPONENTS}
+    m = ForeignMachine("WARMP", tr, shapes, noise_um=0.3, thermal={"XY": _smooth(rng, *tr["X"], 2.0)})
+    write_csv(concat(full_plan(m, rng, {"X": 26, "Y": 17, "Z": 13}, T0)), tmp_path / "w.csv")
+    home = str(tmp_path / "home")
+    for argv in (["ingest", str(tmp_path / "w.csv")], ["fit"], ["diagnose", "--machine", "WARMP", "--apply"]):
+        assert main(["--home", home, *argv]) == 0
+    out = capsys.readouterr().out
+    assert "registered as model version 2" in out and "thermal (component XY)" in out
+    points = tmp_path / "p.csv"
+    points.write_text("x_mm,y_mm,z_mm,temperature_c\n"
+                      "1200,600,350,22\n"        # inside both
+                      "2500,600,350,22\n"        # the X travel's end
+                      "2700,600,350,22\n"        # 200 mm beyond it
+                      "1200,600,350,30\n")       # beyond the temperatures measured
+    assert main(["--home", home, "predict", "--machine", "WARMP", "--points", str(points), "--out",
+                 str(tmp_path / "o.csv")]) == 0
+    err = capsys.readouterr().err
+    rows = list(csv.DictReader((tmp_path / "o.csv").open()))
+    assert len(rows) == 4 and rows[2]["dy_um"] == rows[1]["dy_um"]  # held at the end of X
+    notes = [line for line in err.splitlines() if line.startswith("note: ")]
+    assert len(notes) == 2, err
+    assert notes[0] == ("note: 1 of 4 points lie outside the measured travel of X (0 to 2500 mm; they are at "
+                        "2700 mm): there the model holds each component's value at the nearest end of its travel")
+    assert notes[1].startswith("note: 1 of 4 points are at temperatures outside those measured (16.")
+    assert "24." in notes[1] and "they are at 30 °C" in notes[1]
+    points.write_text("x_mm,y_mm,z_mm,temperature_c\n1200,600,350,22\n100,100,100,18\n")
+    assert main(["--home", home, "predict", "--machine", "WARMP", "--points", str(points)]) == 0
+    assert "note:" not in capsys.readouterr().err
