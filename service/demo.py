@@ -178,12 +178,24 @@ _SIZE_FIELDS = {"Squareness": ("urad", "urad"), "Thermal": ("um_per_c", "um/degC
                 "Periodic": ("amplitude_um", "um"), "Load": ("um", "um"), "Abbe": ("urad", "urad")}
 
 
+#: The smallest size of each effect that the diagnosis is tested to find (issue 4's realistic
+#: sizes: tests/test_diagnosis.py holds it to 95 % of the simulated machines from these up). The
+#: demo's fleet draws some effects below them (simulator.fleet: thermal from 0.5 um/°C, abbe
+#: from 5 urad), and a miss there is no fault of the diagnosis; the truth line says so.
+_TESTED_FLOOR = {"Squareness": 20.0, "Thermal": 1.5, "Reversal": 4.0, "Periodic": 2.0, "Load": 6.0, "Abbe": 10.0}
+
+
 def _truth_size(effect) -> str:
-    """``"2.76 um, period 244 mm"`` style size of a simulated effect, to set a miss against it."""
-    field, unit = _SIZE_FIELDS[type(effect).__name__]
-    text = f"{getattr(effect, field):.3g} {unit}"
+    """``"2.76 um, period 244 mm"`` style size of a simulated effect, to set a miss against it,
+    with ``", under the tested floor F"`` when it is smaller than :data:`_TESTED_FLOOR`."""
+    name = type(effect).__name__
+    field, unit = _SIZE_FIELDS[name]
+    size = getattr(effect, field)
+    text = f"{size:.3g} {unit}"
     if hasattr(effect, "period_mm"):
         text += f", period {effect.period_mm:.0f} mm"
+    if abs(size) < _TESTED_FLOOR[name]:
+        text += f", under the tested floor {_TESTED_FLOOR[name]:g}"
     return text
 
 

@@ -39,3 +39,17 @@ def test_demo_end_to_end_and_rerun_is_a_noop(tmp_path):
     assert again["runs"] == []
     assert wh.sql("SELECT count(*), max(version) FROM model_versions")[1] == before
     assert again["machines"] == summary["machines"]
+
+
+def test_truth_line_marks_effects_under_the_floor_the_diagnosis_is_tested_at():
+    """The demo's fleet draws thermal changes from 0.5 um/°C and Abbe errors from 5 urad, under
+    issue 4's floors (1.5 um/°C, 10 urad): a miss there is set against the floor, not the
+    diagnosis. Sizes at or over the floor, either sign, carry no mark."""
+    from service.demo import _truth_size
+    from simulator import Abbe, Periodic, Squareness, Thermal
+
+    assert _truth_size(Thermal("YZ", 0.589)) == "0.589 um/degC, under the tested floor 1.5"
+    assert _truth_size(Abbe("XY", -7.78)) == "-7.78 urad, under the tested floor 10"
+    assert _truth_size(Thermal("ZY", -1.5)) == "-1.5 um/degC"
+    assert _truth_size(Squareness("YZ", 60.4)) == "60.4 urad"
+    assert _truth_size(Periodic("YZ", 244.0, 2.76, 0.3)) == "2.76 um, period 244 mm"
