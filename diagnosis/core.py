@@ -451,7 +451,9 @@ def _strongest_rejected(gains: list, threshold: float, accepted: set) -> list[di
             **({"marginal_delta_bic": float(c.evidence["marginal_delta_bic"])} if "marginal_delta_bic" in c.evidence
                else {}),
             **({"delta_bic_small_sample": float(c.evidence["delta_bic_small_sample"])}
-               if "delta_bic_small_sample" in c.evidence else {})}
+               if "delta_bic_small_sample" in c.evidence else {}),
+            **({k: float(c.evidence[k]) for k in ("information_share", "delta_bic_correlated_noise")}
+               if "delta_bic_correlated_noise" in c.evidence else {})}
            for d, c in best.values()]
     return sorted(out, key=lambda r: -r["delta_bic"])
 
@@ -1068,10 +1070,63 @@ def _fitted_noise(noise: tuple | None, meas: Measurements, state: FitState, sigm
     return out
 
 
+#: Smallest share of information :func:`_time_correlation_info` gives a row: (1 - rho) / (1 + rho)
+#: at :data:`PATTERN_MAX_RHO`, the largest correlation the pattern test takes.
+MIN_ROW_INFO = (1.0 - PATTERN_MAX_RHO) / (1.0 + PATTERN_MAX_RHO)
+
+
+def _time_correlation_info(meas: Measurements, unexplained: list[dict]) -> np.ndarray | None:
+    """(n,) each row's share of information under noise correlated in time, or None where no
+    kind of run shows such noise. A row of a kind whose signs entry is ``in_time``
+    (:func:`_pass_pattern`) gets (1 - rho) / (1 + rho), rho the lag-1 correlation of its passes'
+    difference: the variance of a mean (a reversal, a set-up line's slope, a smooth shape's
+    coefficient) over readings of AR(1) noise is (1 + rho) / (1 - rho) times that over
+    independent ones, so such a row tells a slowly varying effect that share of what an
+    independent reading does (for a periodic error of a few target spacings the share is
+    larger: conservative there). Other rows: 1."""
+    kinds = _run_kinds(meas)
+    info_run = np.ones(meas.R)
+    found = False
+    for u in unexplained:
+        ps = u.get("passes") or {}
+        if u.get("test") != "signs" or ps.get("pattern") != "in_time":
+            continue
+        rho = float(np.clip(ps["difference_lag1_autocorrelation"], 0.0, PATTERN_MAX_RHO))
+        info_run[kinds == u["runs"]] = (1.0 - rho) / (1.0 + rho)
+        found = True
+    return info_run[meas.run] if found else None
+
+
+def _row_info_of(row_info: np.ndarray | None, rows: np.ndarray) -> float:
+    """Mean share of information (:func:`_time_correlation_info`) of the rows ``rows`` (n,) bool
+    that a term touches; 1 with none given."""
+    if row_info is None or not np.any(rows):
+        return 1.0
+    return float(np.mean(row_info[rows]))
+
+
+def _info_gain(d_bic: float, d_small: float, rss0: float, rss1: float, dof1: float, n_eff: float,
+               info: float) -> tuple[float, float]:
+    """The BIC gain ``d_bic`` and its F form ``d_small`` (:func:`diagnosis.joint.small_sample_gain`)
+    with their evidence parts, the likelihood ratio n log(RSS0/RSS1) and dof1 (RSS0 - RSS1) /
+    RSS1, scaled by ``info`` (the rows' share of information under noise correlated in time,
+    :func:`_time_correlation_info`); the penalties stay. ``info`` = 1 returns both unchanged."""
+    if info >= 1.0 or not (rss1 > 0.0):
+        return float(d_bic), float(d_small)
+    lr = n_eff * np.log(max(rss0, 1e-300) / rss1)
+    fz = dof1 * (rss0 - rss1) / rss1
+    return float(d_bic - (1.0 - info) * lr), float(d_small - (1.0 - info) * fz)
+
+
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
-              drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None) -> "Diagnosis":
+              drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None,
+              row_info: np.ndarray | None = None) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
-    the runs drift in time, the whole diagnosis again with the drift in every run's nuisance."""
+    the runs drift in time, the whole diagnosis again with the drift in every run's nuisance;
+    and, once, if some kinds of run carry noise correlated in time (:func:`_pass_pattern`), the
+    whole diagnosis again with each row's share of information ``row_info`` (n,) in (0, 1]
+    (:func:`_time_correlation_info`): every test's likelihood ratio scaled by its rows' share
+    (:func:`_info_gain`)."""
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
     lam = {b.comp: b.lam for b in shapes}
@@ -1141,12 +1196,18 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             ext = st.extend(Ep)
         dof1 = state.n_eff - ext.edf
         d_small = small_sample_gain(d_bic, state.rss, ext.rss, dof1, state.n_eff)
+        info = _row_info_of(row_info, _touched_rows(meas, Ep))
+        d_bic_i, d_small_i = _info_gain(d_bic, d_small, state.rss, ext.rss, dof1, state.n_eff, info)
         log.append({"best": c.key, "variant": c.variant, "delta_bic": float(d_bic),
                     "delta_bic_small_sample": d_small, "threshold": float(thr),
-                    "n_candidates": len(cands), "hypotheses": M})
-        if min(d_bic, d_small) <= thr:
-            if d_bic > thr:  # reported beside the candidate: the F form is what refused it
+                    "n_candidates": len(cands), "hypotheses": M,
+                    **({"information_share": info, "delta_bic_correlated_noise": d_bic_i} if info < 1.0 else {})})
+        if min(d_bic_i, d_small_i) <= thr:
+            if d_bic > thr and d_small <= thr:  # reported beside the candidate: the F form is what refused it
                 c.evidence["delta_bic_small_sample"] = d_small
+            if d_bic > thr and info < 1.0:  # and here the readings' correlation in time
+                c.evidence["information_share"] = info
+                c.evidence["delta_bic_correlated_noise"] = d_bic_i
             break
         d_edf = ext.edf - state.edf
         f_stat = p_val = None
@@ -1177,8 +1238,10 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             if f.candidate.lam_update:
                 continue  # periodic: decided by its own search, not re-tested at fixed lam
             abl = state.drop(np.arange(f.cols.start, f.cols.stop))
-            loss = min(abl.bic - state.bic,
-                       small_sample_gain(abl.bic - state.bic, abl.rss, state.rss, state.n_eff - state.edf, state.n_eff))
+            dof1 = state.n_eff - state.edf
+            loss = min(_info_gain(abl.bic - state.bic,
+                                  small_sample_gain(abl.bic - state.bic, abl.rss, state.rss, dof1, state.n_eff),
+                                  abl.rss, state.rss, dof1, state.n_eff, _row_info_of(row_info, f.rows)))
             if loss <= f.threshold and (worst is None or loss < worst[0]):
                 worst = (loss, f, abl)
         if worst is None:
@@ -1237,7 +1300,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         reweighted = one_pass_weights(meas, state.residual() / meas.row_weight, leverage, *noise)
         if reweighted is not None:
             return _diagnose(columns, meas.with_weights(reweighted[0]), names, base_method, folds, max_effects,
-                             drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]))
+                             drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]), row_info=row_info)
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
     cv_base = state0.cv_residual()
@@ -1262,6 +1325,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                       "n_points": int(f.rows.sum()), "n_points_cross_validated": int(ok.sum()),
                       "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra,
                       "identifiable": not aliases[f.candidate.key], "aliases": aliases[f.candidate.key]}
+        if row_info is not None:  # its test allowed for noise correlated in time on its rows
+            f.evidence["information_share"] = _row_info_of(row_info, f.rows)
     rejected = _strongest_rejected(*last_step, {f.candidate.key for f in accepted})
     resid = state.residual()
     pairs = _pass_pairs(meas, state)
@@ -1271,12 +1336,15 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     # the repeatability is taken from neighbouring readings of a pass, which noise correlated in
     # time makes alike: where the signs show such noise, the lack-of-fit ratio is no evidence
     in_time = {s["runs"] for s in unexplained if (s["passes"] or {}).get("pattern") == "in_time"}
+    kinds = _run_kinds(meas)
+    for u in unexplained:  # what the tests allowed the rows of such a kind (1: counted as independent)
+        if u["runs"] in in_time:
+            u["passes"]["information_share"] = _row_info_of(row_info, (kinds == u["runs"])[meas.run])
     unexplained += [{**u, "noise_correlated_in_time": u["runs"] in in_time} for u in _lack_of_fit(meas, resid, noise)]
     # an effect seen on runs that still carry structure may stand in for part of an effect outside
     # the vocabulary (e.g. a load or Abbe shape taking up a thermal change that is not linear in
     # temperature): say so beside it
     left = {str(u["runs"]) for u in unexplained}
-    kinds = _run_kinds(meas)
     for f in accepted:
         f.evidence["unexplained_on_its_runs"] = sorted(left & {str(x) for x in kinds[np.unique(meas.run[f.rows])]})
     if drift is None and meas.drift_runs is None and meas.t_h is not None:
@@ -1285,7 +1353,12 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             runs = np.zeros(meas.R, dtype=bool)
             runs[found[1]] = True
             return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, drift=found[0],
-                             outliers=outliers, noise=noise)
+                             outliers=outliers, noise=noise, row_info=row_info)
+    if row_info is None:
+        info_rows = _time_correlation_info(meas, unexplained)
+        if info_rows is not None:
+            return _diagnose(columns, meas, names, base_method, folds, max_effects, drift=drift, outliers=outliers,
+                             noise=noise, row_info=info_rows)
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
         drift = {**drift, **_drift_summary(meas, runs, rate, np.sqrt(state.sigma2 / tt) / meas.weight_of_run[runs])}

@@ -329,6 +329,9 @@ def report_text(report: dict) -> str:
             if r.get("delta_bic_small_sample") is not None:
                 line += (f", F form {r['delta_bic_small_sample']:+.1f} (noise variance on the residual's degrees "
                          "of freedom; needs the same)")
+            if r.get("delta_bic_correlated_noise") is not None:
+                line += (f", {r['delta_bic_correlated_noise']:+.1f} with its readings' correlation in time allowed "
+                         f"for (each worth {r['information_share']:.2f} of an independent one; needs the same)")
             lines.append(line)
     lines += _coverage_lines(method)
     unexplained = report.get("unexplained") or []
@@ -388,11 +391,14 @@ def _signs_line(u: dict) -> str:
                        "hysteresis that changes with position).")
     if ps["pattern"] == "in_time":
         optimism = np.sqrt((1 + rho) / (1 - rho)) if rho < 1 else float("inf")
+        share = ps.get("information_share", 1.0)
+        tests = (f"The effects' tests allowed for it (each of these readings worth {share:.2f} of an independent "
+                 "one); their uncertainties treat readings as independent" if share < 1.0 else
+                 "The tests and uncertainties in this report treat readings as independent")
         return line + (f" It is in the passes' sum and difference alike ({sums}; lag-1 autocorrelation {rho:.2f} "
                        "of the difference): noise correlated in time along each pass (air turbulence in the beam "
-                       "path, vibration, a drift within a pass), not a shape the machine repeats. The tests and "
-                       "uncertainties in this report treat readings as independent: for these runs they are "
-                       f"optimistic by up to about {optimism:.1f}x.")
+                       f"path, vibration, a drift within a pass), not a shape the machine repeats. {tests}: for "
+                       f"these runs they are optimistic by up to about {optimism:.1f}x.")
     return line + f" Its two passes do not tell whether the machine repeats it ({sums})."
 
 

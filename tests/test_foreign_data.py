@@ -2058,13 +2058,19 @@ def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes
     assert set(patterns) <= {"in_time", None} and patterns.count("in_time") >= 0.8 * len(patterns), patterns
     lag1 = np.median([u["passes"]["difference_lag1_autocorrelation"] for u in signs])
     assert lag1 == pytest.approx(rho, abs=0.15)
+    # the diagnosis ran again with each such reading worth (1 - rho) / (1 + rho) of an independent one
+    for u in signs:
+        if u["passes"]["pattern"] == "in_time":
+            r = u["passes"]["difference_lag1_autocorrelation"]
+            assert u["passes"]["information_share"] == pytest.approx((1 - r) / (1 + r), rel=1e-9)
     # the repeatability is taken from neighbouring readings, which the correlation makes alike: the
     # groups' residuals are 1.5-2x it, and the report says that this is no evidence of a shape
     for u in rep["unexplained"]:
         if u["test"] == "repeatability":
             assert u["noise_correlated_in_time"], u
     text = report_text(rep)
-    assert "noise correlated in time along each pass" in text and "optimistic by up to about" in text
+    assert "noise correlated in time along each pass" in text and "The effects' tests allowed for it" in text
+    assert "their uncertainties treat readings as independent: for these runs they are optimistic by up to" in text
     assert "a shape along the travel that the machine repeats" not in text and "a shape seen in some runs" not in text
 
 
@@ -2103,3 +2109,77 @@ def test_predict_notes_points_beyond_the_measured_travel_and_temperatures(tmp_pa
     points.write_text("x_mm,y_mm,z_mm,temperature_c\n1200,600,350,22\n100,100,100,18\n")
     assert main(["--home", home, "predict", "--machine", "WARMP", "--points", str(points)]) == 0
     assert "note:" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["squareness", "reversal", "thermal", "periodic"])
+def test_effects_at_the_floors_are_found_under_noise_correlated_in_time(tmp_path, kind):
+    """Under AR(1) noise of lag-1 0.5 along each run (sd 0.4 um), each effect at issue 4's floor
+    (squareness 20-25 urad, reversal 4-5 um, thermal 1.5-2 um/°C, periodic 2-3 um at 3-4 target
+    spacings) is found on its place within 20 %, and nothing else: the tests' allowance for the
+    correlation (core._time_correlation_info: each reading of such a kind worth (1 - rho) /
+    (1 + rho) ~ 1/3 of an independent one) costs these effects nothing (on 16 such campaigns the
+    parameters came out within 5 %), where without it the same noise passed 0.2 urad squareness
+    angles (test below)."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([["squareness", "reversal", "thermal", "periodic"].index(kind), 50])
+    tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
+    nt = {a: int(rng.integers(25, 40)) for a in "XYZ"}
+    comp = str(rng.choice(COMPONENTS))
+    kw, place, size = {}, comp, 0.0
+    if kind == "squareness":
+        place = str(rng.choice(["XY", "YZ", "ZX"]))
+        size = float(rng.uniform(20, 25))
+        kw["squareness_urad"] = {place: size}
+    elif kind == "reversal":
+        size = float(rng.uniform(4, 5))
+        kw["reversal_um"] = {comp: size}
+    elif kind == "thermal":
+        size = float(rng.uniform(1.5, 2.0))
+        kw["thermal"] = {comp: _smooth(rng, *tr[comp[0]], size)}
+    else:
+        L = tr[comp[0]][1]
+        size = float(rng.uniform(2, 3))
+        kw["periodic"] = {comp: (float(min(rng.uniform(3, 4) * L / (nt[comp[0]] - 1), L / 5)), size, 1.0)}
+    m = ForeignMachine("ARF", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
+                       noise_um=0.05, **kw)
+    table = concat(full_plan(m, rng, nt, T0))
+    write_csv(with_time_correlated_noise(table, rng, 0.4, 0.5), tmp_path / "arf.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "arf.csv").table)).to_report("ARF", 1)
+    assert [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]] == [(kind, place)]
+    (e,) = rep["effects"]
+    key = {"squareness": "urad", "reversal": "um", "thermal": "um_per_c", "periodic": "amplitude_um"}[kind]
+    assert abs(e["parameters"][key]) == pytest.approx(size, rel=0.2)
+    assert any((u.get("passes") or {}).get("information_share", 1.0) < 0.5 for u in rep["unexplained"])
+
+
+def test_noise_correlated_in_time_passes_no_squareness_once_its_information_is_allowed_for(tmp_path):
+    """A 35.8 urad XY squareness under AR(1) noise of lag-1 0.7 (sd 0.3 um): with every reading
+    counted as independent, 0.25 and 0.22 urad of squareness in YZ and ZX passed too (z 5.9 and
+    4.5, BIC gains over their thresholds: the code before core._time_correlation_info, on 1 of
+    16 such campaigns). With the readings of the kinds whose noise is correlated in time worth
+    (1 - rho) / (1 + rho) ~ 0.2 of an independent one, they do not, and the report gives both
+    gains of the closest."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([3, 70])
+    tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
+    plane, angle = str(rng.choice(["XY", "YZ", "ZX"])), float(rng.uniform(20, 40))
+    m = ForeignMachine("AR7", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
+                       noise_um=0.05, squareness_urad={plane: angle})
+    table = concat(full_plan(m, rng, {a: int(rng.integers(20, 36)) for a in "XYZ"}, T0))
+    write_csv(with_time_correlated_noise(table, rng, 0.3, 0.7), tmp_path / "ar7.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "ar7.csv").table)).to_report("AR7", 1)
+    assert (plane, round(angle, 1)) == ("XY", 35.8)
+    ((e_plane, e_angle),) = [(e["plane"], e["parameters"]["urad"]) for e in rep["effects"]]
+    assert e_plane == "XY" and e_angle == pytest.approx(angle, rel=0.05)
+    (sq,) = [r for r in rep["strongest_rejected"] if r["effect"] == "squareness"]
+    assert sq["plane"] in ("YZ", "ZX")
+    assert sq["delta_bic"] > sq["threshold_bic"] >= sq["delta_bic_correlated_noise"]
+    assert 0.1 < sq["information_share"] < 0.35
+    assert "with its readings' correlation in time allowed for" in report_text(rep)
