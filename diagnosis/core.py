@@ -1118,6 +1118,33 @@ def _info_gain(d_bic: float, d_small: float, rss0: float, rss1: float, dof1: flo
     return float(d_bic - (1.0 - info) * lr), float(d_small - (1.0 - info) * fz)
 
 
+def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measurements,
+                 row_info: np.ndarray | None) -> float:
+    """The gain a selection step ranks candidate ``c`` by: its BIC gain ``d_bic``, or, with rows of
+    noise correlated in time (``row_info``), that gain with its likelihood ratio scaled by the
+    share of information of the rows it touches (:func:`_info_gain`; the raw gain would let a
+    candidate that only correlated noise carries stand in front of one that passes). The
+    likelihood ratio is n log(RSS0/RSS1) of the extension ``ext``; for a candidate decided by
+    its own search (no ``ext``: periodic) its BIC gain plus the penalty of its columns and
+    nonlinear parameters. Sets ``evidence["information_share"]`` and
+    ``evidence["delta_bic_correlated_noise"]`` where the share is below 1."""
+    if row_info is None or not np.isfinite(d_bic):  # -inf: vetoed by its own second test (periodic)
+        return float(d_bic)
+    idx, E = c.projected(meas)
+    rows = np.zeros(meas.n, dtype=bool)
+    rows[idx] = True
+    info = _row_info_of(row_info, rows)
+    if info >= 1.0:
+        return float(d_bic)
+    log_n = np.log(state.n_eff)
+    lr = (state.n_eff * np.log(max(state.rss, 1e-300) / max(ext.rss, 1e-300)) if ext is not None
+          else d_bic + log_n * (E.shape[1] + c.extra_params))
+    d_i = float(d_bic - (1.0 - info) * lr)
+    c.evidence["information_share"] = info
+    c.evidence["delta_bic_correlated_noise"] = d_i
+    return d_i
+
+
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
               drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None,
               row_info: np.ndarray | None = None) -> "Diagnosis":
@@ -1163,8 +1190,9 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                     continue
             if c.fixed_delta_bic is not None:  # decided by its own search; joint fit only if chosen
                 step_gains.append((c.fixed_delta_bic, c))
-                if best is None or c.fixed_delta_bic > best[0]:
-                    best = (c.fixed_delta_bic, c, None, None)
+                d_rank = _ranked_gain(c, c.fixed_delta_bic, None, state, meas, row_info)
+                if best is None or d_rank > best[0]:
+                    best = (d_rank, c, None, None)
                 continue
             ext = c.extend(state, meas, Xsp)
             d_bic = state.bic - (ext.bic + log_n * c.extra_params)
@@ -1174,8 +1202,9 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 if d_o > d_bic:
                     c, ext, d_bic = o, ext_o, d_o
             step_gains.append((d_bic, c))
-            if best is None or d_bic > best[0]:
-                best = (d_bic, c, state, ext)
+            d_rank = _ranked_gain(c, d_bic, ext, state, meas, row_info)
+            if best is None or d_rank > best[0]:
+                best = (d_rank, c, state, ext)
         last_step = (step_gains + gated, thr)
         if best is None:
             log.append({"best": None, "gated": [c.key for _, c in gated], "threshold": float(thr),
@@ -1186,10 +1215,12 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             family = [best[1]] + list(best[1].alternatives())
             for c in family[1:]:
                 ext = c.extend(state, meas, Xsp)
-                d_bic = state.bic - ext.bic
-                if d_bic > best[0]:
-                    best = (d_bic, c, state, ext)
-        d_bic, c, st, ext = best
+                d_rank = _ranked_gain(c, state.bic - ext.bic, ext, state, meas, row_info)
+                if d_rank > best[0]:
+                    best = (d_rank, c, state, ext)
+        _, c, st, ext = best
+        d_bic = float(c.fixed_delta_bic) if c.fixed_delta_bic is not None and st is None else float(
+            state.bic - (ext.bic + log_n * c.extra_params))
         Ep = c.projected_full(meas)
         if st is None:
             st = state.with_penalty(penalty_matrix(shapes, state.p, {**lam, **(c.lam_update or {})}))
