@@ -4,7 +4,10 @@ Target (issue: closed-loop diagnosis): one machine's diagnosis (one default camp
 :func:`simulator.default_plan`, all runs: straightness, diagonals, cutting) in under 2 s on this
 machine. Machines are random (:func:`simulator.random_machine`) with the fleet's random mix of
 effects (:func:`simulator.random_effects`: 30 % clean, else 1-3 effects), simulated before any
-timing. Each diagnosis is timed once, after one untimed warm-up machine (imports, caches).
+timing. Each diagnosis (and each baseline fit) is timed ``--repeat`` times (default 3) after one
+untimed warm-up machine (imports, caches), and its best time kept (``timeit``'s advice: the
+others measure the machine's other tenants; on this 2-core VM single timings of the same
+diagnosis ranged 1.4-2.2 s).
 
 Memory: the peak of Python and numpy allocations (``tracemalloc``) of one diagnosis and of its
 baseline fit, on the first machine, in an untimed pass. Target: under
@@ -22,7 +25,7 @@ the machine's default threads on 2 cores); ``--threads N`` sets ``OMP_NUM_THREAD
 ``OPENBLAS_NUM_THREADS`` / ``MKL_NUM_THREADS`` = N before numpy loads, ``--threads 0`` leaves the
 environment alone.
 
-    uv run python -m benchmarks.diagnosis [--machines 10] [--seed 1] [--threads N] [--targets N]
+    uv run python -m benchmarks.diagnosis [--machines 10] [--seed 1] [--threads N] [--targets N] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ def _parse(argv):
                              "0: leave the environment alone)")
     parser.add_argument("--targets", type=int, default=None,
                         help="straightness targets per axis (a dense campaign); default: the simulator's plan")
+    parser.add_argument("--repeat", type=int, default=3, help="timings per machine; the best is kept")
     return parser.parse_args(argv)
 
 
@@ -86,20 +90,24 @@ def main(argv=None) -> int:
     diagnose(warm_cols)
     fit_machine(_straightness(warm_cols))
     mem_fit, mem_diag = _peak_bytes(fit_machine, _straightness(pool[1][1])), _peak_bytes(diagnose, pool[1][1])
-    print(f"diagnosis benchmark: {args.machines} machines, BLAS threads {threads}, {os.cpu_count()} cpus")
+    print(f"diagnosis benchmark: {args.machines} machines, BLAS threads {threads}, {os.cpu_count()} cpus, "
+          f"best of {max(args.repeat, 1)} timings each")
     print(f"{'machine':8s} {'points':>6s} {'fit s':>7s} {'diagnose s':>10s} {'ratio':>6s}  effects true -> found")
     t_fit, t_diag = [], []
     for mid, cols, truth in pool[1:]:
         straight = _straightness(cols)
-        t0 = time.perf_counter()
-        fit_machine(straight)
-        t1 = time.perf_counter()
-        d = diagnose(cols)
-        t2 = time.perf_counter()
-        t_fit.append(t1 - t0)
-        t_diag.append(t2 - t1)
+        tf = td = np.inf
+        for _ in range(max(args.repeat, 1)):
+            t0 = time.perf_counter()
+            fit_machine(straight)
+            t1 = time.perf_counter()
+            d = diagnose(cols)
+            t2 = time.perf_counter()
+            tf, td = min(tf, t1 - t0), min(td, t2 - t1)
+        t_fit.append(tf)
+        t_diag.append(td)
         found = [f.candidate.key for f in d.effects]
-        print(f"{mid:8s} {cols['error_um'].size:6d} {t1 - t0:7.3f} {t2 - t1:10.3f} {(t2 - t1) / (t1 - t0):6.1f}"
+        print(f"{mid:8s} {cols['error_um'].size:6d} {tf:7.3f} {td:10.3f} {td / tf:6.1f}"
               f"  {','.join(truth) or '-'} -> {','.join(found) or '-'}")
     f, g = np.array(t_fit), np.array(t_diag)
     print(f"fit_machine (straightness-only, baseline): mean {f.mean():.3f} s/machine")
