@@ -1070,11 +1070,6 @@ def _fitted_noise(noise: tuple | None, meas: Measurements, state: FitState, sigm
     return out
 
 
-#: Smallest share of information :func:`_time_correlation_info` gives a row: (1 - rho) / (1 + rho)
-#: at :data:`PATTERN_MAX_RHO`, the largest correlation the pattern test takes.
-MIN_ROW_INFO = (1.0 - PATTERN_MAX_RHO) / (1.0 + PATTERN_MAX_RHO)
-
-
 def _time_correlation_info(meas: Measurements, unexplained: list[dict]) -> np.ndarray | None:
     """(n,) each row's share of information under noise correlated in time, or None where no
     kind of run shows such noise. A row of a kind whose signs entry is ``in_time``
@@ -1105,6 +1100,16 @@ def _row_info_of(row_info: np.ndarray | None, rows: np.ndarray) -> float:
     return float(np.mean(row_info[rows]))
 
 
+def _candidate_info(row_info: np.ndarray | None, meas: Measurements, c: Candidate) -> float:
+    """:func:`_row_info_of` the rows of the runs candidate ``c``'s columns touch
+    (:meth:`Candidate.projected`), as a selection step ranks it and as its acceptance is tested."""
+    if row_info is None:
+        return 1.0
+    rows = np.zeros(meas.n, dtype=bool)
+    rows[c.projected(meas)[0]] = True
+    return _row_info_of(row_info, rows)
+
+
 def _info_gain(d_bic: float, d_small: float, rss0: float, rss1: float, dof1: float, n_eff: float,
                info: float) -> tuple[float, float]:
     """The BIC gain ``d_bic`` and its F form ``d_small`` (:func:`diagnosis.joint.small_sample_gain`)
@@ -1130,15 +1135,12 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
     ``evidence["delta_bic_correlated_noise"]`` where the share is below 1."""
     if row_info is None or not np.isfinite(d_bic):  # -inf: vetoed by its own second test (periodic)
         return float(d_bic)
-    idx, E = c.projected(meas)
-    rows = np.zeros(meas.n, dtype=bool)
-    rows[idx] = True
-    info = _row_info_of(row_info, rows)
+    info = _candidate_info(row_info, meas, c)
     if info >= 1.0:
         return float(d_bic)
     log_n = np.log(state.n_eff)
     lr = (state.n_eff * np.log(max(state.rss, 1e-300) / max(ext.rss, 1e-300)) if ext is not None
-          else d_bic + log_n * (E.shape[1] + c.extra_params))
+          else d_bic + log_n * (c.projected(meas)[1].shape[1] + c.extra_params))
     d_i = float(d_bic - (1.0 - info) * lr)
     c.evidence["information_share"] = info
     c.evidence["delta_bic_correlated_noise"] = d_i
@@ -1227,7 +1229,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             ext = st.extend(Ep)
         dof1 = state.n_eff - ext.edf
         d_small = small_sample_gain(d_bic, state.rss, ext.rss, dof1, state.n_eff)
-        info = _row_info_of(row_info, _touched_rows(meas, Ep))
+        info = _candidate_info(row_info, meas, c)
         d_bic_i, d_small_i = _info_gain(d_bic, d_small, state.rss, ext.rss, dof1, state.n_eff, info)
         log.append({"best": c.key, "variant": c.variant, "delta_bic": float(d_bic),
                     "delta_bic_small_sample": d_small, "threshold": float(thr),

@@ -379,7 +379,8 @@ def _signs_line(u: dict) -> str:
             f"{u['lag1_autocorrelation']:.2f}), RMS {u['rms_um']:.2f} um ({u['rms_over_noise']:.1f}x the noise).")
     ps = u.get("passes")
     if not ps:
-        return line + " Its runs are not read both ways at the same targets, so their passes cannot tell what it is."
+        return line + (" Too few of its targets are read in both a forward and a reverse pass of one run (passes "
+                       "of equal length) for the passes to tell what it is.")
     sums = f"the passes' sum is {ps['sum_over_noise']:.1f}x the noise, their difference {ps['difference_over_noise']:.1f}x"
     rho = ps["difference_lag1_autocorrelation"]
     if ps["pattern"] == "both_passes":

@@ -58,13 +58,14 @@ def predict_table(model, points: pa.Table) -> pa.Table:
 
 
 def measured_travel_mm(model) -> dict[str, tuple[float, float]]:
-    """Per moving axis, the span its fitted components were measured over (mm): the union of
-    their travels. Axes without a component are absent."""
+    """Per moving axis, the span over which every one of its fitted components was measured (mm):
+    the intersection of their travels (beyond it at least one of them holds its end value).
+    Axes without a component are absent."""
     out: dict[str, tuple[float, float]] = {}
     for name, comp in model.components.items():
         lo, hi = (float(v) for v in comp.travel_mm)
         a = name[0]
-        out[a] = (min(lo, out[a][0]), max(hi, out[a][1])) if a in out else (lo, hi)
+        out[a] = (max(lo, out[a][0]), min(hi, out[a][1])) if a in out else (lo, hi)
     return out
 
 

@@ -2111,6 +2111,19 @@ def test_predict_notes_points_beyond_the_measured_travel_and_temperatures(tmp_pa
     assert "note:" not in capsys.readouterr().err
 
 
+def test_measured_travel_of_an_axis_is_where_every_component_of_it_was_measured():
+    """X's components measured over 0-3000 and 200-2500 mm: beyond 200-2500 one of them holds its
+    end value, so that is the travel the predict notes count from."""
+    from types import SimpleNamespace
+
+    from service.predict import measured_travel_mm
+
+    model = SimpleNamespace(components={"XY": SimpleNamespace(travel_mm=(0.0, 3000.0)),
+                                        "XZ": SimpleNamespace(travel_mm=(200.0, 2500.0)),
+                                        "ZX": SimpleNamespace(travel_mm=(-400.0, 0.0))})
+    assert measured_travel_mm(model) == {"X": (200.0, 2500.0), "Z": (-400.0, 0.0)}
+
+
 @pytest.mark.parametrize("kind", ["squareness", "reversal", "thermal", "periodic"])
 def test_effects_at_the_floors_are_found_under_noise_correlated_in_time(tmp_path, kind):
     """Under AR(1) noise of lag-1 0.5 along each run (sd 0.4 um), each effect at issue 4's floor
