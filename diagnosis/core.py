@@ -1344,7 +1344,10 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     aliases = _aliases(state, accepted, last_cands, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]
-        params, unc, extra = f.candidate.summarize(th, _covariance(state, f, cov, shapes, lam))
+        # under noise correlated in time its rows tell info of what independent readings would:
+        # the covariance is 1 / info times the white-noise one (_time_correlation_info)
+        info = _row_info_of(row_info, f.rows)
+        params, unc, extra = f.candidate.summarize(th, _covariance(state, f, cov, shapes, lam) / info)
         f.parameters, f.uncertainty = params, unc
         f.term = f.candidate.term(th)
         abl = ablate(state, accepted, [f], shapes, lam)[0]
@@ -1358,8 +1361,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                       "n_points": int(f.rows.sum()), "n_points_cross_validated": int(ok.sum()),
                       "n_runs": int(np.unique(meas.run[f.rows]).size), **f.candidate.evidence, **extra,
                       "identifiable": not aliases[f.candidate.key], "aliases": aliases[f.candidate.key]}
-        if row_info is not None:  # its test allowed for noise correlated in time on its rows
-            f.evidence["information_share"] = _row_info_of(row_info, f.rows)
+        if row_info is not None:  # its test and uncertainty allowed for noise correlated in time on its rows
+            f.evidence["information_share"] = info
     rejected = _strongest_rejected(*last_step, {f.candidate.key for f in accepted})
     resid = state.residual()
     pairs = _pass_pairs(meas, state)

@@ -393,13 +393,14 @@ def _signs_line(u: dict) -> str:
     if ps["pattern"] == "in_time":
         optimism = np.sqrt((1 + rho) / (1 - rho)) if rho < 1 else float("inf")
         share = ps.get("information_share", 1.0)
-        tests = (f"The effects' tests allowed for it (each of these readings worth {share:.2f} of an independent "
-                 "one); their uncertainties treat readings as independent" if share < 1.0 else
-                 "The tests and uncertainties in this report treat readings as independent")
+        tests = (f" The effects' tests and uncertainties allowed for it: each of these readings counts as "
+                 f"{share:.2f} of an independent one, which widens an uncertainty they determine by up to "
+                 f"{optimism:.1f}x." if share < 1.0 else
+                 " The tests and uncertainties in this report treat readings as independent: for these runs they "
+                 f"are optimistic by up to about {optimism:.1f}x.")
         return line + (f" It is in the passes' sum and difference alike ({sums}; lag-1 autocorrelation {rho:.2f} "
                        "of the difference): noise correlated in time along each pass (air turbulence in the beam "
-                       f"path, vibration, a drift within a pass), not a shape the machine repeats. {tests}: for "
-                       f"these runs they are optimistic by up to about {optimism:.1f}x.")
+                       f"path, vibration, a drift within a pass), not a shape the machine repeats.{tests}")
     return line + f" Its two passes do not tell whether the machine repeats it ({sums})."
 
 

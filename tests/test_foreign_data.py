@@ -2069,8 +2069,8 @@ def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes
         if u["test"] == "repeatability":
             assert u["noise_correlated_in_time"], u
     text = report_text(rep)
-    assert "noise correlated in time along each pass" in text and "The effects' tests allowed for it" in text
-    assert "their uncertainties treat readings as independent: for these runs they are optimistic by up to" in text
+    assert "noise correlated in time along each pass" in text
+    assert "The effects' tests and uncertainties allowed for it: each of these readings counts as 0." in text
     assert "a shape along the travel that the machine repeats" not in text and "a shape seen in some runs" not in text
 
 
@@ -2196,3 +2196,36 @@ def test_noise_correlated_in_time_passes_no_squareness_once_its_information_is_a
     assert sq["delta_bic"] > sq["threshold_bic"] >= sq["delta_bic_correlated_noise"]
     assert 0.1 < sq["information_share"] < 0.35
     assert "with its readings' correlation in time allowed for" in report_text(rep)
+
+
+def test_uncertainties_under_noise_correlated_in_time_cover_the_truth(tmp_path):
+    """Six campaigns, each with a squareness (20-40 urad) and a reversal (4-6 um), under AR(1)
+    noise of lag-1 0.6 (sd 0.4 um). Counted as independent, the readings gave sds about half
+    the errors' spread (2 of the 12 errors at 3.3 and 4.4 sd). With each reading of an
+    ``in_time`` kind worth (1 - rho) / (1 + rho) of an independent one, the covariance is
+    1 / that share times the white-noise one, and every error is within 3 sd, most within 2.
+    The truth of a squareness is the declared angle plus the shapes' slopes
+    (:meth:`ForeignMachine.effective_squareness_urad`; ~0 here, the shapes are line-free)."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    z = []
+    for seed in range(6):
+        rng = np.random.default_rng([seed, 90])
+        tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
+        plane, angle = str(rng.choice(["XY", "YZ", "ZX"])), float(rng.uniform(20, 40))
+        comp, rev = str(rng.choice(COMPONENTS)), float(rng.uniform(4, 6))
+        m = ForeignMachine("CV", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
+                           noise_um=0.05, squareness_urad={plane: angle}, reversal_um={comp: rev})
+        table = concat(full_plan(m, rng, {a: int(rng.integers(20, 36)) for a in "XYZ"}, T0))
+        write_csv(with_time_correlated_noise(table, rng, 0.4, 0.6), tmp_path / "cv.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "cv.csv").table)).to_report("CV", 1)
+        by_place = {(e["effect"], e.get("plane") or e.get("component")): e for e in rep["effects"]}
+        assert set(by_place) == {("squareness", plane), ("reversal", comp)}, seed
+        for (effect, place), e in by_place.items():
+            key, truth = ("urad", m.effective_squareness_urad(place)) if effect == "squareness" else ("um", rev)
+            assert 0.1 < e["evidence"]["information_share"] < 0.5
+            z.append((e["parameters"][key] - truth) / e["uncertainty"][key])
+    z = np.abs(np.array(z))
+    assert np.all(z <= 3.0) and np.sum(z <= 2.0) >= 10, np.round(z, 1)
