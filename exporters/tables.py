@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fitting.spatial import travel_by_axis_mm
+
 AXES = ("X", "Y", "Z")
 
 #: Largest correction a table may hold, µm: Sinumerik's default limit of the summed cross-error
@@ -120,16 +122,6 @@ def choose_pitch_mm(model, ref, base, i, lo, hi) -> tuple[float, float]:
     return pitch, err
 
 
-def model_travel_mm(model) -> dict[str, tuple[float, float]]:
-    """Per axis, the union of the measured travels of the components that move it."""
-    out: dict[str, tuple[float, float]] = {}
-    for name, comp in model.components.items():
-        lo, hi = comp.travel_mm
-        a = name[0]
-        out[a] = (min(lo, out[a][0]), max(hi, out[a][1])) if a in out else (float(lo), float(hi))
-    return out
-
-
 def _reference_state(n: int) -> dict:
     return {
         "temperature_c": np.full(n, 20.0),
@@ -164,7 +156,7 @@ def build_tables(model, *, pitch_mm: float | None = None, max_correction_um: flo
         e.g. two-axis terms), ``interpolation_max_um`` (largest error of the linear
         interpolation between table points along each axis), ``max_correction_um``.
     """
-    travel = model_travel_mm(model)
+    travel = travel_by_axis_mm(model.components)
     ref = np.array([travel.get(a, (0.0, 0.0))[0] for a in AXES])
     base = _predict(model, ref[None, :])[0]
     tables = []
@@ -238,7 +230,7 @@ def term_summaries(model, n_points: int = 2000) -> list[dict]:
     it at the reference state that one-axis tables cannot carry, e.g. an Abbe term coupling two
     axes). Found numerically at random points of the travel, so any term type is classified.
     """
-    travel = model_travel_mm(model)
+    travel = travel_by_axis_mm(model.components)
     if not model.terms:
         return []
     rng = np.random.default_rng(1)

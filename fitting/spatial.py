@@ -28,12 +28,25 @@ import numpy as np
 from ._axis_eval import CHUNK, AxisEvaluator, make_buffers
 from .component import COMPONENTS, ComponentFit
 
-__all__ = ["SpatialModel", "TERMS", "register_term", "AXIS_INDEX"]
+__all__ = ["SpatialModel", "TERMS", "register_term", "AXIS_INDEX", "travel_by_axis_mm"]
 
 AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
 
 #: name -> term class with ``from_dict``; open registry for the diagnosis' effect terms.
 TERMS: dict[str, type] = {}
+
+
+def travel_by_axis_mm(components: Mapping[str, ComponentFit], common: bool = False) -> dict[str, tuple[float, float]]:
+    """Per moving axis, the measured travel of its components (mm): their union, or with
+    ``common`` their intersection, the span over which none of them holds an end value (module
+    docstring). Axes without a component are absent."""
+    out: dict[str, tuple[float, float]] = {}
+    pick = (max, min) if common else (min, max)
+    for name, comp in components.items():
+        lo, hi = (float(v) for v in comp.travel_mm)
+        a = name[0]
+        out[a] = (pick[0](lo, out[a][0]), pick[1](hi, out[a][1])) if a in out else (lo, hi)
+    return out
 
 
 def register_term(name: str):

@@ -10,6 +10,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
+from fitting.spatial import travel_by_axis_mm
 from schemas.query_points import read_query_points
 from warehouse.ingest import write_atomic_bytes
 
@@ -57,18 +58,6 @@ def predict_table(model, points: pa.Table) -> pa.Table:
     return out
 
 
-def measured_travel_mm(model) -> dict[str, tuple[float, float]]:
-    """Per moving axis, the span over which every one of its fitted components was measured (mm):
-    the intersection of their travels (beyond it at least one of them holds its end value).
-    Axes without a component are absent."""
-    out: dict[str, tuple[float, float]] = {}
-    for name, comp in model.components.items():
-        lo, hi = (float(v) for v in comp.travel_mm)
-        a = name[0]
-        out[a] = (max(lo, out[a][0]), min(hi, out[a][1])) if a in out else (lo, hi)
-    return out
-
-
 def _span(v: np.ndarray, unit: str) -> str:
     """``"a unit"`` or ``"a to b unit"`` for the values ``v`` (m,)."""
     lo, hi = float(v.min()), float(v.max())
@@ -77,13 +66,13 @@ def _span(v: np.ndarray, unit: str) -> str:
 
 def extrapolation_notes(model, record: dict, points: pa.Table) -> list[str]:
     """One line per way the points reach beyond what the model was measured on: positions
-    outside an axis' measured travel (the model holds each component's end value there,
-    fitting.spatial: a value nobody measured), and temperatures outside those of the runs the
+    outside an axis' measured travel (where every component of it was measured; beyond, the model
+    holds a component's end value, fitting.spatial: a value nobody measured), and temperatures outside those of the runs the
     thermal terms were fitted on (``stats`` of the registered model, temperature_min_c /
     temperature_max_c; the terms extrapolate linearly in temperature). Empty when neither."""
     n = points.num_rows
     notes = []
-    for a, (lo, hi) in sorted(measured_travel_mm(model).items()):
+    for a, (lo, hi) in sorted(travel_by_axis_mm(model.components, common=True).items()):
         p = np.asarray(points.column(f"{a.lower()}_mm").to_numpy(zero_copy_only=False), float)
         tol = 1e-9 * max(abs(lo), abs(hi), 1.0)
         out = (p < lo - tol) | (p > hi + tol)

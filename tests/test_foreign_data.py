@@ -2116,12 +2116,12 @@ def test_measured_travel_of_an_axis_is_where_every_component_of_it_was_measured(
     end value, so that is the travel the predict notes count from."""
     from types import SimpleNamespace
 
-    from service.predict import measured_travel_mm
+    from fitting.spatial import travel_by_axis_mm
 
-    model = SimpleNamespace(components={"XY": SimpleNamespace(travel_mm=(0.0, 3000.0)),
-                                        "XZ": SimpleNamespace(travel_mm=(200.0, 2500.0)),
-                                        "ZX": SimpleNamespace(travel_mm=(-400.0, 0.0))})
-    assert measured_travel_mm(model) == {"X": (200.0, 2500.0), "Z": (-400.0, 0.0)}
+    components = {"XY": SimpleNamespace(travel_mm=(0.0, 3000.0)), "XZ": SimpleNamespace(travel_mm=(200.0, 2500.0)),
+                  "ZX": SimpleNamespace(travel_mm=(-400.0, 0.0))}
+    assert travel_by_axis_mm(components, common=True) == {"X": (200.0, 2500.0), "Z": (-400.0, 0.0)}
+    assert travel_by_axis_mm(components) == {"X": (0.0, 3000.0), "Z": (-400.0, 0.0)}  # the export tables' span
 
 
 @pytest.mark.parametrize("kind", ["squareness", "reversal", "thermal", "periodic"])
