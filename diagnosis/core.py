@@ -51,7 +51,7 @@ from scipy import stats as sst
 from .data import AXES, COMPONENTS, Measurements
 from .effects import EFFECTS, Candidate, Context
 from .effects.base import diagonal_rows
-from .joint import FitState, _solve_spd, make_folds, small_sample_gain, whitener
+from .joint import FitState, _solve_spd, evidence_parts, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
 
@@ -1118,9 +1118,8 @@ def _info_gain(d_bic: float, d_small: float, rss0: float, rss1: float, dof1: flo
     :func:`_time_correlation_info`); the penalties stay. ``info`` = 1 returns both unchanged."""
     if info >= 1.0 or not (rss1 > 0.0):
         return float(d_bic), float(d_small)
-    lr = n_eff * np.log(max(rss0, 1e-300) / rss1)
-    fz = dof1 * (rss0 - rss1) / rss1
-    return float(d_bic - (1.0 - info) * lr), float(d_small - (1.0 - info) * fz)
+    lr, f_part = evidence_parts(rss0, rss1, dof1, n_eff)
+    return float(d_bic - (1.0 - info) * lr), float(d_small - (1.0 - info) * f_part)
 
 
 def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measurements,
@@ -1139,7 +1138,7 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
     if info >= 1.0:
         return float(d_bic)
     log_n = np.log(state.n_eff)
-    lr = (state.n_eff * np.log(max(state.rss, 1e-300) / max(ext.rss, 1e-300)) if ext is not None
+    lr = (evidence_parts(state.rss, max(ext.rss, 1e-300), 0.0, state.n_eff)[0] if ext is not None
           else d_bic + log_n * (c.projected(meas)[1].shape[1] + c.extra_params))
     d_i = float(d_bic - (1.0 - info) * lr)
     c.evidence["information_share"] = info

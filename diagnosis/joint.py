@@ -26,8 +26,8 @@ import scipy.linalg as sla
 
 from .data import Measurements
 
-__all__ = ["FitState", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "small_sample_gain", "make_folds",
-           "whitener"]
+__all__ = ["FitState", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "evidence_parts", "small_sample_gain",
+           "make_folds", "whitener"]
 
 
 def bic(rss: float, edf: float, n_eff: int) -> float:
@@ -35,6 +35,13 @@ def bic(rss: float, edf: float, n_eff: int) -> float:
     every model): ``n log(RSS/n) + log(n) edf`` (Schwarz 1978; edf for penalised fits, Hastie &
     Tibshirani 1990 §3.5)."""
     return float(n_eff * np.log(max(rss, 1e-300) / n_eff) + np.log(n_eff) * edf)
+
+
+def evidence_parts(rss_without: float, rss_with: float, dof_with: float, n_eff: float) -> tuple[float, float]:
+    """The evidence parts of a term's gain: the likelihood ratio ``n log(RSS0/RSS1)`` of the BIC
+    gain and its F form ``dof1 (RSS0 - RSS1) / RSS1`` (:func:`small_sample_gain`); RSS1 > 0."""
+    return (float(n_eff * np.log(max(rss_without, 1e-300) / rss_with)),
+            float(dof_with * (rss_without - rss_with) / rss_with))
 
 
 def small_sample_gain(delta_bic: float, rss_without: float, rss_with: float, dof_with: float, n_eff: int) -> float:
@@ -49,8 +56,8 @@ def small_sample_gain(delta_bic: float, rss_without: float, rss_with: float, dof
     The diagnosis accepts (and keeps) a term only when both forms pass its threshold."""
     if not (rss_with > 0.0 and dof_with > 0.0):
         return float(delta_bic)
-    lr = n_eff * np.log(max(rss_without, 1e-300) / rss_with)
-    return float(delta_bic - lr + dof_with * (rss_without - rss_with) / rss_with)
+    lr, f_part = evidence_parts(rss_without, rss_with, dof_with, n_eff)
+    return float(delta_bic - lr + f_part)
 
 
 #: Reciprocal condition number below which a normal matrix counts as singular: some combination of

@@ -2029,6 +2029,24 @@ def test_diagonal_points_beyond_the_straightness_runs_travel_are_left_out(tmp_pa
         assert "beyond the straightness runs' travel, left out" in report_text(rep)
 
 
+def _ar_campaign(tmp_path, rng, tr: dict, *, lag1: float, sd_um: float, machine_id: str,
+                 n_targets: dict | None = None, **effects) -> tuple[ForeignMachine, dict]:
+    """The other tool's full plan on travels ``tr`` with line-free shapes of 3-12 um, 0.05 um of
+    white noise and AR(1) noise of lag-1 ``lag1`` and sd ``sd_um`` along each run
+    (:func:`foreign_tool.with_time_correlated_noise`), ``effects`` as ForeignMachine's; targets
+    ``n_targets`` or 20-35 per axis drawn after the shapes. Returns the machine and its report."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    m = ForeignMachine(machine_id, tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
+                       noise_um=0.05, **effects)
+    nt = n_targets if n_targets is not None else {a: int(rng.integers(20, 36)) for a in "XYZ"}
+    table = concat(full_plan(m, rng, nt, T0))
+    write_csv(with_time_correlated_noise(table, rng, sd_um, lag1), tmp_path / "ar.csv")
+    return m, diagnose(table_columns(read_v1(tmp_path / "ar.csv").table)).to_report(machine_id, 1)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes(tmp_path, seed):
     """AR(1) noise along each run (lag-1 0.6, sd 0.4 um over 0.05 um of white noise), no effect,
@@ -2039,19 +2057,12 @@ def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes
     their repeatability are marked as no evidence of a shape. Its lag-1 autocorrelation
     (median over the kinds) is the noise's within 0.15: each kind's is an estimate from 40-200
     pairs (sd ~0.06-0.13), less the fit's share."""
-    from diagnosis import diagnose
     from reports.diagnosis import report_text
-    from schemas import read_v1
-    from service.modeling import table_columns
 
     rho = 0.6
     rng = np.random.default_rng([seed, 60])
     tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
-    m = ForeignMachine("AR1", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
-                       noise_um=0.05)
-    table = concat(full_plan(m, rng, {a: int(rng.integers(20, 36)) for a in "XYZ"}, T0))
-    write_csv(with_time_correlated_noise(table, rng, 0.4, rho), tmp_path / "ar.csv")
-    rep = diagnose(table_columns(read_v1(tmp_path / "ar.csv").table)).to_report("AR1", 1)
+    _, rep = _ar_campaign(tmp_path, rng, tr, lag1=rho, sd_um=0.4, machine_id="AR1")
     signs = [u for u in rep["unexplained"] if u["test"] == "signs"]
     assert len(signs) >= 3
     patterns = [u["passes"]["pattern"] for u in signs]
@@ -2133,10 +2144,6 @@ def test_effects_at_the_floors_are_found_under_noise_correlated_in_time(tmp_path
     (1 + rho) ~ 1/3 of an independent one) costs these effects nothing (on 16 such campaigns the
     parameters came out within 5 %), where without it the same noise passed 0.2 urad squareness
     angles (test below)."""
-    from diagnosis import diagnose
-    from schemas import read_v1
-    from service.modeling import table_columns
-
     rng = np.random.default_rng([["squareness", "reversal", "thermal", "periodic"].index(kind), 50])
     tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
     nt = {a: int(rng.integers(25, 40)) for a in "XYZ"}
@@ -2156,11 +2163,7 @@ def test_effects_at_the_floors_are_found_under_noise_correlated_in_time(tmp_path
         L = tr[comp[0]][1]
         size = float(rng.uniform(2, 3))
         kw["periodic"] = {comp: (float(min(rng.uniform(3, 4) * L / (nt[comp[0]] - 1), L / 5)), size, 1.0)}
-    m = ForeignMachine("ARF", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
-                       noise_um=0.05, **kw)
-    table = concat(full_plan(m, rng, nt, T0))
-    write_csv(with_time_correlated_noise(table, rng, 0.4, 0.5), tmp_path / "arf.csv")
-    rep = diagnose(table_columns(read_v1(tmp_path / "arf.csv").table)).to_report("ARF", 1)
+    _, rep = _ar_campaign(tmp_path, rng, tr, lag1=0.5, sd_um=0.4, machine_id="ARF", n_targets=nt, **kw)
     assert [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]] == [(kind, place)]
     (e,) = rep["effects"]
     key = {"squareness": "urad", "reversal": "um", "thermal": "um_per_c", "periodic": "amplitude_um"}[kind]
@@ -2175,19 +2178,12 @@ def test_noise_correlated_in_time_passes_no_squareness_once_its_information_is_a
     16 such campaigns). With the readings of the kinds whose noise is correlated in time worth
     (1 - rho) / (1 + rho) ~ 0.2 of an independent one, they do not, and the report gives both
     gains of the closest."""
-    from diagnosis import diagnose
     from reports.diagnosis import report_text
-    from schemas import read_v1
-    from service.modeling import table_columns
 
     rng = np.random.default_rng([3, 70])
     tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
     plane, angle = str(rng.choice(["XY", "YZ", "ZX"])), float(rng.uniform(20, 40))
-    m = ForeignMachine("AR7", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
-                       noise_um=0.05, squareness_urad={plane: angle})
-    table = concat(full_plan(m, rng, {a: int(rng.integers(20, 36)) for a in "XYZ"}, T0))
-    write_csv(with_time_correlated_noise(table, rng, 0.3, 0.7), tmp_path / "ar7.csv")
-    rep = diagnose(table_columns(read_v1(tmp_path / "ar7.csv").table)).to_report("AR7", 1)
+    _, rep = _ar_campaign(tmp_path, rng, tr, lag1=0.7, sd_um=0.3, machine_id="AR7", squareness_urad={plane: angle})
     assert (plane, round(angle, 1)) == ("XY", 35.8)
     ((e_plane, e_angle),) = [(e["plane"], e["parameters"]["urad"]) for e in rep["effects"]]
     assert e_plane == "XY" and e_angle == pytest.approx(angle, rel=0.05)
@@ -2206,21 +2202,14 @@ def test_uncertainties_under_noise_correlated_in_time_cover_the_truth(tmp_path):
     1 / that share times the white-noise one, and every error is within 3 sd, most within 2.
     The truth of a squareness is the declared angle plus the shapes' slopes
     (:meth:`ForeignMachine.effective_squareness_urad`; ~0 here, the shapes are line-free)."""
-    from diagnosis import diagnose
-    from schemas import read_v1
-    from service.modeling import table_columns
-
     z = []
     for seed in range(6):
         rng = np.random.default_rng([seed, 90])
         tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
         plane, angle = str(rng.choice(["XY", "YZ", "ZX"])), float(rng.uniform(20, 40))
         comp, rev = str(rng.choice(COMPONENTS)), float(rng.uniform(4, 6))
-        m = ForeignMachine("CV", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
-                           noise_um=0.05, squareness_urad={plane: angle}, reversal_um={comp: rev})
-        table = concat(full_plan(m, rng, {a: int(rng.integers(20, 36)) for a in "XYZ"}, T0))
-        write_csv(with_time_correlated_noise(table, rng, 0.4, 0.6), tmp_path / "cv.csv")
-        rep = diagnose(table_columns(read_v1(tmp_path / "cv.csv").table)).to_report("CV", 1)
+        m, rep = _ar_campaign(tmp_path, rng, tr, lag1=0.6, sd_um=0.4, machine_id="CV",
+                              squareness_urad={plane: angle}, reversal_um={comp: rev})
         by_place = {(e["effect"], e.get("plane") or e.get("component")): e for e in rep["effects"]}
         assert set(by_place) == {("squareness", plane), ("reversal", comp)}, seed
         for (effect, place), e in by_place.items():
