@@ -37,7 +37,8 @@
 5. Measurement drift: one drift rate per run measured both ways is tested against the final
    model (:func:`_drift_test`). If the runs drift in time, the rates join every run's nuisance
    and steps 1-4 run once more; ``measurement_drift`` reports the rates the final model leaves
-   (null when the runs did not drift).
+   (null when the runs did not drift). Where the signs then show noise correlated in time, the
+   drift is judged again allowing for it (:func:`_drift_under_correlation`).
 """
 
 from __future__ import annotations
@@ -1148,7 +1149,7 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
               drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None,
-              row_info: np.ndarray | None = None) -> "Diagnosis":
+              row_info: np.ndarray | None = None, drift_refused: bool = False) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance;
     and, once, if some kinds of run carry noise correlated in time (:func:`_pass_pattern`), the
@@ -1332,7 +1333,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         reweighted = one_pass_weights(meas, state.residual() / meas.row_weight, leverage, *noise)
         if reweighted is not None:
             return _diagnose(columns, meas.with_weights(reweighted[0]), names, base_method, folds, max_effects,
-                             drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]), row_info=row_info)
+                             drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]), row_info=row_info,
+                             drift_refused=drift_refused)
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
     cv_base = state0.cv_residual()
@@ -1382,9 +1384,9 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     left = {str(u["runs"]) for u in unexplained}
     for f in accepted:
         f.evidence["unexplained_on_its_runs"] = sorted(left & {str(x) for x in kinds[np.unique(meas.run[f.rows])]})
-    if drift is None and meas.drift_runs is None and meas.t_h is not None:
-        found = _drift_test(meas, state)
-        if found is not None and found[0]["delta_bic"] > found[0]["threshold_bic"]:
+    if drift is None and not drift_refused and meas.drift_runs is None and meas.t_h is not None:
+        found = _drift_test(meas, state, row_info)
+        if found is not None and _drift_passes(found[0]):
             runs = np.zeros(meas.R, dtype=bool)
             runs[found[1]] = True
             return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, drift=found[0],
@@ -1392,11 +1394,18 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     if row_info is None:
         info_rows = _time_correlation_info(meas, unexplained)
         if info_rows is not None:
+            if drift is not None:  # found by the white-noise test: judged again with this allowance
+                drift = _drift_under_correlation(drift, info_rows, meas, np.flatnonzero(meas.drift_runs))
+                if not _drift_passes(drift):  # refused: the diagnosis again without it, and the
+                    # noise's correlation measured there (the rates took up part of it)
+                    return _diagnose(columns, replace(meas, drift_runs=None), names, base_method, folds, max_effects,
+                                     outliers=outliers, noise=noise, drift_refused=True)
             return _diagnose(columns, meas, names, base_method, folds, max_effects, drift=drift, outliers=outliers,
-                             noise=noise, row_info=info_rows)
+                             noise=noise, row_info=info_rows, drift_refused=drift_refused)
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
-        drift = {**drift, **_drift_summary(meas, runs, rate, np.sqrt(state.sigma2 / tt) / meas.weight_of_run[runs])}
+        drift = {**{k: v for k, v in drift.items() if k != "_likelihood_ratio"},
+                 **_drift_summary(meas, runs, rate, np.sqrt(state.sigma2 / tt) / meas.weight_of_run[runs])}
     ok = _validated(cv_base, cv_final)
     if meas.run_weight is not None:  # the rows of weight 1's own, whatever a capped weight does to the pool
         ref = meas.row_weight == 1.0
@@ -1410,7 +1419,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                      noise=noise_report)
 
 
-def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] | None:
+def _drift_test(meas: Measurements, state: FitState,
+                row_info: np.ndarray | None = None) -> tuple[dict, np.ndarray] | None:
     """Whether the runs drift in time during their measurement (thermal drift of the machine or
     the laser's air compensation): one rate per run (um/h), rate * (t - run mean of t), tested
     against the final model by BIC (its log n per rate) plus ``2 ln 2`` (one more hypothesis
@@ -1419,18 +1429,51 @@ def _drift_test(meas: Measurements, state: FitState) -> tuple[dict, np.ndarray] 
     Left out, a drift of the same sign in most runs is a difference between the forward and the
     reverse pass, and was reported as a reversal of half the drift on every component (the other
     tool's campaigns with 0.75-1.5 um of drift per run: 0.5-0.6 um on three or four components).
+    Under noise correlated in time (``row_info`` (n,), :func:`_time_correlation_info`) the likelihood
+    ratio is scaled by the drifting rows' share of information (:func:`_info_gain`), as every
+    effect's test is: AR(1) noise of lag-1 0.8-0.9 along 20-minute runs lent the rates a BIC gain
+    of 20-700 on the other tool's campaigns without any drift (7 of 8 and 8 of 8).
     Returns None (no run can show a drift) or ``(report, runs)``: ``report`` =
     ``{"delta_bic", "threshold_bic", "n_runs", "rate_um_per_h": {"rms", "max", "median"},
     "by_kind": {kind: {"n_runs", "rms", "one_cycle"}},
-    "runs": [{"run_id", "kind", "rate_um_per_h", "sd"}]}``, ``runs`` (k,) int the runs tested."""
+    "runs": [{"run_id", "kind", "rate_um_per_h", "sd"}]}`` (with noise correlated in time also
+    ``delta_bic_correlated_noise``, which then decides, and ``information_share``), ``runs`` (k,)
+    int the runs tested."""
     runs, E = meas.drift_columns()
     if runs.size == 0:
         return None
     ext = state.extend(E)
     sd = np.sqrt(np.maximum(np.diag(ext.cov_unscaled), 0.0) * state.sigma2)
-    report = {"delta_bic": float(state.bic - ext.bic), "threshold_bic": float(2.0 * np.log(2.0)),
-              **_drift_summary(meas, runs, ext.theta, sd)}
-    return report, runs
+    d_bic = float(state.bic - ext.bic)
+    report = {"delta_bic": d_bic, "threshold_bic": float(2.0 * np.log(2.0)),
+              "_likelihood_ratio": evidence_parts(state.rss, max(ext.rss, 1e-300), 0.0, state.n_eff)[0]}
+    if row_info is not None:
+        report = _drift_under_correlation(report, row_info, meas, runs)
+    return {**report, **_drift_summary(meas, runs, ext.theta, sd)}, runs
+
+
+def _drift_passes(report: dict) -> bool:
+    """Whether the drift test's ``report`` (:func:`_drift_test`) passes: its gain, allowing for
+    noise correlated in time where the report does, over its threshold."""
+    return report.get("delta_bic_correlated_noise", report["delta_bic"]) > report["threshold_bic"]
+
+
+def _drift_under_correlation(report: dict, row_info: np.ndarray, meas: Measurements, runs: np.ndarray) -> dict:
+    """The drift test's ``report`` (:func:`_drift_test`) with its likelihood ratio scaled by the
+    share of information of the drifting rows under noise correlated in time (``row_info`` (n,),
+    :func:`_time_correlation_info`; ``runs`` (k,) int the drifting runs), with
+    ``delta_bic_correlated_noise`` and ``information_share`` set (unchanged where the share is 1).
+
+    A drift found by the white-noise test is judged again once the noise is known to be correlated,
+    with the share measured on the diagnosis that carries the drift: without it a real drift is
+    itself a slow change in time (a shared ramp over both passes) and makes its runs look
+    correlated, which would refuse it (a 1.5 um drift per run and a 5 um reversal: a 0.55 um false
+    reversal instead)."""
+    info = _row_info_of(row_info, np.isin(meas.run, runs))
+    if info >= 1.0:
+        return report
+    gain = float(report["delta_bic"] - (1.0 - info) * report["_likelihood_ratio"])
+    return {**report, "delta_bic_correlated_noise": gain, "information_share": info}
 
 
 def _drift_summary(meas: Measurements, runs: np.ndarray, rate: np.ndarray, sd: np.ndarray) -> dict:

@@ -247,9 +247,13 @@ def report_text(report: dict) -> str:
     drift = report.get("measurement_drift")
     if drift:
         r = drift["rate_um_per_h"]
+        gain = f"BIC gain {drift['delta_bic']:.0f}"
+        if "delta_bic_correlated_noise" in drift:
+            gain += (f", {drift['delta_bic_correlated_noise']:.0f} with the readings' correlation in time allowed for "
+                     f"(a reading worth {drift['information_share']:.2f} of an independent one on average)")
         lines.append(
             f"The runs drifted in time while they were measured: a rate per run (median {r['median']:+.2f} um/h, "
-            f"largest {r['max']:.2f} um/h over {drift['n_runs']} runs; BIC gain {drift['delta_bic']:.0f}) is part "
+            f"largest {r['max']:.2f} um/h over {drift['n_runs']} runs; {gain}) is part "
             "of every run's set-up, like its reference line, and the effects below are found with it removed "
             "(left in, a drift of one sign looks like a reversal). Check the laser's environmental compensation "
             "and the machine's warm-up (ISO 230-3) before the next campaign."

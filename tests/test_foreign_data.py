@@ -1004,11 +1004,13 @@ def test_random_positioning_errors_are_found_where_the_diagonals_see_them_and_no
                 assert scales.get(a) == pytest.approx(k[a], rel=0.10), (where, a, scales)
 
 
-def _drifting_campaign(tmp_path, drift_um: float, reversal_um: dict, seed: int, signed: bool = False):
+def _drifting_campaign(tmp_path, drift_um: float, reversal_um: dict, seed: int, signed: bool = False,
+                       time_correlated: tuple | None = None):
     """(machine, v1 columns, {run_id: true drift rate um/h}) of the tool's full plan on a
     4 x 2 x 1 m machine whose straightness runs drift in time while measured: each run's error
     gains a ramp over its duration of ``drift_um`` times U(0.5, 1) (same sign in every run: a
-    machine warming up), or U(-1, 1) with ``signed``."""
+    machine warming up), or U(-1, 1) with ``signed``; with ``time_correlated`` = (sd um, lag-1),
+    AR(1) noise along every run too (:func:`foreign_tool.with_time_correlated_noise`)."""
     from schemas import read_v1
     from service.modeling import table_columns
 
@@ -1025,7 +1027,10 @@ def _drifting_campaign(tmp_path, drift_um: float, reversal_um: dict, seed: int, 
         size = rng.uniform(-1.0, 1.0) if signed else rng.uniform(0.5, 1.0)
         r["error_um"] = np.asarray(r["error_um"]) + size * drift_um * np.arange(n) / (n - 1)  # rows in time order
         rates[r["run_id"][0]] = size * drift_um / ((n - 1) * 20.0 / 3600.0)
-    write_csv(concat(runs), tmp_path / "drift.csv")
+    table = concat(runs)
+    if time_correlated is not None:
+        table = with_time_correlated_noise(table, np.random.default_rng([seed, 99]), *time_correlated)
+    write_csv(table, tmp_path / "drift.csv")
     return m, table_columns(read_v1(tmp_path / "drift.csv").table), rates
 
 
@@ -2192,6 +2197,41 @@ def test_noise_correlated_in_time_passes_no_squareness_once_its_information_is_a
     assert sq["delta_bic"] > sq["threshold_bic"] >= sq["delta_bic_correlated_noise"]
     assert 0.1 < sq["information_share"] < 0.35
     assert "with its readings' correlation in time allowed for" in report_text(rep)
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_noise_correlated_in_time_is_no_drift_and_a_real_drift_under_it_is_kept(tmp_path, seed):
+    """AR(1) noise of lag-1 0.9 (sd 0.4 um, readings 20 s apart: the air changes over minutes)
+    wanders enough within a 20-minute run that one rate per run passed the white-noise drift
+    test by a BIC gain of 290-720 on 8 of 8 such campaigns without any drift, and the report
+    told the engineer the runs had drifted. A drift found by that test is now judged again with
+    each reading's share of information (core._drift_under_correlation), measured with the
+    rates in the model (without them a real drift is itself a slow change in time and makes its
+    runs look correlated: judged so, a real drift under lag-1 0.6-0.8 noise was refused and came
+    out as a 0.55 um reversal of XY). Refused, the diagnosis runs again without it and measures
+    the noise's correlation there: no drift, no effect (a rate's share measured with the rates
+    in the model is about twice the noise's and let a 0.3 um false reversal through on 2 of 8).
+    A real drift of 0.75-1.5 um per run with a 5 um XZ reversal under lag-1 0.6 noise: the drift
+    is kept, with its gain allowing for the noise, and the reversal found within 5 %, alone."""
+    from reports.diagnosis import report_text
+
+    rng = np.random.default_rng([seed, 71])
+    tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
+    _, rep = _ar_campaign(tmp_path, rng, tr, lag1=0.9, sd_um=0.4, machine_id="AR9")
+    assert rep["measurement_drift"] is None and rep["effects"] == []
+    assert sum((u["passes"] or {}).get("pattern") == "in_time" for u in rep["unexplained"] if u["test"] == "signs") >= 6
+
+    from diagnosis import diagnose
+
+    m, cols, rates = _drifting_campaign(tmp_path, 1.5, {"XZ": 5.0}, 2, time_correlated=(0.4, 0.6))
+    rep = diagnose(cols).to_report("DRIFT1", 1)
+    drift = rep["measurement_drift"]
+    assert drift["delta_bic"] > drift["delta_bic_correlated_noise"] > drift["threshold_bic"]
+    assert 0.3 < drift["information_share"] < 1.0
+    assert 2.0 < drift["rate_um_per_h"]["median"] < 6.0  # 2.2-8.2 um/h (the drifting campaign's test)
+    reversals = [(e["component"], e["parameters"]["um"]) for e in rep["effects"] if e["effect"] == "reversal"]
+    assert len(reversals) == 1 and reversals[0][0] == "XZ" and reversals[0][1] == pytest.approx(5.0, rel=0.05), reversals
+    assert "with the readings' correlation in time allowed for" in report_text(rep)
 
 
 def test_uncertainties_under_noise_correlated_in_time_cover_the_truth(tmp_path):
