@@ -590,14 +590,16 @@ class PassPairs:
     """Rows of the runs' forward and reverse passes paired at the same targets, and the residual
     covariance of each pair under the model with white noise, in units of the noise variance.
 
-    ``f``, ``rv`` (m,) row indices, aligned: the same run, each pass in order of s (runs whose two
-    travels have equal numbers of rows; ISO 230-2's repeated cycles pair cycle by cycle);
-    ``run`` (m,) their run; ``c_ff``, ``c_rr``, ``c_fr`` (m,) Var r_f, Var r_r, Cov(r_f, r_r)
-    over sigma^2 (:func:`_pass_pairs`)."""
+    ``f``, ``rv`` (m,) row indices, aligned: the same run and cycle, each pass in order of s
+    (cycles whose two passes have equal numbers of rows; ISO 230-2's repeated cycles pair cycle
+    by cycle); ``run`` (m,) their run, ``cycle`` (m,) their pair of passes (:func:`_cycle_key`:
+    neighbours along a pass share it); ``c_ff``, ``c_rr``, ``c_fr`` (m,) Var r_f, Var r_r,
+    Cov(r_f, r_r) over sigma^2 (:func:`_pass_pairs`)."""
 
     f: np.ndarray
     rv: np.ndarray
     run: np.ndarray
+    cycle: np.ndarray
     c_ff: np.ndarray
     c_rr: np.ndarray
     c_fr: np.ndarray
@@ -609,15 +611,16 @@ def _pass_pairs(meas: Measurements, state: FitState) -> PassPairs:
     and M the projector off the run's nuisance (a line in s, or a constant; a drift rate is left
     out)."""
     fwd = meas.travel == "forward"
-    n_pass = np.bincount(meas.run * 2 + fwd, minlength=2 * meas.R)
+    ck, n_ck = _cycle_key(meas)
+    n_pass = np.bincount(ck * 2 + fwd, minlength=2 * n_ck)
     paired = (n_pass[0::2] == n_pass[1::2]) & (n_pass[1::2] > 2)
-    order = np.lexsort((meas.s_mm, meas.run))
-    keep = order[paired[meas.run[order]]]
-    f, rv = keep[fwd[keep]], keep[~fwd[keep]]  # aligned: the same runs, each in order of s
-    run = meas.run[f]
+    order = np.lexsort((meas.s_mm, ck))
+    keep = order[paired[ck[order]]]
+    f, rv = keep[fwd[keep]], keep[~fwd[keep]]  # aligned: the same cycles, each in order of s
+    run, cyc = meas.run[f], ck[f]
     if not f.size:
         e = np.zeros(0)
-        return PassPairs(f, rv, run, e, e, e)
+        return PassPairs(f, rv, run, cyc, e, e, e)
     B = 2.0 * state.Ainv - state.Ainv @ state.G @ state.Ainv
     XfB, XrB = state.Xp[f] @ B, state.Xp[rv] @ B
     s_c, line = meas.s_c, meas.run_line[run]
@@ -629,7 +632,16 @@ def _pass_pairs(meas: Measurements, state: FitState) -> PassPairs:
     c_fr = -proj(f, rv) - np.einsum("ij,ij->i", XfB, state.Xp[rv])
     c_ff = 1.0 - proj(f, f) - np.einsum("ij,ij->i", XfB, state.Xp[f])
     c_rr = 1.0 - proj(rv, rv) - np.einsum("ij,ij->i", XrB, state.Xp[rv])
-    return PassPairs(f, rv, run, c_ff, c_rr, c_fr)
+    return PassPairs(f, rv, run, cyc, c_ff, c_rr, c_fr)
+
+
+def _cycle_key(meas: Measurements) -> tuple[np.ndarray, int]:
+    """``(key (n,), K)``: each row's (run, cycle) as one int in [0, K), run-major: the forward and
+    reverse pass of one bidirectional cycle share it (:attr:`Measurements.cycle`). Readings next
+    to each other along one pass are seconds apart; the same target in the next cycle is a pass
+    or two later, so a test of neighbours along a pass must not run across cycles."""
+    n_cycles = int(meas.cycle.max()) + 1 if meas.n else 1
+    return meas.run * n_cycles + meas.cycle, meas.R * n_cycles
 
 
 def _pass_pair_correlation(meas: Measurements, pairs: PassPairs) -> np.ndarray:
@@ -652,12 +664,44 @@ def _pass_pair_correlation(meas: Measurements, pairs: PassPairs) -> np.ndarray:
         ok = (pairs.c_ff > 0) & (pairs.c_rr > 0)
         rho = np.where(ok, pairs.c_fr / np.sqrt(pairs.c_ff * pairs.c_rr), 0.0)
     kappa = (2.0 / np.pi) * np.arcsin(np.clip(rho, -1.0, 1.0))
-    same = run[1:] == run[:-1]
+    same = pairs.cycle[1:] == pairs.cycle[:-1]
     prod = np.where(same, kappa[1:] * kappa[:-1], 0.0)
     k_sum = np.bincount(run[1:], weights=prod, minlength=meas.R)
     k_n = np.bincount(run[1:], weights=same.astype(float), minlength=meas.R)
     np.divide(k_sum, k_n, out=out, where=k_n > 0)
     return out
+
+
+def _ar1_pair_excess(meas: Measurements, f: np.ndarray, rv: np.ndarray, rho: float):
+    """``(x_ff, x_rr, x_fr)`` (m,) each: what AR(1) noise of lag-1 ``rho`` per reading adds to the
+    variances and the covariance of the residuals at the pass pairs ``f``, ``rv`` (m,) rows, over
+    white noise of the same variance, in units of it: ``M (C - I) M`` at those entries, C the
+    noise's correlation (rho^|i - j| between readings i, j of a run, rows in time order) and M
+    the projector off each run's nuisance (its line in s, or its constant). The model's shapes
+    are left out (:func:`_pass_pairs` has their white-noise part).
+
+    Two effects the white-noise expectations lack: a pair's two readings are near in time where
+    the passes turn (the far end of a pass), so S^2 gains and D^2 loses there; and the nuisance
+    takes up more of slowly varying noise (the run's mean of AR(1) noise varies (1 + rho) /
+    (1 - rho) times more), most of it from S. At lag-1 0.6 on the other tool's five-cycle runs, 3
+    of 84 kinds of AR(1) noise came out ``both_passes`` without them. One (n_r, n_r) matrix per
+    run, n_r its rows."""
+    x_ff, x_rr, x_fr = (np.zeros(f.size) for _ in range(3))
+    run = meas.run[f]
+    for k in np.unique(run):
+        a, n_r = int(meas.starts[k]), int(meas.counts[k])
+        i = np.arange(n_r)
+        G = rho ** np.abs(i[:, None] - i[None, :]).astype(float) - np.eye(n_r)  # C - I
+        U = np.ones((n_r, 1))
+        if meas.run_line[k]:
+            U = np.hstack([U, meas.s_c[a:a + n_r, None]])
+        U, _ = np.linalg.qr(U)
+        GU = G @ U
+        X = G - GU @ U.T - U @ GU.T + U @ (U.T @ GU) @ U.T
+        sel = np.flatnonzero(run == k)
+        fl, rl = f[sel] - a, rv[sel] - a
+        x_ff[sel], x_rr[sel], x_fr[sel] = X[fl, fl], X[rl, rl], X[fl, rl]
+    return x_ff, x_rr, x_fr
 
 
 #: Fewest pass pairs (targets read both ways) of a kind of run for :func:`_pass_pattern`.
@@ -667,7 +711,8 @@ PATTERN_MIN_PAIRS = 10
 PATTERN_MAX_RHO = 0.9
 
 
-def _pass_pattern(r: np.ndarray, sigma: float, pairs: PassPairs, runs: np.ndarray, alpha: float) -> dict | None:
+def _pass_pattern(meas: Measurements, r: np.ndarray, sigma: float, pairs: PassPairs, runs: np.ndarray,
+                  alpha: float) -> dict | None:
     """How the residual of the runs ``runs`` ((R,) bool, one kind) shows in their two passes.
 
     At a target read both ways, the passes' sum S = r_f + r_r holds what the machine repeats in
@@ -697,7 +742,7 @@ def _pass_pattern(r: np.ndarray, sigma: float, pairs: PassPairs, runs: np.ndarra
     sel = runs[pairs.run]
     if sel.sum() < PATTERN_MIN_PAIRS:
         return None
-    f, rv, run = pairs.f[sel], pairs.rv[sel], pairs.run[sel]
+    f, rv, cyc = pairs.f[sel], pairs.rv[sel], pairs.cycle[sel]
     S, D = (r[f] + r[rv]) / sigma, (r[f] - r[rv]) / sigma
     c_ff, c_rr, c_fr = pairs.c_ff[sel], pairs.c_rr[sel], pairs.c_fr[sel]
     e_S, e_D = np.maximum(c_ff + c_rr + 2 * c_fr, 0.0), np.maximum(c_ff + c_rr - 2 * c_fr, 0.0)
@@ -705,17 +750,24 @@ def _pass_pattern(r: np.ndarray, sigma: float, pairs: PassPairs, runs: np.ndarra
         return None
     ratio_S, ratio_D = float(np.sum(S**2) / e_S.sum()), float(np.sum(D**2) / e_D.sum())
     n_S, n_D = e_S.sum() ** 2 / np.sum(e_S**2), e_D.sum() ** 2 / np.sum(e_D**2)  # Satterthwaite
-    same = run[1:] == run[:-1]
+    same = cyc[1:] == cyc[:-1]
 
-    def lag1(v):  # along the pass, over pairs of neighbours in one run
+    def lag1(v):  # along the pass, over pairs of neighbours in one cycle of a run
         return float(np.sum(np.where(same, v[1:] * v[:-1], 0.0)) / max(np.sum(v**2), 1e-300)
                      * v.size / max(same.sum(), 1))
 
     rho = lag1(D)
+    z_rho = float(rho * np.sqrt(n_D))
+    if z_rho > sst.norm.isf(alpha):  # D correlated along the pass: the expectations under it
+        x_ff, x_rr, x_fr = _ar1_pair_excess(meas, f, rv, float(np.clip(rho, 0.0, PATTERN_MAX_RHO)))
+        e_S = np.maximum(e_S + x_ff + x_rr + 2 * x_fr, 0.0)
+        e_D = np.maximum(e_D + x_ff + x_rr - 2 * x_fr, 0.0)
+        if e_S.sum() > 0.0 and e_D.sum() > 0.0:
+            ratio_S, ratio_D = float(np.sum(S**2) / e_S.sum()), float(np.sum(D**2) / e_D.sum())
+            n_S, n_D = e_S.sum() ** 2 / np.sum(e_S**2), e_D.sum() ** 2 / np.sum(e_D**2)
     rc = float(np.clip(max(rho, lag1(S)), 0.0, PATTERN_MAX_RHO))
     infl = (1 + rc**2) / (1 - rc**2)
     z = float(np.log(max(ratio_S, 1e-300) / max(ratio_D, 1e-300)) / np.sqrt(2 * infl * (1 / n_S + 1 / n_D)))
-    z_rho = float(rho * np.sqrt(n_D))
     if abs(z) > sst.norm.isf(alpha / 2):
         pattern = "both_passes" if z > 0 else "between_passes"
     elif z_rho > sst.norm.isf(alpha):
@@ -738,13 +790,15 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.nd
     kind = _run_kinds(meas)
     kind_r = kind[meas.run]
     fwd = meas.travel == "forward"
-    pass_id = meas.run * 2 + fwd
+    ck, n_ck = _cycle_key(meas)
+    n_cycles = n_ck // max(meas.R, 1)
+    pass_id = ck * 2 + fwd  # one pass: a run's rows one way in one cycle
     order = np.lexsort((meas.s_mm, pass_id))
     ps, rs = pass_id[order], r[order]
     sign = rs > 0
     new_pass = np.concatenate([[True], ps[1:] != ps[:-1]])
     change = np.concatenate([[True], sign[1:] != sign[:-1]]) | new_pass
-    n_p = 2 * meas.R  # pass 2k: run k's reverse rows, 2k + 1: its forward rows
+    n_p = 2 * n_ck  # pass 2k: cycle k's reverse rows, 2k + 1: its forward rows
     runs_obs = np.bincount(ps, weights=change.astype(float), minlength=n_p)
     n1 = np.bincount(ps, weights=sign.astype(float), minlength=n_p)
     nn = np.bincount(ps, minlength=n_p).astype(float)
@@ -763,13 +817,15 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.nd
     out = []
     v = np.where(ok, var, 0.0)
     both = ok[0::2] & ok[1::2]
-    cov = np.where(both, (0.0 if pair_corr is None else pair_corr) * np.sqrt(v[0::2] * v[1::2]), 0.0)  # (R,)
+    corr = 0.0 if pair_corr is None else np.repeat(pair_corr, n_cycles)  # run-major cycles
+    cov = np.where(both, corr * np.sqrt(v[0::2] * v[1::2]), 0.0)  # (n_ck,)
+    kind_ck = np.repeat(kind, n_cycles)
     for k in kinds:
         sel = (pass_kind == k) & ok
         rows = kind_r == k
         if not np.any(sel):
             continue
-        var_k = var[sel].sum() + 2.0 * cov[kind == k].sum()
+        var_k = var[sel].sum() + 2.0 * cov[kind_ck == k].sum()
         # +0.5: continuity correction of the integer count (a pass of 11 targets, 4 signs
         # negative, 2 runs: exactly P = 0.0061, by the normal 0.0023 without it, 0.0064 with it)
         z = float((runs_obs[sel].sum() - mean[sel].sum() + 0.5) / np.sqrt(var_k))
@@ -781,7 +837,7 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.nd
                     "rms_um": float(np.sqrt(np.mean(rk_um**2))),
                     "rms_over_noise": float(np.sqrt(np.mean(rk**2)) / sigma), "lag1_autocorrelation": rho,
                     "runs_test_z": z, "p_value": p,
-                    "passes": None if pairs is None else _pass_pattern(r, sigma, pairs, kind == k,
+                    "passes": None if pairs is None else _pass_pattern(meas, r, sigma, pairs, kind == k,
                                                                         UNEXPLAINED_ALPHA / kinds.size)})
     return out
 

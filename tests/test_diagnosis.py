@@ -857,6 +857,42 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
         pytest.xfail(f"{hits}/{N_SEEDS} < {need}/{N_SEEDS}: {gap}")
 
 
+def test_cycle_numbers_each_pass_of_a_run_one_way_in_time_order():
+    """Measurements.cycle: a run of 3 bidirectional cycles over 11 targets from -1000 to -500 mm
+    (ISO 230-2 repeats the cycle in one set-up) numbers its forward passes 0, 1, 2 and its reverse
+    passes 0, 1, 2 in time order, with the rows given in any order; a run measured forward then
+    back once is all 0, as is one that starts at the far end."""
+    from diagnosis.data import Measurements
+
+    t = np.linspace(-1000.0, -500.0, 11)
+    runs = {"A": (np.concatenate([np.r_[t, t[::-1]] for _ in range(3)]), np.tile(np.r_[[1] * 11, [0] * 11], 3)),
+            "B": (np.r_[t, t[::-1]], np.r_[[1] * 11, [0] * 11]),
+            "C": (np.r_[t[::-1], t], np.r_[[1] * 11, [0] * 11])}  # starts at the far end
+    cols = {k: [] for k in ("machine_id", "run_id", "measured_at", "test", "axis", "direction", "x_mm", "y_mm",
+                            "z_mm", "error_um", "travel")}
+    t0 = np.datetime64("2026-01-05T08:00:00", "s")
+    for rid, (x, fwd) in runs.items():
+        n = x.size
+        cols["machine_id"] += ["M"] * n
+        cols["run_id"] += [rid] * n
+        cols["measured_at"] += [t0 + np.timedelta64(20 * i, "s") for i in range(n)]  # a reading every 20 s
+        cols["test"] += ["straightness"] * n
+        cols["axis"] += ["X"] * n
+        cols["direction"] += ["Y"] * n
+        cols["x_mm"] += list(x)
+        cols["y_mm"] += [100.0] * n
+        cols["z_mm"] += [50.0] * n
+        cols["error_um"] += list(np.random.default_rng(1).normal(0, 0.3, n))
+        cols["travel"] += ["forward" if f else "reverse" for f in fwd]
+    cols = {k: np.asarray(v) for k, v in cols.items()}
+    shuffle = np.random.default_rng(2).permutation(cols["x_mm"].size)
+    meas = Measurements.from_columns({k: v[shuffle] for k, v in cols.items()})
+    for rid, want in (("A", np.repeat([0, 0, 1, 1, 2, 2], 11)), ("B", np.zeros(22)), ("C", np.zeros(22))):
+        k = int(np.flatnonzero(meas.run_ids == rid)[0])
+        rows = slice(int(meas.starts[k]), int(meas.starts[k] + meas.counts[k]))  # time order
+        assert meas.cycle[rows].tolist() == want.tolist(), rid
+
+
 def test_targets_per_pass_counts_one_cycle_of_a_run_on_negative_coordinates():
     """A pass is one cycle's rows moving one way (time order) up to where the position steps back
     by over half their span: 3 bidirectional cycles of 11 targets on an axis from -1000 to -500 mm

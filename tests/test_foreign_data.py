@@ -2035,11 +2035,12 @@ def test_diagonal_points_beyond_the_straightness_runs_travel_are_left_out(tmp_pa
 
 
 def _ar_campaign(tmp_path, rng, tr: dict, *, lag1: float, sd_um: float, machine_id: str,
-                 n_targets: dict | None = None, **effects) -> tuple[ForeignMachine, dict]:
+                 n_targets: dict | None = None, cycles: int = 1, **effects) -> tuple[ForeignMachine, dict]:
     """The other tool's full plan on travels ``tr`` with line-free shapes of 3-12 um, 0.05 um of
     white noise and AR(1) noise of lag-1 ``lag1`` and sd ``sd_um`` along each run
     (:func:`foreign_tool.with_time_correlated_noise`), ``effects`` as ForeignMachine's; targets
-    ``n_targets`` or 20-35 per axis drawn after the shapes. Returns the machine and its report."""
+    ``n_targets`` or 20-35 per axis drawn after the shapes; ``cycles`` bidirectional cycles per
+    straightness run. Returns the machine and its report."""
     from diagnosis import diagnose
     from schemas import read_v1
     from service.modeling import table_columns
@@ -2047,7 +2048,7 @@ def _ar_campaign(tmp_path, rng, tr: dict, *, lag1: float, sd_um: float, machine_
     m = ForeignMachine(machine_id, tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3.0, 12.0))) for c in COMPONENTS},
                        noise_um=0.05, **effects)
     nt = n_targets if n_targets is not None else {a: int(rng.integers(20, 36)) for a in "XYZ"}
-    table = concat(full_plan(m, rng, nt, T0))
+    table = concat(full_plan(m, rng, nt, T0, cycles=cycles))
     write_csv(with_time_correlated_noise(table, rng, sd_um, lag1), tmp_path / "ar.csv")
     return m, diagnose(table_columns(read_v1(tmp_path / "ar.csv").table)).to_report(machine_id, 1)
 
@@ -2197,6 +2198,39 @@ def test_noise_correlated_in_time_passes_no_squareness_once_its_information_is_a
     assert sq["delta_bic"] > sq["threshold_bic"] >= sq["delta_bic_correlated_noise"]
     assert 0.1 < sq["information_share"] < 0.35
     assert "with its readings' correlation in time allowed for" in report_text(rep)
+
+
+@pytest.mark.parametrize("lag1", [0.6, 0.9])
+def test_noise_correlated_in_time_is_found_along_each_pass_of_repeated_cycles(tmp_path, lag1):
+    """ISO 230-2's five bidirectional cycles per straightness run under AR(1) noise (sd 0.4 um).
+    The signs were taken along a run's forward rows of all its cycles sorted by position, so
+    neighbours were one target read a cycle (~6-10 minutes) apart, where the noise is
+    independent: only the diagonals (one cycle) showed it, and every straightness group's lack
+    of fit was reported as runs that differ from one another. Each pass is now one cycle one way
+    (Measurements.cycle), and the passes' expectations allow for the noise's correlation where
+    D shows it (core._ar1_pair_excess: the readings where the passes turn are seconds apart, and
+    the set-up line takes up more of slow noise; without that 3 of 84 kinds came out
+    ``both_passes``): every kind shows the noise as ``in_time``, with D's lag-1 the noise's, the
+    groups' lack of fit is marked as no evidence of a shape, and no effect or drift is found. A
+    5 um reversal under the same noise is found within 2 %, alone."""
+    rng = np.random.default_rng([int(lag1 * 10), 73])
+    tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
+    nt = {"X": 17, "Y": 15, "Z": 13}
+    _, rep = _ar_campaign(tmp_path, rng, tr, lag1=lag1, sd_um=0.4, machine_id="ARC", n_targets=nt, cycles=5)
+    signs = [u for u in rep["unexplained"] if u["test"] == "signs"]
+    assert len(signs) == 7 and {u["passes"]["pattern"] for u in signs} == {"in_time"}, [u["passes"] for u in signs]
+    lag = np.median([u["passes"]["difference_lag1_autocorrelation"] for u in signs])
+    assert lag == pytest.approx(lag1, abs=0.1)
+    fit = [u for u in rep["unexplained"] if u["test"] == "repeatability"]
+    assert fit and all(u["noise_correlated_in_time"] for u in fit)
+    assert rep["effects"] == [] and rep["measurement_drift"] is None
+
+    comp = str(rng.choice(COMPONENTS))
+    _, rep = _ar_campaign(tmp_path, rng, tr, lag1=lag1, sd_um=0.4, machine_id="ARC", n_targets=nt, cycles=5,
+                          reversal_um={comp: 5.0})
+    ((eff, place, um),) = [(e["effect"], e["component"], e["parameters"]["um"]) for e in rep["effects"]]
+    assert (eff, place) == ("reversal", comp) and um == pytest.approx(5.0, rel=0.02)
+    assert rep["measurement_drift"] is None
 
 
 @pytest.mark.parametrize("seed", [0, 5])
