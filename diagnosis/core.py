@@ -1436,8 +1436,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     unexplained += [{**u, "noise_correlated_in_time": u["runs"] in in_time} for u in _lack_of_fit(meas, resid, noise)]
     # an effect seen on runs that still carry structure may stand in for part of an effect outside
     # the vocabulary (e.g. a load or Abbe shape taking up a thermal change that is not linear in
-    # temperature): say so beside it
-    left = {str(u["runs"]) for u in unexplained}
+    # temperature): say so beside it (noise correlated in time is no such structure)
+    left = {str(u["runs"]) for u in unexplained if u["runs"] not in in_time}
     for f in accepted:
         f.evidence["unexplained_on_its_runs"] = sorted(left & {str(x) for x in kinds[np.unique(meas.run[f.rows])]})
     if drift is None and not drift_refused and meas.drift_runs is None and meas.t_h is not None:

@@ -342,8 +342,14 @@ def report_text(report: dict) -> str:
     lines.append("")
     if unexplained:
         lines.append("Structure left that no known effect explains (residual not like independent noise):")
+        in_time = [u for u in unexplained if u.get("test") == "signs" and (u.get("passes") or {}).get("pattern") == "in_time"]
+        marked = [u for u in unexplained if u.get("test") == "repeatability" and u.get("noise_correlated_in_time")]
+        if len(in_time) < 2:  # one kind: its entries in full
+            in_time, marked = [], []
         for u in unexplained:
-            lines.append("  - " + _unexplained_line(u))
+            if not any(u is v for v in in_time + marked):
+                lines.append("  - " + _unexplained_line(u))
+        lines += _in_time_lines(in_time, marked)
     elif unrepeated:
         lines.append("What is left shows no structure to the runs tests of the signs along each pass (Bonferroni-"
                      "corrected at 1 %); with no target read twice it could not be tested against a repeatability.")
@@ -373,6 +379,40 @@ def _unexplained_line(u: dict) -> str:
                "The runs differ from one another, or from the model, by more than their own passes do: a shape "
                "seen in some runs only, or one that changes with a fixed axis or the time in a way no known effect "
                "follows."))
+
+
+def _in_time_lines(signs: list[dict], marked: list[dict]) -> list[str]:
+    """The ``unexplained`` entries of several kinds of run whose noise is correlated in time, as
+    one paragraph instead of one each: the signs entries whose passes are ``in_time``, ``signs``,
+    and the groups' lack-of-fit entries on such runs, ``marked``. None without ``signs``."""
+    if not signs:
+        return []
+    rho_max = max(u["passes"]["difference_lag1_autocorrelation"] for u in signs)
+    widen = np.sqrt((1 + rho_max) / (1 - rho_max)) if rho_max < 1 else float("inf")
+    shares = [u["passes"].get("information_share", 1.0) for u in signs]
+    out = [f"  - Noise correlated in time along each pass, on {len(signs)} kinds of run (air turbulence in the beam "
+           "path, vibration, a drift within a pass), not a shape the machine repeats: the residual's signs along "
+           "the passes change less often than noise's do, and it is in the passes' sum and difference alike."]
+    for u, share in zip(signs, shares):
+        ps = u["passes"]
+        worth = f"; each reading worth {share:.2f} of an independent one" if share < 1.0 else ""
+        out.append(f"      {u['runs']}: runs test z = {u['runs_test_z']:.1f}, lag-1 autocorrelation "
+                   f"{ps['difference_lag1_autocorrelation']:.2f} of the difference; sum {ps['sum_over_noise']:.1f}x, "
+                   f"difference {ps['difference_over_noise']:.1f}x the noise; RMS {u['rms_um']:.2f} um{worth}")
+    if max(shares) < 1.0:
+        out.append("    The effects' tests and uncertainties allowed for it, which widens an uncertainty these readings "
+                   f"determine by up to {widen:.1f}x.")
+    elif min(shares) < 1.0:
+        out.append("    The effects' tests and uncertainties allowed for it where a reading's worth is given; the others' "
+                   f"readings count as independent, optimistic by up to about {widen:.1f}x.")
+    else:
+        out.append("    The tests and uncertainties in this report treat readings as independent: for these runs they "
+                   f"are optimistic by up to about {widen:.1f}x.")
+    if marked:
+        groups = ", ".join(f"{u['runs']} ({u['condition']}) {u['rms_over_repeatability']:.1f}x" for u in marked)
+        out.append(f"    Residual against repeatability: {groups}. No evidence of a shape: the repeatability is "
+                   "taken from neighbouring readings of a pass, which such noise makes alike, so it is too small.")
+    return out
 
 
 def _signs_line(u: dict) -> str:

@@ -2085,9 +2085,16 @@ def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes
     for u in rep["unexplained"]:
         if u["test"] == "repeatability":
             assert u["noise_correlated_in_time"], u
+    # one paragraph for the kinds, each with its reading's worth, and one line for the groups
     text = report_text(rep)
-    assert "noise correlated in time along each pass" in text
-    assert "The effects' tests and uncertainties allowed for it: each of these readings counts as 0." in text
+    n_in_time = patterns.count("in_time")
+    if n_in_time >= 2:
+        assert f"Noise correlated in time along each pass, on {n_in_time} kinds of run" in text
+        assert text.count("each reading worth 0.") == n_in_time
+        assert "The effects' tests and uncertainties allowed for it, which widens an uncertainty" in text
+        assert text.count("No evidence of a shape: the repeatability is taken from neighbouring readings") == 1
+    else:
+        assert "noise correlated in time along each pass" in text
     assert "a shape along the travel that the machine repeats" not in text and "a shape seen in some runs" not in text
 
 
@@ -2212,7 +2219,10 @@ def test_noise_correlated_in_time_is_found_along_each_pass_of_repeated_cycles(tm
     the set-up line takes up more of slow noise; without that 3 of 84 kinds came out
     ``both_passes``): every kind shows the noise as ``in_time``, with D's lag-1 the noise's, the
     groups' lack of fit is marked as no evidence of a shape, and no effect or drift is found. A
-    5 um reversal under the same noise is found within 2 %, alone."""
+    5 um reversal under the same noise is found within 2 %, alone, with no caution that its runs
+    still carry structure it may stand in for (the noise is none)."""
+    from reports.diagnosis import report_text
+
     rng = np.random.default_rng([int(lag1 * 10), 73])
     tr = {a: (0.0, float(rng.uniform(800.0, 3000.0))) for a in "XYZ"}
     nt = {"X": 17, "Y": 15, "Z": 13}
@@ -2231,6 +2241,9 @@ def test_noise_correlated_in_time_is_found_along_each_pass_of_repeated_cycles(tm
     ((eff, place, um),) = [(e["effect"], e["component"], e["parameters"]["um"]) for e in rep["effects"]]
     assert (eff, place) == ("reversal", comp) and um == pytest.approx(5.0, rel=0.02)
     assert rep["measurement_drift"] is None
+    # the noise is no structure the reversal might stand in for part of: no caution beside it
+    assert rep["effects"][0]["evidence"]["unexplained_on_its_runs"] == []
+    assert "may stand in for an effect outside the known set" not in report_text(rep)
 
 
 @pytest.mark.parametrize("seed", [0, 5])
