@@ -48,6 +48,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 from scipy import stats as sst
+from scipy.signal import lfilter
 
 from .data import AXES, COMPONENTS, Measurements
 from .effects import EFFECTS, Candidate, Context
@@ -684,23 +685,32 @@ def _ar1_pair_excess(meas: Measurements, f: np.ndarray, rv: np.ndarray, rho: flo
     the passes turn (the far end of a pass), so S^2 gains and D^2 loses there; and the nuisance
     takes up more of slowly varying noise (the run's mean of AR(1) noise varies (1 + rho) /
     (1 - rho) times more), most of it from S. At lag-1 0.6 on the other tool's five-cycle runs, 3
-    of 84 kinds of AR(1) noise came out ``both_passes`` without them. One (n_r, n_r) matrix per
-    run, n_r its rows."""
+    of 84 kinds of AR(1) noise came out ``both_passes`` without them.
+
+    With U (n_r, k) an orthonormal basis of a run's nuisance, M (C - I) M = G - G U U' - U U' G +
+    U (U' G U) U' for G = C - I; C U is two first-order recursions along the run (C u = y_f + y_b - u,
+    y_f[i] = u[i] + rho y_f[i - 1] and y_b the same backwards), so each run costs O(n_r k): dense
+    runs (10 000 readings of a long axis) have no (n_r, n_r) matrix."""
     x_ff, x_rr, x_fr = (np.zeros(f.size) for _ in range(3))
     run = meas.run[f]
+    ar = ([1.0], [1.0, -rho])
     for k in np.unique(run):
         a, n_r = int(meas.starts[k]), int(meas.counts[k])
-        i = np.arange(n_r)
-        G = rho ** np.abs(i[:, None] - i[None, :]).astype(float) - np.eye(n_r)  # C - I
         U = np.ones((n_r, 1))
         if meas.run_line[k]:
             U = np.hstack([U, meas.s_c[a:a + n_r, None]])
         U, _ = np.linalg.qr(U)
-        GU = G @ U
-        X = G - GU @ U.T - U @ GU.T + U @ (U.T @ GU) @ U.T
+        GU = lfilter(*ar, U, axis=0) + lfilter(*ar, U[::-1], axis=0)[::-1] - 2.0 * U  # (C - I) U
+        UGU = U.T @ GU
         sel = np.flatnonzero(run == k)
         fl, rl = f[sel] - a, rv[sel] - a
-        x_ff[sel], x_rr[sel], x_fr[sel] = X[fl, fl], X[rl, rl], X[fl, rl]
+
+        def entry(i, j):  # (M (C - I) M)_ij for rows i, j (m,) of the run
+            g = rho ** np.abs(i - j).astype(float) - (i == j)
+            return (g - np.einsum("mk,mk->m", GU[i], U[j]) - np.einsum("mk,mk->m", U[i], GU[j])
+                    + np.einsum("mk,kl,ml->m", U[i], UGU, U[j]))
+
+        x_ff[sel], x_rr[sel], x_fr[sel] = entry(fl, fl), entry(rl, rl), entry(fl, rl)
     return x_ff, x_rr, x_fr
 
 

@@ -857,6 +857,38 @@ def test_many_machines_detection_volumetric_and_reported_errors(case):
         pytest.xfail(f"{hits}/{N_SEEDS} < {need}/{N_SEEDS}: {gap}")
 
 
+def test_ar1_pair_excess_is_the_ar1_correlation_off_each_runs_nuisance():
+    """core._ar1_pair_excess at pass pairs of a line run (nuisance a + b s) and a path run (a
+    constant): the entries of M (C - I) M, C_ij = rho^|i - j| and M the projector off the run's
+    nuisance, formed densely here, to 1e-12; the recursions never form the (n_r, n_r) matrix."""
+    from types import SimpleNamespace
+
+    from diagnosis.core import _ar1_pair_excess
+
+    rng = np.random.default_rng(0)
+    n_r, rho = np.array([40, 55]), 0.7
+    starts = np.r_[0, n_r[0]]
+    run = np.repeat([0, 1], n_r)
+    s_c = rng.uniform(-500.0, 500.0, n_r.sum())
+    s_c -= (np.bincount(run, s_c) / n_r)[run]
+    meas = SimpleNamespace(run=run, starts=starts, counts=n_r, run_line=np.array([True, False]), s_c=s_c)
+    f = np.r_[rng.integers(0, 40, 15), 40 + rng.integers(0, 55, 15)]
+    rv = np.r_[rng.integers(0, 40, 15), 40 + rng.integers(0, 55, 15)]
+    got = _ar1_pair_excess(meas, f, rv, rho)
+    want = [np.zeros(f.size) for _ in range(3)]
+    for k in (0, 1):
+        a, n = int(starts[k]), int(n_r[k])
+        i = np.arange(n)
+        U = np.c_[np.ones(n), s_c[a:a + n]] if meas.run_line[k] else np.ones((n, 1))
+        M = np.eye(n) - U @ np.linalg.pinv(U)
+        X = M @ (rho ** np.abs(i[:, None] - i[None, :]) - np.eye(n)) @ M
+        sel = run[f] == k
+        for w, (p, q) in zip(want, ((f, f), (rv, rv), (f, rv))):
+            w[sel] = X[p[sel] - a, q[sel] - a]
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, atol=1e-12)
+
+
 def test_cycle_numbers_each_pass_of_a_run_one_way_in_time_order():
     """Measurements.cycle: a run of 3 bidirectional cycles over 11 targets from -1000 to -500 mm
     (ISO 230-2 repeats the cycle in one set-up) numbers its forward passes 0, 1, 2 and its reverse
