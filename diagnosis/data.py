@@ -22,7 +22,7 @@ from typing import Mapping
 import numpy as np
 
 from fitting.campaigns import measured_at_us
-from fitting.outliers import split_passes
+from fitting.outliers import pass_index
 
 __all__ = ["Measurements", "run_kind", "AXES", "COMPONENTS", "PLANES", "REQUIRED_COLUMNS", "REFERENCE_TEMPERATURE_C"]
 
@@ -326,21 +326,14 @@ class Measurements:
         """(n,) int: which of its run's passes in the same direction of travel each row is in, 0
         for the first (cached). ISO 230-2 repeats a bidirectional cycle in one set-up (five in
         its standard test); each pass starts again where the position steps back against the
-        pass's direction by over half the span (:func:`fitting.outliers.split_passes`). Rows of a
+        pass's direction by over half the span (:func:`fitting.outliers.pass_index`). Rows of a
         run measured once each way are all 0."""
         if not hasattr(self, "_cycle"):
             fwd = self.travel == "forward"
-            key = self.run * 2 + fwd
-            order = np.argsort(key, kind="stable")  # time order kept within (run, travel)
-            k, so = key[order], self.s_mm[order]
-            start = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
-            end = np.r_[start[1:], k.size] - 1
-            net = np.sign(so[end] - so[start])  # each (run, travel)'s direction along s
-            sign = np.repeat(np.where(net == 0, 1.0, net), end - start + 1)
-            pid = split_passes(k, so, sign)
-            out = np.empty(self.n, dtype=np.int64)
-            out[order] = pid - np.repeat(pid[start], end - start + 1)
-            self._cycle = out
+            pid = pass_index(self.run, self.s_mm, fwd)
+            first = np.full(2 * self.R, np.iinfo(np.int64).max)
+            np.minimum.at(first, self.run * 2 + fwd, pid)  # each (run, travel)'s first pass
+            self._cycle = pid - first[self.run * 2 + fwd]
         return self._cycle
 
     @property

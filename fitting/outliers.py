@@ -62,6 +62,7 @@ from scipy import sparse
 from scipy.stats import f as fdist, norm
 
 __all__ = ["OutlierScreen", "screen_outliers", "isolated_readings", "Repeatability", "repeatability", "split_passes",
+           "pass_index",
            "rounding_step", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
 
 #: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
@@ -547,16 +548,8 @@ def _passes_and_targets(run: np.ndarray, s: np.ndarray, fw: np.ndarray) -> _Targ
     n = s.size
 
     # 1. passes: (run, travel) in time order, split at a step back of more than half the span
-    order = np.lexsort((np.arange(n), fw, rid))  # stable: time order kept within (run, travel)
-    key = rid[order] * 2 + fw[order]
-    so = s[order]
-    kstart = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    sign = np.sign(so[np.r_[kstart[1:], so.size] - 1] - so[kstart])  # each key's net direction
-    sgn = np.repeat(np.where(sign == 0, 1.0, sign), np.diff(np.r_[kstart, so.size]))
-    pass_o = split_passes(key, so, sgn)
-    pass_id = np.empty(n, dtype=np.int64)
-    pass_id[order] = pass_o
-    n_pass = int(pass_o[-1]) + 1
+    pass_id = pass_index(rid, s, fw)
+    n_pass = int(pass_id.max()) + 1
     pass_run = np.zeros(n_pass, dtype=np.int64)
     pass_run[pass_id] = rid
 
@@ -594,6 +587,24 @@ def _passes_and_targets(run: np.ndarray, s: np.ndarray, fw: np.ndarray) -> _Targ
     passes_at = np.bincount(tp // n_pass, minlength=n_target)
     tested = has & (passes_at[np.maximum(target, 0)] >= 2)
     return _Targets(run_codes, rid, R, pass_id, n_pass, target, n_target, tested)
+
+def pass_index(rid: np.ndarray, s_mm: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """(n,) int pass of every row, numbered in order of (run, travel, time): a run's rows one way
+    (``forward`` (n,) bool) in time order, split where the position ``s_mm`` steps back against
+    their net direction by over half their span (:func:`split_passes`: ISO 230-2's repeated
+    cycles in one set-up). ``rid`` (n,) dense run index; rows in time order within a run."""
+    n = s_mm.size
+    fw = np.asarray(forward, dtype=bool)
+    order = np.lexsort((np.arange(n), fw, rid))  # stable: time order kept within (run, travel)
+    key = rid[order] * 2 + fw[order]
+    so = np.asarray(s_mm, dtype=float)[order]
+    kstart = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    sign = np.sign(so[np.r_[kstart[1:], so.size] - 1] - so[kstart])  # each key's net direction
+    sgn = np.repeat(np.where(sign == 0, 1.0, sign), np.diff(np.r_[kstart, so.size]))
+    out = np.empty(n, dtype=np.int64)
+    out[order] = split_passes(key, so, sgn)
+    return out
+
 
 def split_passes(key: np.ndarray, s_mm: np.ndarray, sign: np.ndarray) -> np.ndarray:
     """(n,) int pass index (0, 1, ... in row order) of rows grouped by ``key`` (each key's rows

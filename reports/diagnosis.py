@@ -381,14 +381,19 @@ def _unexplained_line(u: dict) -> str:
                "follows."))
 
 
+def _widening(rho: float) -> float:
+    """How much wider an uncertainty of a slowly varying term is under AR(1) noise of lag-1
+    ``rho`` than for independent readings: sqrt((1 + rho) / (1 - rho))."""
+    return float(np.sqrt((1 + rho) / (1 - rho))) if rho < 1 else float("inf")
+
+
 def _in_time_lines(signs: list[dict], marked: list[dict]) -> list[str]:
     """The ``unexplained`` entries of several kinds of run whose noise is correlated in time, as
     one paragraph instead of one each: the signs entries whose passes are ``in_time``, ``signs``,
     and the groups' lack-of-fit entries on such runs, ``marked``. None without ``signs``."""
     if not signs:
         return []
-    rho_max = max(u["passes"]["difference_lag1_autocorrelation"] for u in signs)
-    widen = np.sqrt((1 + rho_max) / (1 - rho_max)) if rho_max < 1 else float("inf")
+    widen = _widening(max(u["passes"]["difference_lag1_autocorrelation"] for u in signs))
     shares = [u["passes"].get("information_share", 1.0) for u in signs]
     out = [f"  - Noise correlated in time along each pass, on {len(signs)} kinds of run (air turbulence in the beam "
            "path, vibration, a drift within a pass), not a shape the machine repeats: the residual's signs along "
@@ -435,7 +440,7 @@ def _signs_line(u: dict) -> str:
                        "differ by a shape along the travel, a reversal that is not constant (lost motion or "
                        "hysteresis that changes with position).")
     if ps["pattern"] == "in_time":
-        optimism = np.sqrt((1 + rho) / (1 - rho)) if rho < 1 else float("inf")
+        optimism = _widening(rho)
         share = ps.get("information_share", 1.0)
         tests = (f" The effects' tests and uncertainties allowed for it: each of these readings counts as "
                  f"{share:.2f} of an independent one, which widens an uncertainty they determine by up to "
