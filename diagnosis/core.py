@@ -704,14 +704,17 @@ def _ar1_pair_excess(meas: Measurements, f: np.ndarray, rv: np.ndarray, rho: flo
         UGU = U.T @ GU
         sel = np.flatnonzero(run == k)
         fl, rl = f[sel] - a, rv[sel] - a
-
-        def entry(i, j):  # (M (C - I) M)_ij for rows i, j (m,) of the run
-            g = rho ** np.abs(i - j).astype(float) - (i == j)
-            return (g - np.einsum("mk,mk->m", GU[i], U[j]) - np.einsum("mk,mk->m", U[i], GU[j])
-                    + np.einsum("mk,kl,ml->m", U[i], UGU, U[j]))
-
-        x_ff[sel], x_rr[sel], x_fr[sel] = entry(fl, fl), entry(rl, rl), entry(fl, rl)
+        x_ff[sel], x_rr[sel], x_fr[sel] = (_projected_ar1(i, j, rho, U, GU, UGU) for i, j in ((fl, fl), (rl, rl), (fl, rl)))
     return x_ff, x_rr, x_fr
+
+
+def _projected_ar1(i: np.ndarray, j: np.ndarray, rho: float, U: np.ndarray, GU: np.ndarray, UGU: np.ndarray):
+    """(m,) entries (i, j) of M (C - I) M in one run (:func:`_ar1_pair_excess`): ``i``, ``j`` (m,)
+    row offsets in the run, ``U`` (n_r, k) its nuisance's orthonormal basis, ``GU`` = (C - I) U,
+    ``UGU`` = U' (C - I) U."""
+    g = rho ** np.abs(i - j).astype(float) - (i == j)
+    return (g - np.einsum("mk,mk->m", GU[i], U[j]) - np.einsum("mk,mk->m", U[i], GU[j])
+            + np.einsum("mk,kl,ml->m", U[i], UGU, U[j]))
 
 
 #: Fewest pass pairs (targets read both ways) of a kind of run for :func:`_pass_pattern`.
@@ -1221,7 +1224,9 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     and, once, if some kinds of run carry noise correlated in time (:func:`_pass_pattern`), the
     whole diagnosis again with each row's share of information ``row_info`` (n,) in (0, 1]
     (:func:`_time_correlation_info`): every test's likelihood ratio scaled by its rows' share
-    (:func:`_info_gain`)."""
+    (:func:`_info_gain`). A drift the white-noise test found is then judged again with that share
+    (:func:`_drift_under_correlation`); refused, the diagnosis runs once more without it and with
+    ``drift_refused`` (no drift test), measuring the share there."""
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
     lam = {b.comp: b.lam for b in shapes}
@@ -1496,8 +1501,8 @@ def _drift_test(meas: Measurements, state: FitState,
     reverse pass, and was reported as a reversal of half the drift on every component (the other
     tool's campaigns with 0.75-1.5 um of drift per run: 0.5-0.6 um on three or four components).
     Under noise correlated in time (``row_info`` (n,), :func:`_time_correlation_info`) the likelihood
-    ratio is scaled by the drifting rows' share of information (:func:`_info_gain`), as every
-    effect's test is: AR(1) noise of lag-1 0.8-0.9 along 20-minute runs lent the rates a BIC gain
+    ratio is scaled by the drifting rows' share of information (:func:`_drift_under_correlation`),
+    as every effect's test is (:func:`_info_gain`): AR(1) noise of lag-1 0.8-0.9 along 20-minute runs lent the rates a BIC gain
     of 20-700 on the other tool's campaigns without any drift (7 of 8 and 8 of 8).
     Returns None (no run can show a drift) or ``(report, runs)``: ``report`` =
     ``{"delta_bic", "threshold_bic", "n_runs", "rate_um_per_h": {"rms", "max", "median"},
