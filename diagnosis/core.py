@@ -312,8 +312,9 @@ class Diagnosis:
                 "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
                 "measurement_drift": self.drift,
                 "outliers": None if self.outliers is None else {k: v for k, v in self.outliers.items()
-                                                                if k != "beyond_straightness"},
+                                                                if k not in ("beyond_straightness", "without_temperature")},
                 "beyond_straightness": (self.outliers or {}).get("beyond_straightness"),
+                "runs_without_temperature": (self.outliers or {}).get("without_temperature"),
                 "noise_by_instrument": self.noise_by_instrument,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
                            "n_points": int(self.meas.n), "n_runs": int(self.meas.R),
@@ -949,24 +950,56 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     if unknown:
         raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
     meas, outliers, noise = _screened(columns)
-    return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
+    unknown = _runs_without_temperature(columns, meas)
+    if not unknown.any():
+        return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
+    # runs without a temperature on a machine whose other runs have one: at 20 °C (what the model
+    # takes them at) a run measured warm contradicts a thermal change the others show. Diagnosed
+    # without them first: if a thermal change is found, they stay out, else all runs are diagnosed
+    entry = {"run_ids": [str(r) for r in meas.run_ids[unknown]], "n_points": int(unknown[meas.run].sum())}
+    drop = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
+    drop[meas.order[unknown[meas.run]]] = True
+    meas_t, outliers_t, noise_t = _screened(columns, drop)
+    d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, outliers=outliers_t, noise=noise_t)
+    thermal = sorted(str(f.candidate.place["component"]) for f in d.effects if f.candidate.effect == "thermal")
+    if not thermal:
+        d = _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
+    d.outliers["without_temperature"] = {**entry, "left_out": bool(thermal), "thermal_components": thermal}
+    return d
 
 
-def _screened(columns) -> tuple[Measurements, dict, tuple]:
+def _runs_without_temperature(columns, meas: Measurements) -> np.ndarray:
+    """(R,) bool: runs with no ``temperature_c`` reading on a machine where other runs have one,
+    each of a kind (:func:`_run_kinds`) that keeps a run with a reading. Such a run is taken at
+    the reference temperature (:meth:`Measurements.from_columns`), which is no measurement of it."""
+    none = np.zeros(meas.R, dtype=bool)
+    if meas.temperature_c is None or "temperature_c" not in columns:
+        return none
+    tc = np.asarray(columns["temperature_c"])
+    tc = np.array([np.nan if v is None else v for v in tc], dtype=float) if tc.dtype == object else tc.astype(float)
+    known = np.bincount(meas.run, np.isfinite(tc[meas.order]), meas.R) > 0
+    if known.all() or not known.any():
+        return none
+    kinds = _run_kinds(meas)
+    return ~known & np.isin(kinds, kinds[known])
+
+
+def _screened(columns, drop: np.ndarray | None = None) -> tuple[Measurements, dict, tuple]:
     """The rows arranged without their isolated reading errors and weighted by their instrument's
     noise (:mod:`diagnosis.noise`), the report's ``outliers``: ``{"alpha", "threshold_z",
     "n_points_tested", "n_runs_tested", "not_isolated_runs", "points": [{"row", "run_id",
     "travel", "x_mm", "y_mm", "z_mm", "error_um", "deviation_um", "z"}, ...]}`` (``row`` indexes
     the caller's columns; ``measured_at`` too when given), and ``(noise report, group (R,))``
-    of the instrument groups (:func:`diagnosis.noise.noise_weights`)."""
+    of the instrument groups (:func:`diagnosis.noise.noise_weights`). ``drop`` (n,) bool: rows of
+    the caller's columns left out from the start (:func:`_runs_without_temperature`)."""
     from fitting.campaigns import iso_utc, measured_at_us
     from fitting.outliers import ALPHA, screen_outliers
 
     from .noise import noise_weights
 
-    meas = Measurements.from_columns(columns)
+    exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool) if drop is None else drop.copy()
+    meas = Measurements.from_columns(columns, exclude=exclude)
     beyond, beyond_report = _beyond_straightness(meas)
-    exclude = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
     if beyond.any():
         exclude[meas.order[beyond]] = True
         meas = Measurements.from_columns(columns, exclude=exclude)

@@ -189,6 +189,9 @@ class Measurements:
         if exclude is not None:
             order = order[~np.asarray(exclude, dtype=bool)[order]]
         rid = rid[order]
+        if exclude is not None:  # a run whose every row is left out is no run of these rows
+            used = np.unique(rid)
+            run_ids, rid = run_ids[used], np.searchsorted(used, rid)
         R = run_ids.size
         counts = np.bincount(rid, minlength=R)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])

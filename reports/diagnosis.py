@@ -268,6 +268,17 @@ def report_text(report: dict) -> str:
             f"{beyond['n_points_diagonal']} in {len(beyond['runs'])} runs ({comps}). The shapes are not measured there; "
             "measure the straightness runs over the diagonals' whole travel to use them."
         )
+    no_t = report.get("runs_without_temperature")
+    if no_t:
+        runs = ", ".join(no_t["run_ids"])
+        lines.append(
+            f"Runs without a temperature reading ({runs}; {no_t['n_points']} points), on a machine whose other runs "
+            + (f"have one: a thermal change was found ({', '.join(no_t['thermal_components'])}) without them, which "
+               "their unknown temperature would contradict, so they are left out of this diagnosis. Record "
+               "temperature_c on every run." if no_t["left_out"] else
+               "have one: no thermal change was found without them, so they are used, taken at the reference "
+               "20 °C.")
+        )
     lines += [
         f"Error of the straightness-only model: {_fmt_err(report['error_before_um'])}",
         f"Error with the effects found:        {_fmt_err(report['error_after_um'])}",

@@ -2098,6 +2098,56 @@ def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes
     assert "a shape along the travel that the machine repeats" not in text and "a shape seen in some runs" not in text
 
 
+def _campaign_with_a_run_unread(tmp_path, seed: int, thermal: bool):
+    """(machine, report, the run without temperature) of the other tool's plan on a 2.5 x 1.2 x
+    0.7 m machine, with a 2 um/°C thermal change of XY or none, whose XY run at 24.5 °C has its
+    temperature_c cells blank (a sensor not plugged in for that run)."""
+    import pyarrow as pa
+
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([seed, 79])
+    tr = {"X": (0.0, 2500.0), "Y": (0.0, 1200.0), "Z": (0.0, 700.0)}
+    shapes = {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3, 12))) for c in COMPONENTS}
+    g = _smooth(rng, *tr["X"], 2.0)
+    m = ForeignMachine("UNREAD", tr, shapes, noise_um=0.3, thermal={"XY": g} if thermal else {})
+    table = concat(full_plan(m, rng, {"X": 26, "Y": 17, "Z": 13}, T0))
+    t = np.asarray(table["temperature_c"].to_pylist(), dtype=float)
+    run = np.asarray(table["run_id"].to_pylist())
+    xy = (np.asarray(table["axis"].to_pylist()) == "X") & (np.asarray(table["direction"].to_pylist()) == "Y")
+    (hot,) = sorted(set(run[xy & (t > 24.0)]))
+    cells = pa.array([None if r == hot else float(v) for r, v in zip(run, t)], type=pa.float64())
+    write_csv(table.set_column(table.column_names.index("temperature_c"), "temperature_c", cells), tmp_path / "u.csv")
+    return m, diagnose(table_columns(read_v1(tmp_path / "u.csv").table)).to_report("UNREAD", 1), str(hot)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_run_without_temperature_is_left_out_where_it_would_contradict_a_thermal_change(tmp_path, seed):
+    """The XY run measured at 24.5 °C has no temperature_c. Taken at the reference 20 °C, it shows
+    the 2 um/°C thermal change of XY as 9 um the model says it lacks, and no thermal change was
+    found at all (the runs' structure was left unexplained). Diagnosed without it first, the
+    thermal change shows on the other runs (16.8-20.4 °C); it is found within 10 %, the run is
+    left out and the report says why. A machine with no thermal change uses every run (the run
+    taken at 20 °C, as before), and says that too."""
+    from reports.diagnosis import report_text
+
+    m, rep, hot = _campaign_with_a_run_unread(tmp_path, seed, thermal=True)
+    (th,) = [e for e in rep["effects"] if e["effect"] == "thermal"]
+    assert th["component"] == "XY" and th["parameters"]["um_per_c"] == pytest.approx(2.0, rel=0.10)
+    assert rep["runs_without_temperature"] == {"run_ids": [hot], "n_points": rep["runs_without_temperature"]["n_points"],
+                                               "left_out": True, "thermal_components": ["XY"]}
+    assert hot not in {r for u in rep["unexplained"] for r in u.get("run_ids", [])}
+    assert "so they are left out of this diagnosis" in report_text(rep)
+
+    _, rep_full, _ = _campaign_with_a_run_unread(tmp_path, seed, thermal=False)
+    assert not [e for e in rep_full["effects"] if e["effect"] == "thermal"]
+    assert rep_full["runs_without_temperature"]["left_out"] is False
+    assert rep_full["method"]["n_points"] == rep["method"]["n_points"] + rep["runs_without_temperature"]["n_points"]
+    assert "so they are used, taken at the reference 20 °C" in report_text(rep_full)
+
+
 def test_predict_notes_points_beyond_the_measured_travel_and_temperatures(tmp_path, capsys):
     """A thermal change on XY (2 um/°C) measured at 16.8-24.5 °C, applied: ``predict`` writes every
     row as the contract asks, and says on standard error which points reach beyond what the model
