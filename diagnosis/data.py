@@ -271,8 +271,16 @@ class Measurements:
             tc = np.array([np.nan if v is None else v for v in tc], dtype=float) if tc.dtype == object else tc.astype(float)
             tc = tc[order]
             if np.any(np.isfinite(tc)):
-                # a run without temperature gets the reference (no information about thermal change)
+                # a reading missing within a run (a sensor's dropout) from the run's readings either
+                # side in time; a run without any gets the reference (diagnosis.core leaves it out
+                # where it would contradict a thermal change)
                 temp = np.where(np.isfinite(tc), tc, REFERENCE_TEMPERATURE_C)
+                for r in np.unique(rid[~np.isfinite(tc)]):
+                    a, b = int(starts[r]), int(starts[r] + counts[r])  # the run's rows, in time order
+                    ok = np.isfinite(tc[a:b])
+                    if ok.any():
+                        i = np.arange(b - a)
+                        temp[a:b] = np.interp(i, i[ok], tc[a:b][ok])
         has_cond = "condition" in columns
         if has_cond:
             cond = _column(columns, "condition", n).astype(str)[order]

@@ -2148,6 +2148,38 @@ def test_a_run_without_temperature_is_left_out_where_it_would_contradict_a_therm
     assert "so they are used, taken at the reference 20 °C" in report_text(rep_full)
 
 
+@pytest.mark.parametrize("seed", [0, 2])
+def test_temperature_readings_missing_within_a_run_come_from_its_readings_either_side(tmp_path, seed):
+    """A 2 um/°C thermal change of XY; a tenth of the temperature_c cells blank at random (a
+    sensor's dropouts). Each blank reading was taken at the reference 20 °C: on the runs at
+    24.5 and 16.8 °C those rows' thermal change was 7-9 um off, the noise came out 0.42-0.48 um
+    for 0.3, the change 10-24 % large, XY's runs carried structure no effect explained, and on one
+    machine a false thermal change of YY (1.6 um/°C) was reported. A blank reading now comes from
+    its run's readings either side in time: the change within 5 %, alone, the noise the laser's,
+    nothing left unexplained, and every run used."""
+    import pyarrow as pa
+
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([seed, 80])
+    tr = {"X": (0.0, 2500.0), "Y": (0.0, 1200.0), "Z": (0.0, 700.0)}
+    shapes = {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3, 12))) for c in COMPONENTS}
+    m = ForeignMachine("DROP", tr, shapes, noise_um=0.3, thermal={"XY": _smooth(rng, *tr["X"], 2.0)})
+    table = concat(full_plan(m, rng, {"X": 26, "Y": 17, "Z": 13}, T0))
+    t = np.asarray(table["temperature_c"].to_pylist(), dtype=float)
+    blank = rng.random(t.size) < 0.1
+    cells = pa.array([None if b else float(v) for b, v in zip(blank, t)], type=pa.float64())
+    write_csv(table.set_column(table.column_names.index("temperature_c"), "temperature_c", cells), tmp_path / "d.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "d.csv").table)).to_report("DROP", 1)
+    ((eff, comp, size),) = [(e["effect"], e["component"], e["parameters"]["um_per_c"]) for e in rep["effects"]]
+    assert (eff, comp) == ("thermal", "XY") and size == pytest.approx(2.0, rel=0.05)
+    assert rep["noise_um"] == pytest.approx(m.noise_um, rel=0.1)
+    assert rep["unexplained"] == [] and rep["runs_without_temperature"] is None
+    assert rep["method"]["n_points"] == table.num_rows
+
+
 def test_predict_notes_points_beyond_the_measured_travel_and_temperatures(tmp_path, capsys):
     """A thermal change on XY (2 um/°C) measured at 16.8-24.5 °C, applied: ``predict`` writes every
     row as the contract asks, and says on standard error which points reach beyond what the model
