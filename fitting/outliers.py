@@ -545,7 +545,6 @@ def _passes_and_targets(run: np.ndarray, s: np.ndarray, fw: np.ndarray) -> _Targ
     """Steps 1 and 2 of the module docstring: each row's pass and target (:class:`_Targets`)."""
     run_codes, rid = np.unique(run, return_inverse=True)
     R = run_codes.size
-    n = s.size
 
     # 1. passes: (run, travel) in time order, split at a step back of more than half the span
     pass_id = pass_index(rid, s, fw)
@@ -587,6 +586,7 @@ def _passes_and_targets(run: np.ndarray, s: np.ndarray, fw: np.ndarray) -> _Targ
     passes_at = np.bincount(tp // n_pass, minlength=n_target)
     tested = has & (passes_at[np.maximum(target, 0)] >= 2)
     return _Targets(run_codes, rid, R, pass_id, n_pass, target, n_target, tested)
+
 
 def pass_index(rid: np.ndarray, s_mm: np.ndarray, forward: np.ndarray) -> np.ndarray:
     """(n,) int pass of every row, numbered in order of (run, travel, time): a run's rows one way
