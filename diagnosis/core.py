@@ -950,15 +950,15 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     if unknown:
         raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
     meas, outliers, noise = _screened(columns)
-    unknown = _runs_without_temperature(columns, meas)
-    if not unknown.any():
+    no_temp = _runs_without_temperature(meas)
+    if not no_temp.any():
         return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
     # runs without a temperature on a machine whose other runs have one: at 20 °C (what the model
     # takes them at) a run measured warm contradicts a thermal change the others show. Diagnosed
     # without them first: if a thermal change is found, they stay out, else all runs are diagnosed
-    entry = {"run_ids": [str(r) for r in meas.run_ids[unknown]], "n_points": int(unknown[meas.run].sum())}
+    entry = {"run_ids": [str(r) for r in meas.run_ids[no_temp]], "n_points": int(no_temp[meas.run].sum())}
     drop = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
-    drop[meas.order[unknown[meas.run]]] = True
+    drop[meas.order[no_temp[meas.run]]] = True
     meas_t, outliers_t, noise_t = _screened(columns, drop)
     d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, outliers=outliers_t, noise=noise_t)
     thermal = sorted(str(f.candidate.place["component"]) for f in d.effects if f.candidate.effect == "thermal")
@@ -968,18 +968,13 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     return d
 
 
-def _runs_without_temperature(columns, meas: Measurements) -> np.ndarray:
+def _runs_without_temperature(meas: Measurements) -> np.ndarray:
     """(R,) bool: runs with no ``temperature_c`` reading on a machine where other runs have one,
     each of a kind (:func:`_run_kinds`) that keeps a run with a reading. Such a run is taken at
     the reference temperature (:meth:`Measurements.from_columns`), which is no measurement of it."""
-    none = np.zeros(meas.R, dtype=bool)
-    if meas.temperature_c is None or "temperature_c" not in columns:
-        return none
-    tc = np.asarray(columns["temperature_c"])
-    tc = np.array([np.nan if v is None else v for v in tc], dtype=float) if tc.dtype == object else tc.astype(float)
-    known = np.bincount(meas.run, np.isfinite(tc[meas.order]), meas.R) > 0
-    if known.all() or not known.any():
-        return none
+    known = meas.run_temperature_known
+    if known is None or known.all():
+        return np.zeros(meas.R, dtype=bool)
     kinds = _run_kinds(meas)
     return ~known & np.isin(kinds, kinds[known])
 

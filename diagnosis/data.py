@@ -125,6 +125,9 @@ class Measurements:
     #: (R,) weight of each run's rows in every fit, reference noise / the run's instrument noise
     #: (:meth:`with_weights`); None: every row alike
     run_weight: np.ndarray | None = None
+    #: (R,) bool: runs with at least one temperature_c reading; None where ``temperature_c`` is
+    #: None (no reading at all). A run without any is taken at the reference temperature.
+    run_temperature_known: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -265,7 +268,7 @@ class Measurements:
         dhat = dvec / dn[:, None]
         s = np.einsum("ij,ij->i", P - ext[rid], dhat[rid])
 
-        temp = None
+        temp = known_t = None
         if "temperature_c" in columns:
             tc = _column(columns, "temperature_c", n)
             tc = np.array([np.nan if v is None else v for v in tc], dtype=float) if tc.dtype == object else tc.astype(float)
@@ -275,6 +278,7 @@ class Measurements:
                 # side in time; a run without any gets the reference (diagnosis.core leaves it out
                 # where it would contradict a thermal change)
                 temp = np.where(np.isfinite(tc), tc, REFERENCE_TEMPERATURE_C)
+                known_t = np.bincount(rid, np.isfinite(tc), R) > 0
                 for r in np.unique(rid[~np.isfinite(tc)]):
                     a, b = int(starts[r]), int(starts[r] + counts[r])  # the run's rows, in time order
                     ok = np.isfinite(tc[a:b])
@@ -300,7 +304,8 @@ class Measurements:
         return cls(order=order, y_um=y0[order], pos_mm=P, u=u, s_mm=s, run=rid, run_ids=run_ids,
                    run_line=run_line, run_test=run_test, run_axis=run_axis, run_direction=run_dir,
                    starts=starts, counts=counts, motion=motion, travel=tr, temperature_c=temp,
-                   cutting=cutting, has_condition=has_cond, component=comp, travel_mm=travel_mm, t_h=t_h)
+                   cutting=cutting, has_condition=has_cond, component=comp, travel_mm=travel_mm, t_h=t_h,
+                   run_temperature_known=known_t)
 
     def with_drift(self, runs: np.ndarray) -> "Measurements":
         """The same rows with a drift in time added to the nuisance of ``runs`` (R,) bool (only
