@@ -613,8 +613,8 @@ def _pass_pairs(meas: Measurements, state: FitState) -> PassPairs:
     and M the projector off the run's nuisance (a line in s, or a constant; a drift rate is left
     out)."""
     fwd = meas.travel == "forward"
-    ck, n_ck = _cycle_key(meas)
-    n_pass = np.bincount(ck * 2 + fwd, minlength=2 * n_ck)
+    ck, n_cycles = _cycle_key(meas)
+    n_pass = np.bincount(ck * 2 + fwd, minlength=2 * meas.R * n_cycles)
     paired = (n_pass[0::2] == n_pass[1::2]) & (n_pass[1::2] > 2)
     order = np.lexsort((meas.s_mm, ck))
     keep = order[paired[ck[order]]]
@@ -638,12 +638,13 @@ def _pass_pairs(meas: Measurements, state: FitState) -> PassPairs:
 
 
 def _cycle_key(meas: Measurements) -> tuple[np.ndarray, int]:
-    """``(key (n,), K)``: each row's (run, cycle) as one int in [0, K), run-major: the forward and
-    reverse pass of one bidirectional cycle share it (:attr:`Measurements.cycle`). Readings next
-    to each other along one pass are seconds apart; the same target in the next cycle is a pass
-    or two later, so a test of neighbours along a pass must not run across cycles."""
+    """``(key (n,), C)``: each row's (run, cycle) as one int in [0, R C), run-major, C the most
+    cycles of any run; the forward and reverse pass of one bidirectional cycle share it
+    (:attr:`Measurements.cycle`). Readings next to each other along one pass are seconds apart;
+    the same target in the next cycle is a pass or two later, so a test of neighbours along a
+    pass must not run across cycles."""
     n_cycles = int(meas.cycle.max()) + 1 if meas.n else 1
-    return meas.run * n_cycles + meas.cycle, meas.R * n_cycles
+    return meas.run * n_cycles + meas.cycle, n_cycles
 
 
 def _pass_pair_correlation(meas: Measurements, pairs: PassPairs) -> np.ndarray:
@@ -762,8 +763,6 @@ def _pass_pattern(meas: Measurements, r: np.ndarray, sigma: float, pairs: PassPa
     e_S, e_D = np.maximum(c_ff + c_rr + 2 * c_fr, 0.0), np.maximum(c_ff + c_rr - 2 * c_fr, 0.0)
     if e_S.sum() <= 0.0 or e_D.sum() <= 0.0:
         return None
-    ratio_S, ratio_D = float(np.sum(S**2) / e_S.sum()), float(np.sum(D**2) / e_D.sum())
-    n_S, n_D = e_S.sum() ** 2 / np.sum(e_S**2), e_D.sum() ** 2 / np.sum(e_D**2)  # Satterthwaite
     same = cyc[1:] == cyc[:-1]
 
     def lag1(v):  # along the pass, over pairs of neighbours in one cycle of a run
@@ -771,14 +770,15 @@ def _pass_pattern(meas: Measurements, r: np.ndarray, sigma: float, pairs: PassPa
                      * v.size / max(same.sum(), 1))
 
     rho = lag1(D)
-    z_rho = float(rho * np.sqrt(n_D))
+    z_rho = float(rho * np.sqrt(e_D.sum() ** 2 / np.sum(e_D**2)))  # over D's Satterthwaite n
     if z_rho > sst.norm.isf(alpha):  # D correlated along the pass: the expectations under it
         x_ff, x_rr, x_fr = _ar1_pair_excess(meas, f, rv, float(np.clip(rho, 0.0, PATTERN_MAX_RHO)))
-        e_S = np.maximum(e_S + x_ff + x_rr + 2 * x_fr, 0.0)
-        e_D = np.maximum(e_D + x_ff + x_rr - 2 * x_fr, 0.0)
-        if e_S.sum() > 0.0 and e_D.sum() > 0.0:
-            ratio_S, ratio_D = float(np.sum(S**2) / e_S.sum()), float(np.sum(D**2) / e_D.sum())
-            n_S, n_D = e_S.sum() ** 2 / np.sum(e_S**2), e_D.sum() ** 2 / np.sum(e_D**2)
+        a_S = np.maximum(e_S + x_ff + x_rr + 2 * x_fr, 0.0)
+        a_D = np.maximum(e_D + x_ff + x_rr - 2 * x_fr, 0.0)
+        if a_S.sum() > 0.0 and a_D.sum() > 0.0:
+            e_S, e_D = a_S, a_D
+    ratio_S, ratio_D = float(np.sum(S**2) / e_S.sum()), float(np.sum(D**2) / e_D.sum())
+    n_S, n_D = e_S.sum() ** 2 / np.sum(e_S**2), e_D.sum() ** 2 / np.sum(e_D**2)  # Satterthwaite
     rc = float(np.clip(max(rho, lag1(S)), 0.0, PATTERN_MAX_RHO))
     infl = (1 + rc**2) / (1 - rc**2)
     z = float(np.log(max(ratio_S, 1e-300) / max(ratio_D, 1e-300)) / np.sqrt(2 * infl * (1 / n_S + 1 / n_D)))
@@ -804,15 +804,14 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.nd
     kind = _run_kinds(meas)
     kind_r = kind[meas.run]
     fwd = meas.travel == "forward"
-    ck, n_ck = _cycle_key(meas)
-    n_cycles = n_ck // max(meas.R, 1)
+    ck, n_cycles = _cycle_key(meas)
     pass_id = ck * 2 + fwd  # one pass: a run's rows one way in one cycle
     order = np.lexsort((meas.s_mm, pass_id))
     ps, rs = pass_id[order], r[order]
     sign = rs > 0
     new_pass = np.concatenate([[True], ps[1:] != ps[:-1]])
     change = np.concatenate([[True], sign[1:] != sign[:-1]]) | new_pass
-    n_p = 2 * n_ck  # pass 2k: cycle k's reverse rows, 2k + 1: its forward rows
+    n_p = 2 * meas.R * n_cycles  # pass 2k: cycle k's reverse rows, 2k + 1: its forward rows
     runs_obs = np.bincount(ps, weights=change.astype(float), minlength=n_p)
     n1 = np.bincount(ps, weights=sign.astype(float), minlength=n_p)
     nn = np.bincount(ps, minlength=n_p).astype(float)
@@ -832,7 +831,7 @@ def _runs_test(meas: Measurements, r: np.ndarray, sigma: float, pair_corr: np.nd
     v = np.where(ok, var, 0.0)
     both = ok[0::2] & ok[1::2]
     corr = 0.0 if pair_corr is None else np.repeat(pair_corr, n_cycles)  # run-major cycles
-    cov = np.where(both, corr * np.sqrt(v[0::2] * v[1::2]), 0.0)  # (n_ck,)
+    cov = np.where(both, corr * np.sqrt(v[0::2] * v[1::2]), 0.0)  # (R C,)
     kind_ck = np.repeat(kind, n_cycles)
     for k in kinds:
         sel = (pass_kind == k) & ok
@@ -1217,7 +1216,14 @@ def _info_gain(d_bic: float, d_small: float, rss0: float, rss1: float, dof1: flo
     if info >= 1.0 or not (rss1 > 0.0):
         return float(d_bic), float(d_small)
     lr, f_part = evidence_parts(rss0, rss1, dof1, n_eff)
-    return float(d_bic - (1.0 - info) * lr), float(d_small - (1.0 - info) * f_part)
+    return _scaled_evidence(d_bic, lr, info), _scaled_evidence(d_small, f_part, info)
+
+
+def _scaled_evidence(gain: float, evidence: float, info: float) -> float:
+    """A test's ``gain`` (evidence less its penalty) with its ``evidence`` part (the likelihood
+    ratio, or the F form's) counted at the share ``info`` of the rows' information; the penalty
+    stays (:func:`_time_correlation_info`)."""
+    return float(gain - (1.0 - info) * evidence)
 
 
 def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measurements,
@@ -1238,7 +1244,7 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
     log_n = np.log(state.n_eff)
     lr = (evidence_parts(state.rss, max(ext.rss, 1e-300), 0.0, state.n_eff)[0] if ext is not None
           else d_bic + log_n * (c.projected(meas)[1].shape[1] + c.extra_params))
-    d_i = float(d_bic - (1.0 - info) * lr)
+    d_i = _scaled_evidence(d_bic, lr, info)
     c.evidence["information_share"] = info
     c.evidence["delta_bic_correlated_noise"] = d_i
     return d_i
@@ -1528,10 +1534,11 @@ def _drift_test(meas: Measurements, state: FitState,
     Left out, a drift of the same sign in most runs is a difference between the forward and the
     reverse pass, and was reported as a reversal of half the drift on every component (the other
     tool's campaigns with 0.75-1.5 um of drift per run: 0.5-0.6 um on three or four components).
-    Under noise correlated in time (``row_info`` (n,), :func:`_time_correlation_info`) the likelihood
-    ratio is scaled by the drifting rows' share of information (:func:`_drift_under_correlation`),
-    as every effect's test is (:func:`_info_gain`): AR(1) noise of lag-1 0.8-0.9 along 20-minute runs lent the rates a BIC gain
-    of 20-700 on the other tool's campaigns without any drift (7 of 8 and 8 of 8).
+    Under noise correlated in time (``row_info`` (n,), :func:`_time_correlation_info`) the
+    likelihood ratio is scaled by the drifting rows' share of information
+    (:func:`_drift_under_correlation`), as every effect's test is (:func:`_info_gain`): AR(1)
+    noise of lag-1 0.8-0.9 along 20-minute runs lent the rates a BIC gain of 20-700 on the other
+    tool's campaigns without any drift (7 of 8 and 8 of 8).
     Returns None (no run can show a drift) or ``(report, runs)``: ``report`` =
     ``{"delta_bic", "threshold_bic", "n_runs", "rate_um_per_h": {"rms", "max", "median"},
     "by_kind": {kind: {"n_runs", "rms", "one_cycle"}},
@@ -1571,7 +1578,7 @@ def _drift_under_correlation(report: dict, row_info: np.ndarray, meas: Measureme
     info = _row_info_of(row_info, np.isin(meas.run, runs))
     if info >= 1.0:
         return report
-    gain = float(report["delta_bic"] - (1.0 - info) * report["_likelihood_ratio"])
+    gain = _scaled_evidence(report["delta_bic"], report["_likelihood_ratio"], info)
     return {**report, "delta_bic_correlated_noise": gain, "information_share": info}
 
 
