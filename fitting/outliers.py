@@ -34,8 +34,9 @@ else:
    mostly agree to the digit is 0 (a file written to 1 um from a 0.3 um laser had false flags on
    94 of 100 clean machines without it);
 5. flagged: |deviation| / scale above the two-sided Bonferroni bound for the points tested at a
-   family-wise rate :data:`ALPHA` (5.3 for 8 000 points): a clean machine has a flagged point
-   in 0.25-1.5 % of campaigns.
+   family-wise rate :data:`ALPHA` (5.3 for 8 000 points), each deviation over its scale at its
+   pass line's leverage (a row left out of the line deviates from it by more than the rows that
+   drew it): a clean machine has a flagged point in under 0.5 % of campaigns.
 
 With two passes both points of a target deviate by their whole difference: the screen cannot
 tell which reading is wrong and flags both (one target of one run is lost). With three or more,
@@ -65,9 +66,11 @@ __all__ = ["OutlierScreen", "screen_outliers", "isolated_readings", "Repeatabili
            "pass_index",
            "rounding_step", "ALPHA", "TARGET_TOL_FRAC", "MAX_RUN_SHARE"]
 
-#: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 400
-#: each): 0.5 % with two passes per run, 0.25-1.5 % with 3-10 (the others' median and the pass
-#: lines make the tails a little heavier than Gaussian; at 0.01 it was 2-8 %).
+#: Family-wise rate of the Bonferroni bound. Measured on clean machines (Gaussian noise, 200
+#: each, tests/test_outliers.py): no flag with 2, 3 or 10 passes per run; 1.5 % with runs of
+#: unlike noise (0.2-0.8 um) in one group, whose scales are estimated. Before deviations were
+#: read at their pass line's leverage (:func:`_standardized`) the tails were heavier than
+#: Gaussian (kurtosis 3.3) and these were 0-1 % and 5-9 %.
 ALPHA = 0.001
 #: A point is at a target if closer than this fraction of the target's distance to its nearest
 #: neighbour target: recorded positions scatter around a target (0.3 mm) by far less than the
@@ -152,8 +155,12 @@ def _group_median(key: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndar
     return out
 
 
-def _pass_line(pass_id: np.ndarray, s: np.ndarray, d: np.ndarray, w: np.ndarray, n_pass: int) -> np.ndarray:
-    """(n,) each row's pass least-squares line in s of ``d``, over the rows with weight w (0/1)."""
+def _pass_line(pass_id: np.ndarray, s: np.ndarray, d: np.ndarray, w: np.ndarray,
+               n_pass: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(line, h)`` (n,): each row's pass least-squares line in s of ``d`` over the rows with
+    weight w (0/1), and its leverage there, 1 / m + (s - mean s)^2 / Sxx over the pass's m rows
+    in the fit (0 in a pass with none): a row in the fit deviates from its line by sigma^2 (1 - h),
+    one left out by sigma^2 (1 + h) (the line's error at it adds)."""
     sw = np.bincount(pass_id, w, n_pass)
     ok = sw > 0
     sw1 = np.where(ok, sw, 1.0)
@@ -161,9 +168,12 @@ def _pass_line(pass_id: np.ndarray, s: np.ndarray, d: np.ndarray, w: np.ndarray,
     dm = np.bincount(pass_id, w * d, n_pass) / sw1
     sc = s - sm[pass_id]
     sss = np.bincount(pass_id, w * sc * sc, n_pass)
+    sloped = sss > 1e-12 * np.maximum(sw, 1.0)
     slope = np.divide(np.bincount(pass_id, w * sc * (d - dm[pass_id]), n_pass), sss,
-                      out=np.zeros(n_pass), where=sss > 1e-12 * np.maximum(sw, 1.0))
-    return dm[pass_id] + slope[pass_id] * sc
+                      out=np.zeros(n_pass), where=sloped)
+    h = np.where(ok, 1.0 / sw1, 0.0)[pass_id] + np.divide(sc * sc, sss[pass_id], out=np.zeros(sc.size),
+                                                           where=sloped[pass_id])
+    return dm[pass_id] + slope[pass_id] * sc, h
 
 
 def screen_outliers(run: np.ndarray, s_mm: np.ndarray, y_um: np.ndarray, forward: np.ndarray,
@@ -653,16 +663,25 @@ def _others_median(key: np.ndarray, v: np.ndarray, member: np.ndarray, n_groups:
 
 def _standardized(d0, tested, pass_id, s, rid, grp, R, n_pass, step_q):
     """``(dev, z)`` (n,): ``d0`` less its pass's line (started at the pass's median, then least
-    squares over the rows within :data:`FIT_CUT_Z`), and that over its scale (:func:`_scale`)."""
+    squares over the rows within :data:`FIT_CUT_Z`), and that over its scale (:func:`_scale`),
+    each row's at its leverage (:func:`_pass_line`): ``z = dev / sqrt(1 -+ h) / scale`` of those
+    ratios. A row left out of its line deviates by more than the rows that drew it: read at one
+    scale, a Gaussian row 3.5 sd off at a pass end (h ~ 0.24 of 15 rows) came out at z 4.6, and
+    |z| of clean five-cycle runs had a kurtosis of 3.3 (3.0 at its leverage); under noise
+    correlated in time (lag-1 0.7) 5 false reading errors in 8 campaigns at z 5.4-6.2."""
     d0 = np.where(tested, d0, 0.0)
     line = np.nan_to_num(_group_median(pass_id[tested], d0[tested], n_pass))[pass_id]
+    spread = np.ones(d0.size)  # the line's leverage factor sqrt(1 -+ h), 1 about the median start
     u = _place_in_run(rid, s, R)
     for it in range(LINE_ITERATIONS + 1):
         dev = np.where(tested, d0 - line, np.nan)
-        z = dev / _scale(rid, grp, dev, tested, R, step_q, u, pass_id)
+        ratio = dev / spread
+        z = ratio / _scale(rid, grp, ratio, tested, R, step_q, u, pass_id)
         if it < LINE_ITERATIONS:
             w = (tested & (np.abs(np.nan_to_num(z)) <= FIT_CUT_Z)).astype(float)
-            line = _pass_line(pass_id, s, d0, w, n_pass)
+            line, h = _pass_line(pass_id, s, d0, w, n_pass)
+            inside = np.where(w > 0, 1.0 - h, 1.0 + h)
+            spread = np.where(inside > 0.0, np.sqrt(np.abs(inside)), 1.0)
     return dev, z
 
 

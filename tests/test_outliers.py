@@ -35,12 +35,14 @@ def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, 
 @pytest.mark.parametrize("passes,n_runs", [(2, 40), (3, 25), (10, 12)])
 def test_clean_machines_flag_nothing_at_the_stated_rate(passes, n_runs):
     """200 clean machines (2 000-3 000 points each, 0.3 mm scatter about the targets): at the
-    measured rate of 1.5 % (fitting.outliers.ALPHA) more than 8 with a flag has probability
-    0.4 % (binomial)."""
+    family-wise rate fitting.outliers.ALPHA (0.1 %) more than 3 with a flag has probability
+    5e-5 (binomial). Measured: none of the 600 (before each row's deviation was read at its
+    pass line's leverage, 0, 1 and 2: a row left out of its line came out up to 1.3 times
+    its z)."""
     rng = np.random.default_rng(0)
     hit = sum(screen_outliers(*_runs(rng, n_runs=n_runs, passes=passes, jitter_mm=0.3)).flagged.any()
               for _ in range(200))
-    assert hit <= 8
+    assert hit <= 3
 
 
 @pytest.mark.parametrize("passes,n_runs", [(2, 40), (3, 25), (10, 12)])
@@ -65,14 +67,16 @@ def test_noise_growing_along_the_beam_is_not_taken_for_reading_errors(passes, n_
     assert found >= 0.9 * 400
 
 
-@pytest.mark.parametrize("passes,n_runs,most_hit,least_found", [(2, 40, 35, 150), (3, 25, 25, 160)])
+@pytest.mark.parametrize("passes,n_runs,most_hit,least_found", [(2, 40, 8, 143), (3, 25, 8, 158)])
 def test_runs_of_unlike_noise_in_one_group_keep_most_of_their_own_scale(passes, n_runs, most_hit, least_found):
     """Each run its own noise, U(0.2, 0.8) um (each set-up its own air and alignment): a run
     noisier than the group's MAD but not by 3 of its sampling sds was held to the group's scale,
     and its chance tails were flagged on 58 (two passes) and 34 (three) of 200 clean machines.
     Each run's scale shrunk toward its group's by the spread the runs show (James-Stein) leaves
-    18 and 10 (binomial sd ~4). A 5 um reading error is found nearly as before: in 159 and 176
-    of 200 (163 and 180)."""
+    18 and 10 (binomial sd ~4), and reading each row's deviation at its pass line's leverage
+    (fitting.outliers._standardized) 3 and 3. A 5 um reading error is found in 149 and 165 of
+    200 (163 and 180 before the shrinkage, 159 and 176 before the leverage: a z that came out
+    up to 1.3 times too large at a pass's end found more errors and flagged more clean rows)."""
     rng = np.random.default_rng(0)
     hit = found = 0
     for _ in range(200):
@@ -82,6 +86,52 @@ def test_runs_of_unlike_noise_in_one_group_keep_most_of_their_own_scale(passes, 
         found += int(screen_outliers(run, s, y, fw).flagged[77])
     assert hit <= most_hit
     assert found >= least_found
+
+
+def _cycled_runs(rng, n_runs, cycles, lag1, noise_um=0.4, n_targets=15, span_mm=1000.0):
+    """(run, s_mm, y_um, forward) of clean runs of ``cycles`` bidirectional cycles each (ISO
+    230-2 measures five), 0.3 mm scatter about uneven targets, with AR(1) noise of lag-1 ``lag1``
+    reading to reading in time order (air that changes over minutes) of marginal sd ``noise_um``."""
+    from scipy.signal import lfilter
+
+    t = np.sort(rng.uniform(0.0, span_mm, n_targets))
+    one = np.concatenate([np.r_[t, t[::-1]] for _ in range(cycles)])
+    fw = np.tile(np.r_[np.ones(n_targets, bool), np.zeros(n_targets, bool)], cycles)
+    s = np.concatenate([one + rng.uniform(-0.3, 0.3, one.size) for _ in range(n_runs)])
+    y = np.concatenate([lfilter([1.0], [1.0, -lag1], rng.normal(0.0, noise_um * np.sqrt(1 - lag1**2), one.size))
+                        for _ in range(n_runs)])
+    return np.repeat(np.arange(n_runs), one.size), s, y, np.tile(fw, n_runs)
+
+
+def test_each_deviation_is_read_at_its_pass_lines_leverage():
+    """z of clean five-cycle runs is standard normal: sd 1 and kurtosis 3 within 0.1 (its sampling
+    sd over these 24 000 rows is 0.03). A row left out of its pass's line (beyond 3 sd) deviates
+    from it by sigma^2 (1 + h), the rows that drew it by sigma^2 (1 - h); read at one scale, the
+    kurtosis was 3.3 and a Gaussian row 3.5 sd off at a pass's end came out at z 4.6."""
+    rng = np.random.default_rng(4)
+    z = np.concatenate([screen_outliers(*_cycled_runs(rng, 40, 5, 0.0)).z for _ in range(2)])
+    z = z[np.isfinite(z)]
+    assert z.size > 0.99 * 2 * 40 * 150  # a few targets closer than the scatter are not tested
+    assert abs(z.std() - 1.0) < 0.03
+    assert abs(np.mean(z**4) / np.mean(z**2) ** 2 - 3.0) < 0.1
+
+
+@pytest.mark.parametrize("lag1,most_hit", [(0.0, 3), (0.7, 6)])
+def test_noise_correlated_in_time_on_five_cycle_runs_is_not_reading_errors(lag1, most_hit):
+    """200 clean machines of 12 five-cycle runs: with white noise none is flagged, with AR(1)
+    noise of lag-1 0.7 two (before the leverage: 8 and 48; the diagnosis reported 5 false reading
+    errors in 8 such campaigns). A 4 um reading error at 0.4 um noise is still found wherever tested."""
+    rng = np.random.default_rng(3)
+    hit = found = tested = 0
+    for _ in range(200):
+        run, s, y, fw = _cycled_runs(rng, 12, 5, lag1)
+        hit += screen_outliers(run, s, y, fw).flagged.any()
+        y[95] += 4.0
+        sc = screen_outliers(run, s, y, fw)
+        found += int(sc.flagged[95])
+        tested += int(np.isfinite(sc.z[95]))  # not where two random targets are closer than the scatter
+    assert hit <= most_hit
+    assert found == tested >= 195
 
 
 def test_reading_errors_are_flagged_with_their_size_and_nothing_else():
