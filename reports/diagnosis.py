@@ -488,13 +488,12 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
     after = measurement_residuals(columns, extended_model.predict)
     kinds = _kind_labels(columns, before.rows)
     travel = np.asarray(columns["travel"]).astype(str)
-    left_out = [p["row"] for p in (report.get("outliers") or {}).get("points") or []]
     for name, res, title in (("residual_before.png", before, "straightness-only model"),
                              ("residual_after.png", after, "model with the effects found")):
+        marked, what = left_out_rows(report, columns, res.rows)
         _plot_residuals(out / name, f"{report['machine_id']}: residual of the {title} (dashed: reverse passes"
-                        + (", x: reading errors left out)" if left_out else ")"),
-                        res, kinds, travel[res.rows], _row_noise(report, columns, res.rows),
-                        np.isin(res.rows, left_out))
+                        + (f", x: {what} left out)" if what else ")"),
+                        res, kinds, travel[res.rows], _row_noise(report, columns, res.rows), marked)
         written.append(out / name)
     for i, (effect, (without_model, rows)) in enumerate(zip(report.get("effects", []), evidence or []), 1):
         w = measurement_residuals(columns, without_model.predict, rows)
@@ -504,6 +503,20 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
                      travel[w.rows], travel[a.rows])
         written.append(path)
     return written
+
+
+def left_out_rows(report: dict, columns: Mapping[str, np.ndarray], rows: np.ndarray) -> tuple[np.ndarray, str]:
+    """Which of ``rows`` (m,) (indices into ``columns``) the diagnosis left out, and what they are
+    ("" if none): its reading errors (``outliers.points``) and the runs without a temperature
+    reading it left out (``runs_without_temperature``). A plot of every row marks them, so that a
+    run drawn far off the model is not read as the model's error."""
+    errors = np.isin(rows, [p["row"] for p in (report.get("outliers") or {}).get("points") or []])
+    no_t = report.get("runs_without_temperature") or {}
+    unread = np.zeros(rows.size, dtype=bool)
+    if no_t.get("left_out"):
+        unread = np.isin(np.asarray(columns["run_id"]).astype(str)[rows], no_t["run_ids"])
+    what = [w for w, m in (("reading errors", errors), ("runs without temperature", unread)) if m.any()]
+    return errors | unread, " and ".join(what)
 
 
 def _row_noise(report: dict, columns, rows: np.ndarray):

@@ -2131,7 +2131,8 @@ def test_a_run_without_temperature_is_left_out_where_it_would_contradict_a_therm
     thermal change shows on the other runs (16.8-20.4 °C); it is found within 10 %, the run is
     left out and the report says why. A machine with no thermal change uses every run (the run
     taken at 20 °C, as before), and says that too."""
-    from reports.diagnosis import report_text
+    from reports.diagnosis import left_out_rows, report_text
+    from schemas import read_v1
 
     m, rep, hot = _campaign_with_a_run_unread(tmp_path, seed, thermal=True)
     (th,) = [e for e in rep["effects"] if e["effect"] == "thermal"]
@@ -2140,12 +2141,18 @@ def test_a_run_without_temperature_is_left_out_where_it_would_contradict_a_therm
                                                "left_out": True, "thermal_components": ["XY"]}
     assert hot not in {r for u in rep["unexplained"] for r in u.get("run_ids", [])}
     assert "so they are left out of this diagnosis" in report_text(rep)
+    # the plots mark the run's rows as left out (it is drawn 9 um off the model)
+    run = np.asarray(read_v1(tmp_path / "u.csv").table["run_id"].to_pylist())
+    marked, what = left_out_rows(rep, {"run_id": run}, np.arange(run.size))
+    assert what == "runs without temperature" and np.array_equal(marked, run == hot)
+    assert marked.sum() == rep["runs_without_temperature"]["n_points"]
 
     _, rep_full, _ = _campaign_with_a_run_unread(tmp_path, seed, thermal=False)
     assert not [e for e in rep_full["effects"] if e["effect"] == "thermal"]
     assert rep_full["runs_without_temperature"]["left_out"] is False
     assert rep_full["method"]["n_points"] == rep["method"]["n_points"] + rep["runs_without_temperature"]["n_points"]
     assert "so they are used, taken at the reference 20 °C" in report_text(rep_full)
+    assert left_out_rows(rep_full, {"run_id": run}, np.arange(run.size))[1] == ""
 
 
 @pytest.mark.parametrize("seed", [0, 2])
