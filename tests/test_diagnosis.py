@@ -889,17 +889,9 @@ def test_ar1_pair_excess_is_the_ar1_correlation_off_each_runs_nuisance():
         np.testing.assert_allclose(g, w, atol=1e-12)
 
 
-def test_cycle_numbers_each_pass_of_a_run_one_way_in_time_order():
-    """Measurements.cycle: a run of 3 bidirectional cycles over 11 targets from -1000 to -500 mm
-    (ISO 230-2 repeats the cycle in one set-up) numbers its forward passes 0, 1, 2 and its reverse
-    passes 0, 1, 2 in time order, with the rows given in any order; a run measured forward then
-    back once is all 0, as is one that starts at the far end."""
-    from diagnosis.data import Measurements
-
-    t = np.linspace(-1000.0, -500.0, 11)
-    runs = {"A": (np.concatenate([np.r_[t, t[::-1]] for _ in range(3)]), np.tile(np.r_[[1] * 11, [0] * 11], 3)),
-            "B": (np.r_[t, t[::-1]], np.r_[[1] * 11, [0] * 11]),
-            "C": (np.r_[t[::-1], t], np.r_[[1] * 11, [0] * 11])}  # starts at the far end
+def _x_line_runs(runs: dict) -> dict:
+    """v1 columns of straightness runs of X in Y, a reading every 20 s: ``runs`` maps run_id to
+    (x_mm (n,), forward (n,) 0/1) in time order."""
     cols = {k: [] for k in ("machine_id", "run_id", "measured_at", "test", "axis", "direction", "x_mm", "y_mm",
                             "z_mm", "error_um", "travel")}
     t0 = np.datetime64("2026-01-05T08:00:00", "s")
@@ -916,7 +908,21 @@ def test_cycle_numbers_each_pass_of_a_run_one_way_in_time_order():
         cols["z_mm"] += [50.0] * n
         cols["error_um"] += list(np.random.default_rng(1).normal(0, 0.3, n))
         cols["travel"] += ["forward" if f else "reverse" for f in fwd]
-    cols = {k: np.asarray(v) for k, v in cols.items()}
+    return {k: np.asarray(v) for k, v in cols.items()}
+
+
+def test_cycle_numbers_each_pass_of_a_run_one_way_in_time_order():
+    """Measurements.cycle: a run of 3 bidirectional cycles over 11 targets from -1000 to -500 mm
+    (ISO 230-2 repeats the cycle in one set-up) numbers its forward passes 0, 1, 2 and its reverse
+    passes 0, 1, 2 in time order, with the rows given in any order; a run measured forward then
+    back once is all 0, as is one that starts at the far end."""
+    from diagnosis.data import Measurements
+
+    t = np.linspace(-1000.0, -500.0, 11)
+    runs = {"A": (np.concatenate([np.r_[t, t[::-1]] for _ in range(3)]), np.tile(np.r_[[1] * 11, [0] * 11], 3)),
+            "B": (np.r_[t, t[::-1]], np.r_[[1] * 11, [0] * 11]),
+            "C": (np.r_[t[::-1], t], np.r_[[1] * 11, [0] * 11])}  # starts at the far end
+    cols = _x_line_runs(runs)
     shuffle = np.random.default_rng(2).permutation(cols["x_mm"].size)
     meas = Measurements.from_columns({k: v[shuffle] for k, v in cols.items()})
     for rid, want in (("A", np.repeat([0, 0, 1, 1, 2, 2], 11)), ("B", np.zeros(22)), ("C", np.zeros(22))):
@@ -927,17 +933,19 @@ def test_cycle_numbers_each_pass_of_a_run_one_way_in_time_order():
 
 def test_targets_per_pass_counts_one_cycle_of_a_run_on_negative_coordinates():
     """A pass is one cycle's rows moving one way (time order) up to where the position steps back
-    by over half their span: 3 bidirectional cycles of 11 targets on an axis from -1000 to -500 mm
-    are 11 targets, not 33; one cycle of 11 and a scatter of +-0.3 mm around the targets too."""
-    from types import SimpleNamespace
-
+    by over half their span (Measurements.cycle): 3 bidirectional cycles of 11 targets on an axis
+    from -1000 to -500 mm are 11 targets, not 33; one cycle of 11 and a scatter of +-0.3 mm
+    around the targets too, and a run of 17 beside them 17."""
+    from diagnosis.data import Measurements
     from diagnosis.effects.periodic import targets_per_pass
 
     t = np.linspace(-1000.0, -500.0, 11)
-    for cycles, jitter in ((3, 0.0), (1, 0.3)):
-        p = np.concatenate([np.r_[t, t[::-1]] for _ in range(cycles)])
-        p = p + np.random.default_rng(0).uniform(-jitter, jitter, p.size)
-        sign = np.tile(np.r_[np.ones(11), -np.ones(11)], cycles)
-        meas = SimpleNamespace(run=np.zeros(p.size, dtype=np.int64), motion=np.c_[sign, 0 * sign, 0 * sign],
-                               pos_mm=np.c_[p, 0 * p, 0 * p])
-        assert targets_per_pass(meas, np.ones(p.size, dtype=bool), 0) == 11
+    rng = np.random.default_rng(0)
+    one = np.r_[t, t[::-1]]
+    meas = Measurements.from_columns(_x_line_runs({
+        "A": (np.concatenate([one] * 3), np.tile(np.r_[[1] * 11, [0] * 11], 3)),
+        "B": (one + rng.uniform(-0.3, 0.3, one.size), np.r_[[1] * 11, [0] * 11]),
+        "C": (np.r_[np.linspace(-1000.0, -500.0, 17), np.linspace(-500.0, -1000.0, 17)], np.r_[[1] * 17, [0] * 17])}))
+    for runs, want in ((["A"], 11), (["B"], 11), (["A", "B"], 11), (["A", "B", "C"], 17)):
+        rows = np.isin(meas.run_ids[meas.run], runs)
+        assert targets_per_pass(meas, rows) == want, runs

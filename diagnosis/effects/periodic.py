@@ -48,8 +48,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from fitting.outliers import split_passes
-
 from ..data import COMPONENTS
 from ..joint import BlockPenaltyPath
 from ..terms import PeriodicTerm
@@ -112,28 +110,23 @@ LAM_LOG10_OFFSETS = np.linspace(-1.0, 6.0, 36)
 REFINE_POINTS = 41
 
 
-def targets_per_pass(meas, rows: np.ndarray, axis: int) -> int:
-    """Targets of a component's straightness runs: the most points one pass visits, since a
-    pass of an ISO 230-2 run takes each target once. A pass is a run's rows moving one way along
-    ``axis``, in time order, up to where the position steps back by more than half the rows'
-    span: a run may repeat its bidirectional cycle (ISO 230-2 measures five), and each cycle
-    starts again at the first target. Counting distinct positions instead would count a scatter
-    of recorded positions around each target (a file with actual rather than commanded
-    positions) as targets, and the search would go below the real spacing, where a period
-    aliases onto a long wave."""
-    idx = np.flatnonzero(rows)  # rows are in time order within a run (Measurements)
+def targets_per_pass(meas, rows: np.ndarray) -> int:
+    """Targets of a component's straightness runs (``rows`` (n,) bool): the most points one pass
+    visits, since a pass of an ISO 230-2 run takes each target once. A run may repeat its
+    bidirectional cycle (ISO 230-2 measures five), and each cycle starts again at the first
+    target (:attr:`diagnosis.data.Measurements.cycle`). Counting distinct positions instead
+    would count a scatter of recorded positions around each target (a file with actual rather
+    than commanded positions) as targets, and the search would go below the real spacing, where
+    a period aliases onto a long wave."""
+    idx = np.flatnonzero(rows)
     if not idx.size:
         return 0
-    sign = np.sign(meas.motion[idx, axis])
-    key = meas.run[idx] * 3 + (sign.astype(np.int64) + 1)
-    order = np.argsort(key, kind="stable")
-    k, p, g = key[order], meas.pos_mm[idx[order], axis], sign[order]
-    n_key = int(k.max()) + 1
-    pid = split_passes(k, p, g)
-    starts = np.r_[True, pid[1:] != pid[:-1]]
-    passes = np.maximum(np.bincount(k[starts], minlength=n_key), 1)
-    points = np.bincount(k, minlength=n_key)
-    return int(np.max(np.ceil(points / passes)))
+    key = meas.run[idx] * 2 + (meas.travel[idx] == "forward")
+    passes = np.zeros(2 * meas.R, dtype=np.int64)
+    np.maximum.at(passes, key, meas.cycle[idx] + 1)
+    points = np.bincount(key, minlength=2 * meas.R)
+    has = points > 0
+    return int(np.max(np.ceil(points[has] / passes[has])))
 
 
 #: Rows x frequencies of one block of the design's sin/cos columns. The (rows, frequencies) arrays
@@ -349,7 +342,7 @@ class PeriodicEffect:
             rows = sb.rows
             p = m.pos_mm[rows, axis_index(comp[0])]
             L = float(p.max() - p.min())
-            n_t = targets_per_pass(m, rows, axis_index(comp[0]))
+            n_t = targets_per_pass(m, rows)
             if n_t < MIN_TARGETS_PER_PASS:
                 continue
             h = L / (n_t - 1)
