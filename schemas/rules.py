@@ -462,6 +462,10 @@ def _check_runs(
             f"(no {lack}); reversal cannot be estimated for it [rule both_travels]"
         )
 
+    # temperature_c blank on some of a run's rows (a sensor's dropouts): the file lands, and the
+    # engineer learns which readings the diagnosis fills in from the run's own either side
+    warnings.extend(_temperature_gap_warnings(path, _np(cols["temperature_c"].is_valid()), inv, counts, label))
+
     # isolated reading errors: the file lands, and the engineer learns where the fits will not look
     warnings.extend(_reading_error_warnings(path, P, num["error_um"], inv, counts, starts, trav, t_us,
                                             codes["direction"] == v1.DIRECTIONS.index("path"), label))
@@ -477,6 +481,22 @@ def _check_runs(
             f"[rule suspect_mm]"
         )
     return warnings
+
+
+def _temperature_gap_warnings(path, t_valid, inv, counts, label) -> list[str]:
+    """One warning for the runs whose temperature_c is blank on some rows but not all (a run with
+    none is a run measured without a sensor: contracts §1, no warning): their first blank row and
+    how many. ``t_valid`` (n,) bool, ``inv`` (n,) each row's run, ``counts`` (R,) rows per run."""
+    have = np.bincount(inv, weights=t_valid, minlength=counts.size)
+    gaps = np.flatnonzero((have > 0) & (have < counts))
+    if not gaps.size:
+        return []
+    blank = ~t_valid & np.isin(inv, gaps)
+    i = int(np.argmax(blank))
+    run = int(inv[i])
+    return [f"{path}: row {i + 1}: {label(run)}: temperature_c blank on {int(counts[run] - have[run])} of its "
+            f"{int(counts[run])} rows{_more(int(gaps.size), 'runs')}; the diagnosis takes each blank reading from the run's "
+            "readings either side in time [rule temperature_gaps]"]
 
 
 #: Reading-error warnings listed one by one per file; beyond, one line counts the rest.

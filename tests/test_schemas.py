@@ -99,6 +99,26 @@ def test_one_pass_run_is_a_warning_not_a_refusal():
     assert "one_pass.csv" in w
 
 
+def test_temperature_blank_on_some_rows_of_a_run_lands_with_one_warning(tmp_path):
+    """R001 read 20.1-20.4 °C; two of its cells blank (a sensor's dropouts, rows 3 and 7): the
+    file lands with every row, the cells null, and one warning naming the first blank row, the
+    run and how many. R002, with no temperature at all (run measured without a sensor), is not
+    warned of, as in two_runs.csv itself."""
+    src = (GOOD / "two_runs.csv").read_text().splitlines()
+    for row in (3, 7):
+        cells = src[row].split(",")
+        cells[11] = ""  # temperature_c
+        src[row] = ",".join(cells)
+    p = tmp_path / "gaps.csv"
+    p.write_text("\n".join(src) + "\n")
+    r = read_v1(p)
+    assert r.table.num_rows == 24
+    assert [i for i, t in enumerate(r.table.column("temperature_c").to_pylist()) if t is None] == [2, 6] + list(range(12, 24))
+    (w,) = r.warnings
+    assert w.startswith(f"{p}: row 3: run 'R001' of machine 'M01': temperature_c blank on 2 of its 12 rows;")
+    assert "[rule temperature_gaps]" in w
+
+
 def test_extra_columns_dropped_with_warning(tmp_path):
     src = (GOOD / "two_runs.csv").read_text().splitlines()
     lines = [src[0] + ",operator,humidity_pct"] + [s + ",ana,41" for s in src[1:]]
