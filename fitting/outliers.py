@@ -36,7 +36,8 @@ else:
 5. flagged: |deviation| / scale above the two-sided Bonferroni bound for the points tested at a
    family-wise rate :data:`ALPHA` (5.3 for 8 000 points), each deviation over its scale at its
    pass line's leverage (a row left out of the line deviates from it by more than the rows that
-   drew it): a clean machine has a flagged point in under 0.5 % of campaigns.
+   drew it): no flag on 600 simulated clean machines, 1.5 % of them where runs differ in noise
+   (:data:`ALPHA`).
 
 With two passes both points of a target deviate by their whole difference: the screen cannot
 tell which reading is wrong and flags both (one target of one run is lost). With three or more,
