@@ -407,13 +407,15 @@ def _in_time_lines(signs: list[dict], marked: list[dict]) -> list[str]:
     widen = _widening(max(u["passes"]["difference_lag1_autocorrelation"] for u in signs))
     shares = [u["passes"].get("information_share", 1.0) for u in signs]
     out = [f"  - Noise correlated in time along each pass, on {len(signs)} kinds of run (air turbulence in the beam "
-           "path, vibration, a drift within a pass), not a shape the machine repeats: the residual's signs along "
-           "the passes change less often than noise's do, and it is in the passes' sum and difference alike."]
+           "path, vibration, a drift within a pass), not a shape the machine repeats: the difference of a run's "
+           "passes at a target, where the machine's error cancels, is correlated from one reading to the next, and "
+           "the residual is in the passes' sum and difference alike."]
     for u, share in zip(signs, shares):
         ps = u["passes"]
         worth = f"; each reading worth {share:.2f} of an independent one" if share < 1.0 else ""
         out.append(f"      {u['runs']}: runs test z = {u['runs_test_z']:.1f}, lag-1 autocorrelation "
-                   f"{ps['difference_lag1_autocorrelation']:.2f} of the difference; sum {ps['sum_over_noise']:.1f}x, "
+                   f"{ps['difference_lag1_autocorrelation']:.2f} of the difference (z = {ps['difference_lag1_z']:.1f}); "
+                   f"sum {ps['sum_over_noise']:.1f}x, "
                    f"difference {ps['difference_over_noise']:.1f}x the noise; RMS {u['rms_um']:.2f} um{worth}")
     if max(shares) < 1.0:
         out.append("    The effects' tests and uncertainties allowed for it, which widens an uncertainty these readings "
@@ -434,9 +436,11 @@ def _in_time_lines(signs: list[dict], marked: list[dict]) -> list[str]:
 def _signs_line(u: dict) -> str:
     """A ``"signs"`` entry of ``unexplained`` in words, with what its runs' two passes say of it
     (``passes``, diagnosis.core._pass_pattern)."""
-    line = (f"{u['runs']}: the residual's signs along the passes change less often than noise's do (runs "
-            f"test z = {u['runs_test_z']:.1f}, p = {u['p_value']:.1g}; lag-1 autocorrelation "
-            f"{u['lag1_autocorrelation']:.2f}), RMS {u['rms_um']:.2f} um ({u['rms_over_noise']:.1f}x the noise).")
+    signs = ("the residual's signs along the passes change less often than noise's do" if u.get("signs_significant", True)
+             else "the residual's signs along the passes alone do not show it")
+    line = (f"{u['runs']}: {signs} (runs test z = {u['runs_test_z']:.1f}, p = {u['p_value']:.1g}; lag-1 "
+            f"autocorrelation {u['lag1_autocorrelation']:.2f}), RMS {u['rms_um']:.2f} um ({u['rms_over_noise']:.1f}x "
+            "the noise).")
     ps = u.get("passes")
     if not ps:
         return line + (" Too few of its targets are read in both a forward and a reverse pass of one run (passes "
@@ -459,7 +463,7 @@ def _signs_line(u: dict) -> str:
                  " The tests and uncertainties in this report treat readings as independent: for these runs they "
                  f"are optimistic by up to about {optimism:.1f}x.")
         return line + (f" It is in the passes' sum and difference alike ({sums}; lag-1 autocorrelation {rho:.2f} "
-                       "of the difference): noise correlated in time along each pass (air turbulence in the beam "
+                       f"of the difference, z = {ps['difference_lag1_z']:.1f}): noise correlated in time along each pass (air turbulence in the beam "
                        f"path, vibration, a drift within a pass), not a shape the machine repeats.{tests}")
     return line + f" Its two passes do not tell whether the machine repeats it ({sums})."
 

@@ -2370,6 +2370,41 @@ def test_noise_correlated_in_time_is_no_drift_and_a_real_drift_under_it_is_kept(
     assert "with the readings' correlation in time allowed for" in report_text(rep)
 
 
+def test_noise_correlated_in_time_on_runs_measured_one_way_is_no_drift(tmp_path):
+    """The straightness runs measured forward only (a quick check), the body diagonals both ways,
+    AR(1) noise of lag-1 0.7 (sd 0.3 um over 0.2 um of white noise) along every run, no effect:
+    the white-noise drift test found the four diagonals drifting at 1.1 um/h RMS (BIC gain 9.7).
+    With the rates in the model the diagonals' signs no longer showed the noise (p 0.15), their
+    passes' difference still did (lag-1 z 4.4), and only kinds whose signs did were allowed for:
+    the drift stayed. A kind whose passes' difference is correlated along the pass now counts
+    as noise correlated in time whatever its signs (``signs_significant`` says which): no drift,
+    no effect, and the report names the diagonals' noise."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([2, 93])
+    tr = {"X": (0.0, 2500.0), "Y": (0.0, 1200.0), "Z": (0.0, 700.0)}
+    m = ForeignMachine("FA", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3, 12))) for c in COMPONENTS},
+                       noise_um=0.2)
+    table = concat(_forward_only(full_plan(m, rng, {"X": 26, "Y": 17, "Z": 13}, T0)))
+    write_csv(with_time_correlated_noise(table, rng, 0.3, 0.7), tmp_path / "fa.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "fa.csv").table)).to_report("FA", 1)
+    assert rep["measurement_drift"] is None and rep["effects"] == []
+    diag = [u for u in rep["unexplained"] if u["test"] == "signs" and u["runs"] == "diagonal XYZ path"]
+    assert len(diag) == 1 and diag[0]["passes"]["pattern"] == "in_time"
+    assert diag[0]["passes"]["information_share"] < 0.6
+    # without the rates its signs show it too; where they do not, the report does not claim they do
+    from reports.diagnosis import report_text
+
+    assert diag[0]["signs_significant"] is True
+    lag1_z = f"of the difference, z = {diag[0]['passes']['difference_lag1_z']:.1f}): noise correlated in time"
+    assert lag1_z in report_text(rep)
+    quiet = {**rep, "unexplained": [{**diag[0], "signs_significant": False}]}
+    assert "diagonal XYZ path: the residual's signs along the passes alone do not show it" in report_text(quiet)
+    assert lag1_z in report_text(quiet)
+
+
 def test_uncertainties_under_noise_correlated_in_time_cover_the_truth(tmp_path):
     """Six campaigns, each with a squareness (20-40 urad) and a reversal (4-6 um), under AR(1)
     noise of lag-1 0.6 (sd 0.4 um). Counted as independent, the readings gave sds about half
