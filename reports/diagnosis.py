@@ -414,8 +414,8 @@ def _in_time_lines(signs: list[dict], marked: list[dict]) -> list[str]:
         ps = u["passes"]
         worth = f"; each reading worth {share:.2f} of an independent one" if share < 1.0 else ""
         out.append(f"      {u['runs']}: runs test z = {u['runs_test_z']:.1f}, lag-1 autocorrelation "
-                   f"{ps['difference_lag1_autocorrelation']:.2f} of the difference (z = {ps['difference_lag1_z']:.1f}); "
-                   f"sum {ps['sum_over_noise']:.1f}x, "
+                   f"{ps['difference_lag1_autocorrelation']:.2f} of the difference "
+                   f"(z = {ps['difference_lag1_z']:.1f}); sum {ps['sum_over_noise']:.1f}x, "
                    f"difference {ps['difference_over_noise']:.1f}x the noise; RMS {u['rms_um']:.2f} um{worth}")
     if max(shares) < 1.0:
         out.append("    The effects' tests and uncertainties allowed for it, which widens an uncertainty these readings "
@@ -436,8 +436,8 @@ def _in_time_lines(signs: list[dict], marked: list[dict]) -> list[str]:
 def _signs_line(u: dict) -> str:
     """A ``"signs"`` entry of ``unexplained`` in words, with what its runs' two passes say of it
     (``passes``, diagnosis.core._pass_pattern)."""
-    signs = ("the residual's signs along the passes change less often than noise's do" if u.get("signs_significant", True)
-             else "the residual's signs along the passes alone do not show it")
+    signs = ("the residual's signs along the passes change less often than noise's do"
+             if u.get("signs_significant", True) else "the residual's signs along the passes alone do not show it")
     line = (f"{u['runs']}: {signs} (runs test z = {u['runs_test_z']:.1f}, p = {u['p_value']:.1g}; lag-1 "
             f"autocorrelation {u['lag1_autocorrelation']:.2f}), RMS {u['rms_um']:.2f} um ({u['rms_over_noise']:.1f}x "
             "the noise).")
@@ -463,8 +463,9 @@ def _signs_line(u: dict) -> str:
                  " The tests and uncertainties in this report treat readings as independent: for these runs they "
                  f"are optimistic by up to about {optimism:.1f}x.")
         return line + (f" It is in the passes' sum and difference alike ({sums}; lag-1 autocorrelation {rho:.2f} "
-                       f"of the difference, z = {ps['difference_lag1_z']:.1f}): noise correlated in time along each pass (air turbulence in the beam "
-                       f"path, vibration, a drift within a pass), not a shape the machine repeats.{tests}")
+                       f"of the difference, z = {ps['difference_lag1_z']:.1f}): noise correlated in time along "
+                       "each pass (air turbulence in the beam path, vibration, a drift within a pass), not a shape "
+                       f"the machine repeats.{tests}")
     return line + f" Its two passes do not tell whether the machine repeats it ({sums})."
 
 

@@ -484,9 +484,10 @@ def _check_runs(
 
 
 def _temperature_gap_warnings(path, t_valid, inv, counts, label) -> list[str]:
-    """One warning for the runs whose temperature_c is blank on some rows but not all (a run with
-    none is a run measured without a sensor: contracts §1, no warning): their first blank row and
-    how many. ``t_valid`` (n,) bool, ``inv`` (n,) each row's run, ``counts`` (R,) rows per run."""
+    """One warning for the runs whose temperature_c is blank on some rows but not all (the column
+    is optional, contracts §1: a run with none was measured without a sensor, no warning): the
+    first blank row, its run and how many. ``t_valid`` (n,) bool, ``inv`` (n,) each row's run,
+    ``counts`` (R,) rows per run."""
     have = np.bincount(inv, weights=t_valid, minlength=counts.size)
     gaps = np.flatnonzero((have > 0) & (have < counts))
     if not gaps.size:
@@ -495,8 +496,8 @@ def _temperature_gap_warnings(path, t_valid, inv, counts, label) -> list[str]:
     i = int(np.argmax(blank))
     run = int(inv[i])
     return [f"{path}: row {i + 1}: {label(run)}: temperature_c blank on {int(counts[run] - have[run])} of its "
-            f"{int(counts[run])} rows{_more(int(gaps.size), 'runs')}; the diagnosis takes each blank reading from the run's "
-            "readings either side in time [rule temperature_gaps]"]
+            f"{int(counts[run])} rows{_more(int(gaps.size), 'runs')}; the diagnosis takes each blank reading from "
+            "the run's readings either side in time [rule temperature_gaps]"]
 
 
 #: Reading-error warnings listed one by one per file; beyond, one line counts the rest.

@@ -113,7 +113,8 @@ def test_temperature_blank_on_some_rows_of_a_run_lands_with_one_warning(tmp_path
     p.write_text("\n".join(src) + "\n")
     r = read_v1(p)
     assert r.table.num_rows == 24
-    assert [i for i, t in enumerate(r.table.column("temperature_c").to_pylist()) if t is None] == [2, 6] + list(range(12, 24))
+    blank = [i for i, t in enumerate(r.table.column("temperature_c").to_pylist()) if t is None]
+    assert blank == [2, 6] + list(range(12, 24))
     (w,) = r.warnings
     assert w.startswith(f"{p}: row 3: run 'R001' of machine 'M01': temperature_c blank on 2 of its 12 rows;")
     assert "[rule temperature_gaps]" in w
