@@ -118,9 +118,10 @@ def test_each_deviation_is_read_at_its_pass_lines_leverage():
 
 @pytest.mark.parametrize("lag1,most_hit", [(0.0, 3), (0.7, 6)])
 def test_noise_correlated_in_time_on_five_cycle_runs_is_not_reading_errors(lag1, most_hit):
-    """200 clean machines of 12 five-cycle runs: with white noise none is flagged, with AR(1)
-    noise of lag-1 0.7 two (before the leverage: 8 and 48; the diagnosis reported 5 false reading
-    errors in 8 such campaigns). A 4 um reading error at 0.4 um noise is still found wherever tested."""
+    """200 clean machines of 12 five-cycle runs: with white noise one has a flag, with AR(1) noise
+    of lag-1 0.7 three (before the leverage: 6 and 40; the diagnosis reported 5 false reading
+    errors in 8 such campaigns). A 4 um reading error at 0.4 um noise is found wherever tested
+    (198 of 200: two random targets closer than the scatter are not)."""
     rng = np.random.default_rng(3)
     hit = found = tested = 0
     for _ in range(200):
