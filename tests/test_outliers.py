@@ -104,10 +104,11 @@ def _cycled_runs(rng, n_runs, cycles, lag1, noise_um=0.4, n_targets=15, span_mm=
 
 
 def test_each_deviation_is_read_at_its_pass_lines_leverage():
-    """z of clean five-cycle runs is standard normal: sd 1 and kurtosis 3 within 0.1 (its sampling
-    sd over these 24 000 rows is 0.03). A row left out of its pass's line (beyond 3 sd) deviates
-    from it by sigma^2 (1 + h), the rows that drew it by sigma^2 (1 - h); read at one scale, the
-    kurtosis was 3.3 and a Gaussian row 3.5 sd off at a pass's end came out at z 4.6."""
+    """z of clean five-cycle runs is standard normal: sd 1 within 0.03, kurtosis 3 within 0.1
+    (sampling sds over these 12 000 rows 0.007 and 0.045). A row left out of its pass's line
+    (beyond 3 sd) deviates from it by sigma^2 (1 + h), the rows that drew it by sigma^2 (1 - h);
+    read at one scale, the kurtosis was 3.32 (now 3.03) and the largest |z| 5.4 (now 4.1): a
+    Gaussian row 3.5 sd off at a pass's end of 15 rows came out at z 4.6."""
     rng = np.random.default_rng(4)
     z = np.concatenate([screen_outliers(*_cycled_runs(rng, 40, 5, 0.0)).z for _ in range(2)])
     z = z[np.isfinite(z)]
