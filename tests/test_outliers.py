@@ -2,18 +2,20 @@
 
 import numpy as np
 import pytest
+from scipy.signal import lfilter
 
 from fitting.outliers import screen_outliers
 
 
 def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, jitter_mm=0.0, far_noise_um=None,
-          run_noise_um=None):
+          run_noise_um=None, lag1=0.0):
     """(run, s_mm, y_um, forward) of bidirectional runs in time order: each run a random smooth
-    shape over uneven targets, its passes alternating forward / reverse (``passes`` of them).
-    ``far_noise_um``: the noise grows along the beam from ``noise_um`` at s = 0 to this at
-    s = span, as sqrt(a^2 + (b s)^2) (turbulence over a longer air path). ``run_noise_um``
-    (lo, hi): each run's noise drawn from U(lo, hi) instead (each set-up its own air and
-    alignment)."""
+    shape over uneven targets, its passes alternating forward / reverse (``passes`` of them: ten
+    are ISO 230-2's five cycles). ``far_noise_um``: the noise grows along the beam from
+    ``noise_um`` at s = 0 to this at s = span, as sqrt(a^2 + (b s)^2) (turbulence over a longer
+    air path). ``run_noise_um`` (lo, hi): each run's noise drawn from U(lo, hi) instead (each
+    set-up its own air and alignment). ``lag1``: the noise AR(1) of that lag-1 reading to
+    reading along each run in time order (air that changes over minutes), of the same sd."""
     far = noise_um if far_noise_um is None else far_noise_um
     run, s, y, fw = [], [], [], []
     for r in range(n_runs):
@@ -21,13 +23,19 @@ def _runs(rng, n_runs=40, n_targets=25, passes=2, noise_um=0.4, span_mm=2000.0, 
         a, w, ph = rng.uniform(2, 20), rng.uniform(200, 900), rng.uniform(0, 6)
         if run_noise_um is not None:
             noise_um = far = rng.uniform(*run_noise_um)
+        ar = None
+        if lag1:  # unit-variance AR(1) over the run's readings in time order, started stationary
+            innovation = rng.standard_normal(passes * n_targets) * np.sqrt(1 - lag1**2)
+            innovation[0] /= np.sqrt(1 - lag1**2)
+            ar = lfilter([1.0], [1.0, -lag1], innovation)
         for p in range(passes):
             tt = t if p % 2 == 0 else t[::-1]
             tt = tt + rng.uniform(-jitter_mm, jitter_mm, tt.size)
             run.append(np.full(tt.size, r))
             s.append(tt)
             sd = noise_um * np.sqrt(1.0 + ((far / noise_um) ** 2 - 1.0) * (tt / span_mm) ** 2)
-            y.append(a * np.sin(tt / w + ph) + sd * rng.standard_normal(tt.size))
+            e = rng.standard_normal(tt.size) if ar is None else ar[p * tt.size:(p + 1) * tt.size]
+            y.append(a * np.sin(tt / w + ph) + sd * e)
             fw.append(np.full(tt.size, p % 2 == 0))
     return np.concatenate(run), np.concatenate(s), np.concatenate(y), np.concatenate(fw)
 
@@ -88,52 +96,38 @@ def test_runs_of_unlike_noise_in_one_group_keep_most_of_their_own_scale(passes, 
     assert found >= least_found
 
 
-def _cycled_runs(rng, n_runs, cycles, lag1, noise_um=0.4, n_targets=15, span_mm=1000.0):
-    """(run, s_mm, y_um, forward) of clean runs of ``cycles`` bidirectional cycles each (ISO
-    230-2 measures five), 0.3 mm scatter about uneven targets, with AR(1) noise of lag-1 ``lag1``
-    reading to reading in time order (air that changes over minutes) of marginal sd ``noise_um``."""
-    from scipy.signal import lfilter
-
-    t = np.sort(rng.uniform(0.0, span_mm, n_targets))
-    one = np.concatenate([np.r_[t, t[::-1]] for _ in range(cycles)])
-    fw = np.tile(np.r_[np.ones(n_targets, bool), np.zeros(n_targets, bool)], cycles)
-    s = np.concatenate([one + rng.uniform(-0.3, 0.3, one.size) for _ in range(n_runs)])
-    y = np.concatenate([lfilter([1.0], [1.0, -lag1], rng.normal(0.0, noise_um * np.sqrt(1 - lag1**2), one.size))
-                        for _ in range(n_runs)])
-    return np.repeat(np.arange(n_runs), one.size), s, y, np.tile(fw, n_runs)
-
-
 def test_each_deviation_is_read_at_its_pass_lines_leverage():
     """z of clean five-cycle runs is standard normal: sd 1 within 0.03, kurtosis 3 within 0.1
-    (sampling sds over these 12 000 rows 0.007 and 0.045). A row left out of its pass's line
+    (sampling sds over these 11 860 rows 0.007 and 0.045). A row left out of its pass's line
     (beyond 3 sd) deviates from it by sigma^2 (1 + h), the rows that drew it by sigma^2 (1 - h);
-    read at one scale, the kurtosis was 3.32 (now 3.03) and the largest |z| 5.4 (now 4.1): a
+    read at one scale, the kurtosis was 3.26 (now 3.01) and the largest |z| 4.2 (now 3.8): a
     Gaussian row 3.5 sd off at a pass's end of 15 rows came out at z 4.6."""
     rng = np.random.default_rng(4)
-    z = np.concatenate([screen_outliers(*_cycled_runs(rng, 40, 5, 0.0)).z for _ in range(2)])
+    z = np.concatenate([screen_outliers(*_runs(rng, n_targets=15, passes=10, span_mm=1000.0, jitter_mm=0.3)).z
+                        for _ in range(2)])
     z = z[np.isfinite(z)]
-    assert z.size > 0.99 * 2 * 40 * 150  # a few targets closer than the scatter are not tested
+    assert z.size > 0.98 * 2 * 40 * 150  # a few targets closer than the scatter are not tested
     assert abs(z.std() - 1.0) < 0.03
     assert abs(np.mean(z**4) / np.mean(z**2) ** 2 - 3.0) < 0.1
 
 
-@pytest.mark.parametrize("lag1,most_hit", [(0.0, 3), (0.7, 6)])
+@pytest.mark.parametrize("lag1,most_hit", [(0.0, 3), (0.7, 12)])
 def test_noise_correlated_in_time_on_five_cycle_runs_is_not_reading_errors(lag1, most_hit):
-    """200 clean machines of 12 five-cycle runs: with white noise one has a flag, with AR(1) noise
-    of lag-1 0.7 three (before the leverage: 6 and 40; the diagnosis reported 5 false reading
-    errors in 8 such campaigns). A 4 um reading error at 0.4 um noise is found wherever tested
-    (198 of 200: two random targets closer than the scatter are not)."""
+    """200 clean machines of 12 five-cycle runs: with white noise none has a flag, with AR(1)
+    noise of lag-1 0.7 seven (before the leverage: 9 and 36; the diagnosis reported 5 false
+    reading errors in 8 such campaigns). A 4 um reading error at 0.4 um noise is found wherever
+    tested (194 of 200: random targets closer than the scatter are not)."""
     rng = np.random.default_rng(3)
     hit = found = tested = 0
     for _ in range(200):
-        run, s, y, fw = _cycled_runs(rng, 12, 5, lag1)
+        run, s, y, fw = _runs(rng, 12, 15, 10, span_mm=1000.0, jitter_mm=0.3, lag1=lag1)
         hit += screen_outliers(run, s, y, fw).flagged.any()
         y[95] += 4.0
         sc = screen_outliers(run, s, y, fw)
         found += int(sc.flagged[95])
         tested += int(np.isfinite(sc.z[95]))  # not where two random targets are closer than the scatter
     assert hit <= most_hit
-    assert found == tested >= 195
+    assert found == tested >= 190
 
 
 def test_reading_errors_are_flagged_with_their_size_and_nothing_else():
