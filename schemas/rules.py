@@ -223,7 +223,7 @@ def check_table(table: pa.Table, path: str = "<table>") -> list[str]:
         )
 
     # -- run-level rules -------------------------------------------------------------------
-    return _check_runs(path, cols, num, codes, is_diag)
+    return _check_runs(path, cols, num, codes, is_diag, t_valid)
 
 
 def _error_range_text(value: float, num: dict[str, np.ndarray], i: int) -> str:
@@ -336,6 +336,7 @@ def _check_runs(
     num: dict[str, np.ndarray],
     codes: dict[str, np.ndarray],
     is_diag: np.ndarray,
+    t_valid: np.ndarray,
 ) -> list[str]:
     warnings: list[str] = []
     n = len(is_diag)
@@ -464,7 +465,7 @@ def _check_runs(
 
     # temperature_c blank on some of a run's rows (a sensor's dropouts): the file lands, and the
     # engineer learns which readings the diagnosis fills in from the run's own either side
-    warnings.extend(_temperature_gap_warnings(path, _np(cols["temperature_c"].is_valid()), inv, counts, label))
+    warnings.extend(_temperature_gap_warnings(path, t_valid, inv, counts, label))
 
     # isolated reading errors: the file lands, and the engineer learns where the fits will not look
     warnings.extend(_reading_error_warnings(path, P, num["error_um"], inv, counts, starts, trav, t_us,
