@@ -74,6 +74,35 @@ def _column(columns: Mapping[str, np.ndarray], name: str, n: int | None):
     return a
 
 
+def _opposite_passes(disp: np.ndarray, present: np.ndarray, t: np.ndarray, first_row: np.ndarray,
+                     last_row: np.ndarray, time_known: bool) -> np.ndarray:
+    """Each pass's displacement ``disp`` (2R, 3) (pass 2r a run's reverse rows, 2r + 1 its
+    forward rows; last row less first in time order), with a pass that time does not order
+    turned to move opposite to its run's other pass. A run's forward and reverse passes move
+    opposite ways; where every row of a pass shares one measured_at (a tool that stamps the run,
+    not the reading), the file's row order stood in for time, and a file sorted by position then
+    moves both passes the same way: the direction of motion of each axis (reversal, lost motion)
+    and of a diagonal's path came out the same in both, and a 5 um reversal was taken as noise
+    (2.7-4.4 um for 0.3). Such a pass takes the other's direction, reversed (the reverse pass if
+    neither is ordered in time). ``present`` (2R,) bool, ``t`` (n,) time key of the rows in time
+    order, ``first_row``/``last_row`` (2R,) each pass's first and last row there, ``time_known``
+    whether measured_at was given at all (if not, the file's order is the time order)."""
+    if not time_known:
+        return disp
+    out = disp.copy()
+    R = disp.shape[0] // 2
+    rev, fwd = 2 * np.arange(R), 2 * np.arange(R) + 1
+    timed = np.zeros(disp.shape[0], dtype=bool)
+    timed[present] = t[last_row[present]] > t[first_row[present]]
+    moving = (np.abs(disp[fwd]) > MOTION_TOL_MM) & (np.abs(disp[rev]) > MOTION_TOL_MM)
+    same = present[fwd] & present[rev] & np.any(moving & (np.sign(disp[fwd]) == np.sign(disp[rev])), axis=1)
+    turn_rev = same & ~timed[rev]
+    turn_fwd = same & timed[rev] & ~timed[fwd]
+    out[rev[turn_rev]] = -disp[rev[turn_rev]]
+    out[fwd[turn_fwd]] = -disp[fwd[turn_fwd]]
+    return out
+
+
 @dataclass(eq=False)
 class Measurements:
     """All rows of one machine, sorted by run (then by the caller's row order).
@@ -229,6 +258,7 @@ class Measurements:
         present = last_row >= 0
         disp = np.zeros((n_pass, 3))
         disp[present] = P[last_row[present]] - P[first_row[present]]
+        disp = _opposite_passes(disp, present, tkey[order], first_row, last_row, time_known)
         msign = np.where(np.abs(disp) > MOTION_TOL_MM, np.sign(disp), 0.0)
         motion = msign[pass_id]
 

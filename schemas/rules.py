@@ -463,6 +463,10 @@ def _check_runs(
             f"(no {lack}); reversal cannot be estimated for it [rule both_travels]"
         )
 
+    # a pass whose points share one measured_at (a tool that stamps the run, not the reading):
+    # the file's row order stands in for the order of measurement
+    warnings.extend(_untimed_pass_warnings(path, t_us, inv, trav, n_runs, label))
+
     # temperature_c blank on some of a run's rows (a sensor's dropouts): the file lands, and the
     # engineer learns which readings the diagnosis fills in from the run's own either side
     warnings.extend(_temperature_gap_warnings(path, t_valid, inv, counts, label))
@@ -482,6 +486,29 @@ def _check_runs(
             f"[rule suspect_mm]"
         )
     return warnings
+
+
+def _untimed_pass_warnings(path, t_us, inv, trav, n_runs, label) -> list[str]:
+    """One warning for the passes (a run's rows of one travel) of two or more points that all
+    share one measured_at: nothing but the file's row order then says in which order they were
+    taken, and that order gives the pass its direction of motion (each axis' reversal, a
+    diagonal's path direction) and its first point (the set-up line's s). ``t_us`` (n,) time,
+    ``inv`` (n,) each row's run, ``trav`` (n,) its travel code."""
+    key = inv * 2 + trav
+    n_key = 2 * n_runs
+    lo, hi = np.full(n_key, np.inf), np.full(n_key, -np.inf)
+    np.minimum.at(lo, key, t_us)
+    np.maximum.at(hi, key, t_us)
+    size = np.bincount(key, minlength=n_key)
+    flat = np.flatnonzero((size >= 2) & (hi == lo))
+    if not flat.size:
+        return []
+    i = int(np.argmax(np.isin(key, flat)))
+    run, tr = divmod(int(key[i]), 2)
+    return [f"{path}: row {i + 1}: {label(run)}: the {size[key[i]]} points of its {v1.TRAVELS[tr]} pass share one "
+            f"measured_at{_more(int(flat.size), 'passes')}; their order in the file is taken as the order they were "
+            "measured in, which gives the pass its direction of motion (reversal, a diagonal's path direction): "
+            "a file sorted by position gets it wrong; write each point's own time [rule untimed_pass]"]
 
 
 def _temperature_gap_warnings(path, t_valid, inv, counts, label) -> list[str]:

@@ -2405,6 +2405,47 @@ def test_noise_correlated_in_time_on_runs_measured_one_way_is_no_drift(tmp_path)
     assert lag1_z in report_text(quiet)
 
 
+def test_straightness_runs_stamped_once_and_sorted_by_position_keep_their_directions_of_motion(tmp_path):
+    """Every straightness run's rows stamped with the run's first time and written sorted by
+    position (a tool that stamps the run and exports ORDER BY run, x, y, z), with a 5 um reversal
+    of XZ and a 25 urad squareness of XY. The file's row order stood in for time, so both passes
+    of a run moved the same way: the reversal had no direction of motion to follow, and the noise
+    came out 1.28 um for 0.3 with structure left on two kinds of run. A pass that time does not
+    order now moves opposite to its run's other pass (data._opposite_passes): the effects as from
+    the timed file within 2 %, nothing left, the noise the laser's; ingest warns of the untimed
+    passes."""
+    import pyarrow as pa
+
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([0, 97])
+    tr = {"X": (0.0, 2500.0), "Y": (0.0, 1200.0), "Z": (0.0, 700.0)}
+    m = ForeignMachine("ST", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3, 12))) for c in COMPONENTS},
+                       noise_um=0.3, reversal_um={"XZ": 5.0}, squareness_urad={"XY": 25.0})
+    t = concat(full_plan(m, rng, {"X": 26, "Y": 17, "Z": 13}, T0))
+    run = np.asarray(t["run_id"].to_pylist())
+    straight = np.asarray(t["test"].to_pylist()) == "straightness"
+    stamp = t["measured_at"].to_pylist()
+    first = {r: stamp[i] for i, r in reversed(list(enumerate(run)))}
+    t = t.set_column(t.column_names.index("measured_at"), "measured_at",
+                     pa.array([first[r] if s else x for r, s, x in zip(run, straight, stamp)],
+                              type=t.schema.field("measured_at").type))
+    by_position = [("run_id", "ascending"), ("x_mm", "ascending"), ("y_mm", "ascending"), ("z_mm", "ascending")]
+    write_csv(pa.concat_tables([t.filter(pa.array(straight)).sort_by(by_position), t.filter(pa.array(~straight))]),
+              tmp_path / "stamped.csv")
+    read = read_v1(tmp_path / "stamped.csv")
+    assert len(read.warnings) == 1 and "[rule untimed_pass]" in read.warnings[0]
+    rep = diagnose(table_columns(read.table)).to_report("ST", 1)
+    found = {(e["effect"], e.get("component") or e.get("plane")): e["parameters"] for e in rep["effects"]}
+    assert set(found) == {("reversal", "XZ"), ("squareness", "XY")}, found
+    assert found["reversal", "XZ"]["um"] == pytest.approx(5.0, rel=0.02)
+    assert found["squareness", "XY"]["urad"] == pytest.approx(m.effective_squareness_urad("XY"), rel=0.02)
+    assert rep["noise_um"] == pytest.approx(0.3, rel=0.1)
+    assert rep["unexplained"] == []
+
+
 def test_uncertainties_under_noise_correlated_in_time_cover_the_truth(tmp_path):
     """Six campaigns, each with a squareness (20-40 urad) and a reversal (4-6 um), under AR(1)
     noise of lag-1 0.6 (sd 0.4 um). Counted as independent, the readings gave sds about half

@@ -120,6 +120,26 @@ def test_temperature_blank_on_some_rows_of_a_run_lands_with_one_warning(tmp_path
     assert "[rule temperature_gaps]" in w
 
 
+def test_a_run_stamped_once_lands_with_one_warning_on_its_untimed_passes(tmp_path):
+    """R001's twelve points all stamped 08:00:00+02:00 (a tool that stamps the run, not the
+    reading): the file lands with every row, and one warning names the first row of the first
+    such pass, its run and its size, and that the file's order stands in for time."""
+    src = (GOOD / "two_runs.csv").read_text().splitlines()
+    for row in range(1, 13):
+        cells = src[row].split(",")
+        cells[2] = "2024-05-02T08:00:00+02:00"  # measured_at
+        src[row] = ",".join(cells)
+    p = tmp_path / "stamped.csv"
+    p.write_text("\n".join(src) + "\n")
+    r = read_v1(p)
+    assert r.table.num_rows == 24
+    (w,) = r.warnings
+    assert w.startswith(f"{p}: row 1: run 'R001' of machine 'M01': the 6 points of its forward pass share one "
+                        "measured_at; first of 2 offending passes;")
+    assert "their order in the file is taken as the order they were measured in" in w
+    assert "[rule untimed_pass]" in w
+
+
 def test_extra_columns_dropped_with_warning(tmp_path):
     src = (GOOD / "two_runs.csv").read_text().splitlines()
     lines = [src[0] + ",operator,humidity_pct"] + [s + ",ana,41" for s in src[1:]]
