@@ -99,18 +99,25 @@ def test_one_pass_run_is_a_warning_not_a_refusal():
     assert "one_pass.csv" in w
 
 
+def _two_runs_edited(path, rows, column: str, value: str):
+    """two_runs.csv written to ``path`` with ``column`` set to ``value`` on the data rows
+    ``rows`` (1-based, as FormatError counts them); returns ``path``."""
+    src = (GOOD / "two_runs.csv").read_text().splitlines()
+    col = src[0].split(",").index(column)
+    for row in rows:
+        cells = src[row].split(",")
+        cells[col] = value
+        src[row] = ",".join(cells)
+    path.write_text("\n".join(src) + "\n")
+    return path
+
+
 def test_temperature_blank_on_some_rows_of_a_run_lands_with_one_warning(tmp_path):
     """R001 read 20.1-20.4 °C; two of its cells blank (a sensor's dropouts, rows 3 and 7): the
     file lands with every row, the cells null, and one warning naming the first blank row, the
     run and how many. R002, with no temperature at all (run measured without a sensor), is not
     warned of, as in two_runs.csv itself."""
-    src = (GOOD / "two_runs.csv").read_text().splitlines()
-    for row in (3, 7):
-        cells = src[row].split(",")
-        cells[11] = ""  # temperature_c
-        src[row] = ",".join(cells)
-    p = tmp_path / "gaps.csv"
-    p.write_text("\n".join(src) + "\n")
+    p = _two_runs_edited(tmp_path / "gaps.csv", (3, 7), "temperature_c", "")
     r = read_v1(p)
     assert r.table.num_rows == 24
     blank = [i for i, t in enumerate(r.table.column("temperature_c").to_pylist()) if t is None]
@@ -124,13 +131,7 @@ def test_a_run_stamped_once_lands_with_one_warning_on_its_untimed_passes(tmp_pat
     """R001's twelve points all stamped 08:00:00+02:00 (a tool that stamps the run, not the
     reading): the file lands with every row, and one warning names the first row of the first
     such pass, its run and its size, and that the file's order stands in for time."""
-    src = (GOOD / "two_runs.csv").read_text().splitlines()
-    for row in range(1, 13):
-        cells = src[row].split(",")
-        cells[2] = "2024-05-02T08:00:00+02:00"  # measured_at
-        src[row] = ",".join(cells)
-    p = tmp_path / "stamped.csv"
-    p.write_text("\n".join(src) + "\n")
+    p = _two_runs_edited(tmp_path / "stamped.csv", range(1, 13), "measured_at", "2024-05-02T08:00:00+02:00")
     r = read_v1(p)
     assert r.table.num_rows == 24
     (w,) = r.warnings
