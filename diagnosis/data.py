@@ -82,9 +82,11 @@ def _opposite_passes(disp: np.ndarray, present: np.ndarray, t: np.ndarray, first
     opposite ways; where every row of a pass shares one measured_at (a tool that stamps the run,
     not the reading), the file's row order stood in for time, and a file sorted by position then
     moves both passes the same way: the direction of motion of each axis (reversal, lost motion)
-    and of a diagonal's path came out the same in both, and a 5 um reversal was taken as noise
-    (2.7-4.4 um for 0.3). Such a pass takes the other's direction, reversed (the reverse pass if
-    neither is ordered in time). ``present`` (2R,) bool, ``t`` (n,) time key of the rows in time
+    came out the same in both, and on a campaign with a 5 um reversal whose straightness runs
+    were so written the noise came out 1.28 um for 0.3 (tests/test_foreign_data.py). Such a pass
+    takes the other's direction, reversed (the reverse pass if neither is ordered in time). A
+    diagonal's path direction comes from the same order (Measurements.u) and has nothing else to
+    come from: ingest warns of such passes (schemas.rules, ``untimed_pass``). ``present`` (2R,) bool, ``t`` (n,) time key of the rows in time
     order, ``first_row``/``last_row`` (2R,) each pass's first and last row there, ``time_known``
     whether measured_at was given at all (if not, the file's order is the time order)."""
     if not time_known:
