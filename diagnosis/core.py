@@ -1473,12 +1473,12 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     resid = state.residual()
     pairs = _pass_pairs(meas, state)
     structure = _runs_test(meas, resid, sigma, _pass_pair_correlation(meas, pairs), pairs)
-    k = max(len(structure), 1)
+    level = UNEXPLAINED_ALPHA / max(len(structure), 1)
     # a kind whose passes' difference is correlated along the pass (``in_time``: D's lag-1 test at
     # the same level) carries noise correlated in time whether or not its signs show it: a drift
     # that the white-noise test finds in such noise takes up the signs, not D's lag-1
-    unexplained = [{**s, "signs_significant": s["p_value"] < UNEXPLAINED_ALPHA / k} for s in structure
-                   if s["p_value"] < UNEXPLAINED_ALPHA / k or (s["passes"] or {}).get("pattern") == "in_time"]
+    unexplained = [{**s, "signs_significant": s["p_value"] < level} for s in structure
+                   if s["p_value"] < level or (s["passes"] or {}).get("pattern") == "in_time"]
     # the repeatability is taken from neighbouring readings of a pass, which noise correlated in
     # time makes alike: where the signs show such noise, the lack-of-fit ratio is no evidence
     in_time = {s["runs"] for s in unexplained if (s["passes"] or {}).get("pattern") == "in_time"}

@@ -465,7 +465,7 @@ def _check_runs(
 
     # a pass whose points share one measured_at (a tool that stamps the run, not the reading):
     # the file's row order stands in for the order of measurement
-    warnings.extend(_untimed_pass_warnings(path, t_us, inv, trav, n_runs, label))
+    warnings.extend(_untimed_pass_warnings(path, t_us, inv * 2 + trav, pcount.ravel(), label))
 
     # temperature_c blank on some of a run's rows (a sensor's dropouts): the file lands, and the
     # engineer learns which readings the diagnosis fills in from the run's own either side
@@ -488,18 +488,15 @@ def _check_runs(
     return warnings
 
 
-def _untimed_pass_warnings(path, t_us, inv, trav, n_runs, label) -> list[str]:
+def _untimed_pass_warnings(path, t_us, key, size, label) -> list[str]:
     """One warning for the passes (a run's rows of one travel) of two or more points that all
     share one measured_at: nothing but the file's row order then says in which order they were
     taken, and that order gives the pass its direction of motion (each axis' reversal, a
     diagonal's path direction) and its first point (the set-up line's s). ``t_us`` (n,) time,
-    ``inv`` (n,) each row's run, ``trav`` (n,) its travel code."""
-    key = inv * 2 + trav
-    n_key = 2 * n_runs
-    lo, hi = np.full(n_key, np.inf), np.full(n_key, -np.inf)
+    ``key`` (n,) each row's pass (run * 2 + travel code), ``size`` (2R,) points per pass."""
+    lo, hi = np.full(size.size, np.inf), np.full(size.size, -np.inf)
     np.minimum.at(lo, key, t_us)
     np.maximum.at(hi, key, t_us)
-    size = np.bincount(key, minlength=n_key)
     flat = np.flatnonzero((size >= 2) & (hi == lo))
     if not flat.size:
         return []
