@@ -1,7 +1,9 @@
 """The straightness-only part of the joint model: one penalised line-free spline per component.
 
 Knots at the component's distinct straightness targets (one per target up to
-:data:`MAX_SEGMENTS` segments, then quantiles), the same rule as ``fitting``'s ``lsq`` method;
+:data:`MAX_SEGMENTS` segments, then quantiles), the same rule as ``fitting``'s ``lsq`` method,
+plus a knot between two targets where the diagonals see form the targets leave unknown
+(:func:`_unresolved_midpoints`);
 the smoothing parameter of each component by GCV on its own straightness runs (Craven & Wahba
 1979), in the Demmler-Reinsch basis so that every lam costs O(K) (Demmler & Reinsch 1975).
 """
@@ -26,6 +28,14 @@ TARGET_TOL_MM = 0.01
 #: log10 span of the GCV search grid around the largest eigenvalue (16 decades, 10 per decade).
 _GCV_DECADES = (-12.0, 4.0)
 _GCV_GRID = 161
+#: A knot is added between two targets where the shape's posterior sd there, under the
+#: straightness runs' roughness prior, exceeds this many noise sds (:func:`_unresolved_midpoints`).
+#: On the other tool's campaigns with 6-13 targets per axis the components whose form the
+#: diagonals showed between targets had 3-35; a periodic error of 3-4 spacings left out of the
+#: model makes its own component's prior rough enough for 1.0-2.3 on 22 targets (with 1, the knots
+#: there let the shape follow the sinusoid between the targets: 2 of that tool's 20 periodic
+#: errors lost). 3 sds is also where a single reading stands out of the noise.
+MIDPOINT_POSTERIOR_SD_NOISE = 3.0
 
 
 def distinct_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM) -> np.ndarray:
@@ -107,7 +117,7 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
         rows = meas.component_rows(c)
         if not np.any(rows):
             continue
-        ip, iq = AXES.index(c[0]), AXES.index(c[1])
+        ip = AXES.index(c[0])
         targets = distinct_positions(meas.pos_mm[rows, ip])
         if targets.size < 4:
             raise ValueError(f"diagnose: component {c} has {targets.size} distinct positions; at least 4 are needed")
@@ -115,14 +125,14 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
             br = targets
         else:
             br = np.quantile(targets, np.linspace(0.0, 1.0, MAX_SEGMENTS + 1))
-        spline = LineFreeSpline(br)
-        X = np.zeros((meas.n, spline.k))
-        vis = meas.u[:, iq] != 0.0
-        X[vis] = spline.design(meas.pos_mm[vis, ip]) * meas.u[vis, iq][:, None]
-        Bp = meas.project(X)[rows]
         n_eff = int(rows.sum()) - int(np.sum(meas.nuisance_per_run[np.unique(meas.run[rows])]))
+        spline, X, Bp = _basis(meas, c, rows, br)
         dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff)
         lam = dr.gcv_choose()
+        mids = _unresolved_midpoints(meas, c, rows, br, lam)
+        if mids.size:  # the same lam: the curvature penalty is the same integral in any basis
+            spline, X, Bp = _basis(meas, c, rows, np.sort(np.concatenate([br, mids])))
+            dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff)
         blocks.append(ShapeBlock(c, spline, slice(start, start + spline.k), spline.penalty, lam, rows,
                                  targets.size, dr))
         cols.append(X)
@@ -130,6 +140,58 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
     if not blocks:
         raise ValueError("diagnose: no straightness rows; the straightness model needs them")
     return blocks, np.hstack(cols)
+
+
+def _basis(meas: Measurements, comp: str, rows: np.ndarray, breaks_mm: np.ndarray):
+    """Component ``comp``'s line-free spline on ``breaks_mm``, its columns ``u_Q b_j(p)`` on
+    every row (n, k) and those columns projected (run nuisance off, rows weighted) on its
+    straightness ``rows`` (n,) bool: ``(spline, X (n, k), Bp (rows.sum(), k))``."""
+    ip, iq = AXES.index(comp[0]), AXES.index(comp[1])
+    spline = LineFreeSpline(breaks_mm)
+    X = np.zeros((meas.n, spline.k))
+    vis = meas.u[:, iq] != 0.0
+    X[vis] = spline.design(meas.pos_mm[vis, ip]) * meas.u[vis, iq][:, None]
+    return spline, X, meas.project(X)[rows]
+
+
+def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, breaks_mm: np.ndarray,
+                          lam: float) -> np.ndarray:
+    """Midpoints of the knot intervals ``breaks_mm`` (m+1,) of component ``comp`` (straightness
+    ``rows`` (n,) bool, smoothing ``lam``) where the diagonals see a form that the straightness
+    runs leave unknown: (j,) mm, 0 <= j <= m.
+
+    The straightness runs fix the shape at their targets only; the diagonal runs see it between
+    them. With knots at the targets alone the joint model forces the shape there to the cubic
+    through the targets, and whatever the guideway does between them is left to the diagonals'
+    residual, where an effect the diagonals see (a positioning error, an Abbe tilt) takes it.
+    A knot at the midpoint of an interval lets the penalised fit bend there at the cost of its
+    roughness prior (the smoothing spline's knots lie at every data position: Wahba 1990, §1.3;
+    a regression spline may thin them, Ruppert 2002). It is added where that prior, at the
+    smoothing the straightness runs chose (``lam``; the curvature penalty is the same integral
+    in any basis), leaves the shape's posterior sd at the midpoint above
+    :data:`MIDPOINT_POSTERIOR_SD_NOISE` readings' (the smoothing spline as a Gaussian process,
+    Wahba 1983: covariance sigma^2 (B'B + lam Omega)^-1 of the coefficients), and a diagonal that
+    sees the component takes a position inside the interval. Where the targets are dense the
+    prior pins the shape between them and nothing is added (the simulated plans' 25-60 targets
+    per axis), so the shapes do not follow the diagonals' own features there either.
+    """
+    ip, iq = AXES.index(comp[0]), AXES.index(comp[1])
+    diag = (meas.run_test[meas.run] == "diagonal") & (meas.motion[:, ip] != 0.0) & (meas.u[:, iq] != 0.0)
+    if not diag.any() or breaks_mm.size - 1 >= MAX_SEGMENTS:  # quantile knots: the penalty rules
+        return np.zeros(0)
+    d = distinct_positions(meas.pos_mm[diag, ip])
+    inside = np.bincount(np.searchsorted(breaks_mm, d[(d > breaks_mm[0]) & (d < breaks_mm[-1])]),
+                         minlength=breaks_mm.size)[1:]
+    mids = (0.5 * (breaks_mm[:-1] + breaks_mm[1:]))[inside > 0]
+    if not mids.size:
+        return mids
+    spline, _, Bp = _basis(meas, comp, rows, np.sort(np.concatenate([breaks_mm, mids])))
+    b = spline.design(mids)  # (j, k)
+    var = np.einsum("ij,ji->i", b, np.linalg.solve(Bp.T @ Bp + lam * spline.penalty, b.T))  # / sigma^2
+    keep = np.flatnonzero(var > MIDPOINT_POSTERIOR_SD_NOISE**2)
+    room = MAX_SEGMENTS - (breaks_mm.size - 1)
+    keep = keep[np.argsort(-var[keep], kind="stable")[:room]]  # the most uncertain, within the cap
+    return np.sort(mids[keep])
 
 
 def penalty_matrix(blocks, p_total: int, lam_override: dict | None = None) -> np.ndarray:

@@ -723,10 +723,10 @@ def test_abbe_with_the_offset_along_the_deviation_carries_its_level_not_a_square
     assert rep["error_after_um"]["rms"] < 1.5 * m.noise_um
 
 
-def _smooth(rng, lo, hi, size):
-    """A line-free two-sine shape (0.7-2.5 and 2.5-4 cycles over the travel), max |.| = size."""
+def _smooth(rng, lo, hi, size, k2_max=4.0):
+    """A line-free two-sine shape (0.7-2.5 and 2.5-``k2_max`` cycles over the travel), max |.| = size."""
     L = hi - lo
-    k1, p1, k2, p2 = rng.uniform(0.7, 2.5), rng.uniform(0, 6), rng.uniform(2.5, 4), rng.uniform(0, 6)
+    k1, p1, k2, p2 = rng.uniform(0.7, 2.5), rng.uniform(0, 6), rng.uniform(2.5, k2_max), rng.uniform(0, 6)
     f = lambda p: np.sin(2 * np.pi * k1 * (p - lo) / L + p1) + 0.3 * np.sin(2 * np.pi * k2 * (p - lo) / L + p2)  # noqa: E731
     u = np.linspace(lo, hi, 2001)
     line = np.polyfit(u, f(u), 1)
@@ -956,6 +956,60 @@ def test_a_column_the_model_already_holds_adds_nothing_to_the_fit_whatever_its_u
 
 #: Random campaigns per plan in the positioning test.
 N_POSITIONING = 5
+
+
+#: Machines of the sparse-target test.
+N_SPARSE_TARGET_MACHINES = 12
+
+
+def test_form_between_sparse_straightness_targets_is_taken_by_the_shapes_not_by_a_positioning_error(tmp_path):
+    """Straightness runs of 6-13 targets on axes of 0.4-4 m (down to 1.6 per metre, below ISO
+    230-2's 5) and this tool's 40- and 30-point diagonals: the diagonals see the guideways' form
+    between the straightness targets, which a cubic through the targets does not follow (forms of
+    2-25 um with waves of up to 2.6 cycles over the travel; no positioning error). With knots at
+    the targets alone that form was left to the diagonals' residual and taken as positioning
+    errors of 8-11 um on 4 of these 12 machines, and the volumetric error (7^3 grid, rigid motion
+    removed) reached 12-31x the noise on 5 of them (median 2.8x). Where the roughness prior leaves
+    the shape between two targets more uncertain than diagnosis.shapes.MIDPOINT_POSTERIOR_SD_NOISE
+    readings, a knot there lets the joint fit follow the diagonals: the declared effect alone is
+    found on all 12, the volumetric error is at most 4.5x the noise (3.7-4.5x on the machines
+    with 6-8 targets on two axes or more) and its median 1.3x."""
+    from diagnosis import diagnose
+    from fitting import volumetric_error
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
+    wrong, ratios = [], []
+    for i in range(N_SPARSE_TARGET_MACHINES):
+        rng = np.random.default_rng([1, i])
+        tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
+        kind = ("none", "squareness", "reversal")[i % 3]
+        truth, kw = set(), {}
+        if kind == "squareness":
+            kw["squareness_urad"] = {"YZ": 30.0}
+            truth.add(("squareness", "YZ"))
+        elif kind == "reversal":
+            c = str(rng.choice(comps))
+            kw["reversal_um"] = {c: 5.0}
+            truth.add(("reversal", c))
+        m = ForeignMachine("SPARSE1", tr, {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25), k2_max=2.6) for c in comps},
+                           noise_um=float(rng.uniform(0.2, 0.8)), **kw)
+        n_targets = {a: int(rng.integers(6, 14)) for a in "XYZ"}
+        write_csv(concat(full_plan(m, rng, n_targets, T0, face_diagonals=bool(rng.integers(0, 2)))), tmp_path / "s.csv")
+        d = diagnose(table_columns(read_v1(tmp_path / "s.csv").table))
+        got = {(e["effect"], e.get("plane") or e.get("component")) for e in d.to_report("SPARSE1", 1)["effects"]}
+        if got != truth:
+            wrong.append((i, n_targets, sorted(truth), sorted(got)))
+        g = [np.linspace(lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo), 7) for lo, hi in tr.values()]
+        x, y, z = (v.ravel() for v in np.meshgrid(*g, indexing="ij"))
+        pos = np.column_stack([x, y, z])
+        pred = np.column_stack(d.extended_model().predict(x, y, z, temperature_c=20.0))
+        v = volumetric_error(m.field_um(pos, np.zeros_like(pos)), pred, pos, remove="rigid")["rms_um"]
+        ratios.append(v / m.noise_um)
+    assert not wrong, wrong
+    assert max(ratios) <= 5.0 and np.median(ratios) <= 1.6, np.round(ratios, 2)
+
 
 
 @pytest.mark.parametrize("faces", [False, True], ids=["body_diagonals", "body_and_face_diagonals"])
