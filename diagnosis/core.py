@@ -50,9 +50,8 @@ import numpy as np
 from scipy import stats as sst
 from scipy.signal import lfilter
 
-from .data import AXES, COMPONENTS, Measurements
+from .data import AXES, COMPONENTS, Measurements, diagonal_rows
 from .effects import EFFECTS, Candidate, Context
-from .effects.base import diagonal_rows
 from .joint import FitState, _solve_spd, evidence_parts, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
 from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix

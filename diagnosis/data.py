@@ -24,7 +24,7 @@ import numpy as np
 from fitting.campaigns import measured_at_us
 from fitting.outliers import pass_index
 
-__all__ = ["Measurements", "run_kind", "AXES", "COMPONENTS", "PLANES", "REQUIRED_COLUMNS", "REFERENCE_TEMPERATURE_C"]
+__all__ = ["Measurements", "run_kind", "diagonal_rows", "AXES", "COMPONENTS", "PLANES", "REQUIRED_COLUMNS", "REFERENCE_TEMPERATURE_C"]
 
 AXES = ("X", "Y", "Z")
 #: The six straightness components (contracts §2), moving axis then direction.
@@ -63,6 +63,14 @@ def run_kind(test: np.ndarray, axis: np.ndarray, direction: np.ndarray) -> np.nd
     ``"straightness X Y"`` or ``"diagonal XYZ path"``."""
     t, a, d = (np.asarray(v).astype(str) for v in (test, axis, direction))
     return np.char.add(np.char.add(np.char.add(t, " "), a), np.char.add(" ", d))
+
+
+def diagonal_rows(meas: "Measurements", moving: str, direction: str) -> np.ndarray:
+    """(n,) bool: the diagonal runs' rows along which axis ``moving`` moves and whose measuring
+    direction has a ``direction`` part, the rows that see a term of component
+    ``moving + direction`` beyond what straightness runs see."""
+    return ((meas.run_test[meas.run] == "diagonal") & (meas.motion[:, AXES.index(moving)] != 0.0)
+            & (meas.u[:, AXES.index(direction)] != 0.0))
 
 
 def _column(columns: Mapping[str, np.ndarray], name: str, n: int | None):

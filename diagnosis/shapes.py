@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .basis import LineFreeSpline
-from .data import AXES, COMPONENTS, Measurements
+from .data import AXES, COMPONENTS, Measurements, diagonal_rows
 
 __all__ = ["ShapeBlock", "build_shapes", "DemmlerReinsch", "MAX_SEGMENTS", "TARGET_TOL_MM"]
 
@@ -175,11 +175,10 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     prior pins the shape between them and nothing is added (the simulated plans' 25-60 targets
     per axis), so the shapes do not follow the diagonals' own features there either.
     """
-    ip, iq = AXES.index(comp[0]), AXES.index(comp[1])
-    diag = (meas.run_test[meas.run] == "diagonal") & (meas.motion[:, ip] != 0.0) & (meas.u[:, iq] != 0.0)
+    diag = diagonal_rows(meas, comp[0], comp[1])
     if not diag.any() or breaks_mm.size - 1 >= MAX_SEGMENTS:  # quantile knots: the penalty rules
         return np.zeros(0)
-    d = distinct_positions(meas.pos_mm[diag, ip])
+    d = distinct_positions(meas.pos_mm[diag, AXES.index(comp[0])])
     inside = np.bincount(np.searchsorted(breaks_mm, d[(d > breaks_mm[0]) & (d < breaks_mm[-1])]),
                          minlength=breaks_mm.size)[1:]
     mids = (0.5 * (breaks_mm[:-1] + breaks_mm[1:]))[inside > 0]

@@ -245,14 +245,6 @@ def visible(meas: Measurements, X: np.ndarray) -> bool:
     return bool(np.abs(meas.project_rows(X[idx], idx)).max() > INVISIBLE_REL * scale)
 
 
-def diagonal_rows(meas: Measurements, moving: str, direction: str) -> np.ndarray:
-    """(n,) bool: the diagonal runs' rows along which axis ``moving`` moves and whose measuring
-    direction has a ``direction`` part, the rows that see a term of component
-    ``moving + direction`` beyond what straightness runs see."""
-    return ((meas.run_test[meas.run] == "diagonal") & (meas.motion[:, AXES.index(moving)] != 0.0)
-            & (meas.u[:, AXES.index(direction)] != 0.0))
-
-
 def rows_vary(values: np.ndarray, rows: np.ndarray, tol: float) -> bool:
     """True if ``values`` over ``rows`` span more than tol."""
     v = values[rows]

@@ -22,10 +22,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..basis import LineFreeSpline
-from ..data import AXES
+from ..data import AXES, diagonal_rows
 from ..shapes import distinct_positions
 from ..terms import PositioningTerm
-from .base import (Candidate, Context, axis_index, columns_of, diagonal_rows, shape_candidate,
+from .base import (Candidate, Context, axis_index, columns_of, shape_candidate,
                    share_apart_from_squareness, visible)
 
 #: Least travel of P along the diagonal rows (mm) for a positioning candidate: over 1 mm a

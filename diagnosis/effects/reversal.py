@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import AXES, COMPONENTS
+from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import ReversalTerm
-from .base import Candidate, Context, columns_of, diagonal_rows, visible
+from .base import Candidate, Context, columns_of, visible
 
 
 class ReversalEffect:

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import AXES, COMPONENTS
+from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import ThermalTerm
-from .base import (Candidate, Context, axis_index, diagonal_rows, rows_vary, shape_candidate,
+from .base import (Candidate, Context, axis_index, rows_vary, shape_candidate,
                    share_apart_from_squareness)
 from .positioning import diagonal_span
 
