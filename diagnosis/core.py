@@ -311,8 +311,10 @@ class Diagnosis:
                 "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
                 "measurement_drift": self.drift,
                 "outliers": None if self.outliers is None else {k: v for k, v in self.outliers.items()
-                                                                if k not in ("beyond_straightness", "without_temperature")},
+                                                                if k not in ("beyond_straightness", "without_temperature",
+                                                                             "unmeasured_components")},
                 "beyond_straightness": (self.outliers or {}).get("beyond_straightness"),
+                "unmeasured_components": (self.outliers or {}).get("unmeasured_components"),
                 "runs_without_temperature": (self.outliers or {}).get("without_temperature"),
                 "noise_by_instrument": self.noise_by_instrument,
                 "method": {"base_method": self.base_method, "cv_folds_over_runs": int(self.final_state.K),
@@ -947,7 +949,28 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     unknown = [e for e in names if e not in EFFECTS]
     if unknown:
         raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
-    meas, outliers, noise = _screened(columns)
+    args = (names, base_method, folds, max_effects)
+    d = _diagnose_rows(columns, *args)
+    # diagonals that see a component no straightness run measured: the model has no shape for it,
+    # and its form, where it is more than the noise, is taken for the effects the diagonals see
+    unseen, comps = _unmeasured_rows(d.meas)
+    if not unseen.any():
+        return d
+    kinds = set(_run_kinds(d.meas)[np.unique(d.meas.run[unseen])])
+    structure = sorted({str(u["runs"]) for u in d.unexplained} & kinds)
+    entry = {"components": comps, "run_ids": [str(r) for r in d.meas.run_ids[np.unique(d.meas.run[unseen])]],
+             "n_points": int(unseen.sum()), "structure_on": structure, "left_out": bool(structure)}
+    if structure:  # the unmeasured shape is there: diagnosed without the rows that see it
+        drop = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
+        drop[d.meas.order[unseen]] = True
+        d = _diagnose_rows(columns, *args, drop=drop)
+    d.outliers["unmeasured_components"] = entry
+    return d
+
+
+def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.ndarray | None = None) -> Diagnosis:
+    """:func:`diagnose` of the rows of ``columns`` not in ``drop`` (n,) bool (caller's order)."""
+    meas, outliers, noise = _screened(columns, drop)
     no_temp = _runs_without_temperature(meas)
     if not no_temp.any():
         return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
@@ -955,15 +978,38 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     # takes them at) a run measured warm contradicts a thermal change the others show. Diagnosed
     # without them first: if a thermal change is found, they stay out, else all runs are diagnosed
     entry = {"run_ids": [str(r) for r in meas.run_ids[no_temp]], "n_points": int(no_temp[meas.run].sum())}
-    drop = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
-    drop[meas.order[no_temp[meas.run]]] = True
-    meas_t, outliers_t, noise_t = _screened(columns, drop)
+    drop_t = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool) if drop is None else drop.copy()
+    drop_t[meas.order[no_temp[meas.run]]] = True
+    meas_t, outliers_t, noise_t = _screened(columns, drop_t)
     d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, outliers=outliers_t, noise=noise_t)
     thermal = sorted(str(f.candidate.place["component"]) for f in d.effects if f.candidate.effect == "thermal")
     if not thermal:
         d = _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
     d.outliers["without_temperature"] = {**entry, "left_out": bool(thermal), "thermal_components": thermal}
     return d
+
+
+def _unmeasured_rows(meas: Measurements) -> tuple[np.ndarray, list[str]]:
+    """Diagonal rows that see a straightness component no straightness run measured, and those
+    components: ``(rows (n,) bool, components)``.
+
+    The model has no shape for such a component (the body diagonals of a campaign without Z
+    straightness runs see delta_X(z) and delta_Y(z)). Where its form is within the noise the
+    diagonals still give the squareness (three body diagonals and no ZX run: every plane's angle
+    within 3 sd); where it is not, it was taken for positioning, load and Abbe terms of the other
+    axes, with the noise estimated at 1.2-7.7x the laser's, on 10 of 10 of the other tool's
+    campaigns. :func:`diagnose` tells the two apart by the structure the final model leaves on
+    those runs (``unexplained``) and then leaves the rows out."""
+    out = np.zeros(meas.n, dtype=bool)
+    comps = []
+    for c in COMPONENTS:
+        if meas.component_rows(c).any():
+            continue
+        rows = diagonal_rows(meas, c[0], c[1])
+        if rows.any():
+            out |= rows
+            comps.append(c)
+    return out, comps
 
 
 def _runs_without_temperature(meas: Measurements) -> np.ndarray:

@@ -268,6 +268,17 @@ def report_text(report: dict) -> str:
             f"{beyond['n_points_diagonal']} in {len(beyond['runs'])} runs ({comps}). The shapes are not measured there; "
             "measure the straightness runs over the diagonals' whole travel to use them."
         )
+    unmeasured = report.get("unmeasured_components")
+    if unmeasured:
+        comps, runs = ", ".join(unmeasured["components"]), len(unmeasured["run_ids"])
+        lines.append(
+            f"No straightness run measured {comps}; {unmeasured['n_points']} diagonal points in {runs} runs see "
+            + (f"them, and the model left structure on those runs ({', '.join(unmeasured['structure_on'])}): "
+               "the unmeasured shape is there and would be taken for other effects, so they are left out. "
+               f"Measure the straightness of {comps} to use them." if unmeasured["left_out"] else
+               "them; the model leaves no structure on those runs, so they are used (the unmeasured shape is "
+               "within the noise along them).")
+        )
     no_t = report.get("runs_without_temperature")
     if no_t:
         runs = ", ".join(no_t["run_ids"])

@@ -2088,6 +2088,47 @@ def test_diagonal_points_beyond_the_straightness_runs_travel_are_left_out(tmp_pa
         assert "beyond the straightness runs' travel, left out" in report_text(rep)
 
 
+
+#: The other tool's campaigns without Z straightness runs: (declared effects, what must be found).
+NO_Z_RUNS = [({}, set()), ({"squareness_urad": {"XY": 35.0}}, {("squareness", "XY")}),
+             ({"reversal_um": {"XY": 5.0}}, {("reversal", "XY")}), ({"reversal_um": {"YZ": -6.0}}, {("reversal", "YZ")}),
+             ({}, set())]
+
+
+@pytest.mark.parametrize("case", range(len(NO_Z_RUNS)))
+def test_diagonals_that_see_a_component_no_straightness_run_measured_are_left_out(tmp_path, case):
+    """This tool's full plan with its face diagonals, but no Z straightness runs (ZX and ZY not
+    measured; forms of 2-20 um on every component). The body diagonals and the YZ and ZX face
+    diagonals see the Z axis' form, which the model has no shape for: it was taken for
+    positioning, load and Abbe terms of the other axes on 10 of 10 such campaigns (noise
+    estimated at 1.2-7.7x the laser's). The final model leaves structure on those runs, so they
+    are now left out and reported (core._unmeasured_rows, ``unmeasured_components``); the XY
+    face diagonals, which hold Z fixed, stay and still give the XY squareness. What is found is
+    the declared effect, and the noise is the laser's within 15 %."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    effects, truth = NO_Z_RUNS[case]
+    rng = np.random.default_rng([43, case])
+    tr = {a: (0.0, float(rng.uniform(500.0, 2500.0))) for a in "XYZ"}
+    m = ForeignMachine("NOZ1", tr, {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 20.0)) for c in COMPONENTS},
+                       noise_um=0.4, **effects)
+    runs = [r for r in full_plan(m, rng, {a: int(rng.integers(18, 36)) for a in "XYZ"}, T0, face_diagonals=True)
+            if not (r["test"][0] == "straightness" and r["axis"][0] == "Z")]
+    write_csv(concat(runs), tmp_path / "noz.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "noz.csv").table)).to_report("NOZ1", 1)
+    assert {(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]} == truth, rep["effects"]
+    assert rep["noise_um"] == pytest.approx(0.4, rel=0.15)
+    unmeasured = rep["unmeasured_components"]
+    moves_z = [r for r in runs if r["test"][0] == "diagonal" and np.ptp(r["z_mm"]) > 0]
+    assert unmeasured["left_out"] and unmeasured["components"] == ["ZX", "ZY"], unmeasured
+    assert unmeasured["n_points"] == sum(len(r["z_mm"]) for r in moves_z) and len(unmeasured["run_ids"]) == 8
+    assert rep["method"]["n_runs"] == len(runs) - 8
+    assert "No straightness run measured ZX, ZY" in report_text(rep)
+
+
 def _ar_campaign(tmp_path, rng, tr: dict, *, lag1: float, sd_um: float, machine_id: str,
                  n_targets: dict | None = None, cycles: int = 1, **effects) -> tuple[ForeignMachine, dict]:
     """The other tool's full plan on travels ``tr`` with line-free shapes of 3-12 um, 0.05 um of
