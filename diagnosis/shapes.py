@@ -175,16 +175,20 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     prior pins the shape between them and nothing is added (the simulated plans' 25-60 targets
     per axis), so the shapes do not follow the diagonals' own features there either.
     """
+    ip, iq = AXES.index(comp[0]), AXES.index(comp[1])
     diag = diagonal_rows(meas, comp[0], comp[1])
     if not diag.any() or breaks_mm.size - 1 >= MAX_SEGMENTS:  # quantile knots: the penalty rules
         return np.zeros(0)
-    d = distinct_positions(meas.pos_mm[diag, AXES.index(comp[0])])
+    d = distinct_positions(meas.pos_mm[diag, ip])
     inside = np.bincount(np.searchsorted(breaks_mm, d[(d > breaks_mm[0]) & (d < breaks_mm[-1])]),
                          minlength=breaks_mm.size)[1:]
     mids = (0.5 * (breaks_mm[:-1] + breaks_mm[1:]))[inside > 0]
     if not mids.size:
         return mids
-    spline, _, Bp = _basis(meas, comp, rows, np.sort(np.concatenate([breaks_mm, mids])))
+    # the projected design on the straightness rows only (whole runs: project_rows, O(rows k))
+    idx = np.flatnonzero(rows)
+    spline = LineFreeSpline(np.sort(np.concatenate([breaks_mm, mids])))
+    Bp = meas.project_rows(spline.design(meas.pos_mm[idx, ip]) * meas.u[idx, iq][:, None], idx)
     b = spline.design(mids)  # (j, k)
     var = np.einsum("ij,ji->i", b, np.linalg.solve(Bp.T @ Bp + lam * spline.penalty, b.T))  # / sigma^2
     keep = np.flatnonzero(var > MIDPOINT_POSTERIOR_SD_NOISE**2)
