@@ -957,7 +957,10 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     if not unseen.any():
         return d
     kinds = set(_run_kinds(d.meas)[np.unique(d.meas.run[unseen])])
-    structure = sorted({str(u["runs"]) for u in d.unexplained} & kinds)
+    # structure the model leaves there (noise correlated in time is none, as for the effects'
+    # unexplained_on_its_runs)
+    in_time = {u["runs"] for u in d.unexplained if (u.get("passes") or {}).get("pattern") == "in_time"}
+    structure = sorted(str(k) for k in {u["runs"] for u in d.unexplained if u["runs"] not in in_time} & kinds)
     entry = {"components": comps, "run_ids": [str(r) for r in d.meas.run_ids[np.unique(d.meas.run[unseen])]],
              "n_points": int(unseen.sum()), "structure_on": structure, "left_out": bool(structure)}
     if structure:  # the unmeasured shape is there: diagnosed without the rows that see it

@@ -2129,6 +2129,34 @@ def test_diagonals_that_see_a_component_no_straightness_run_measured_are_left_ou
     assert "No straightness run measured ZX, ZY" in report_text(rep)
 
 
+
+@pytest.mark.parametrize("lag1", [0.0, 0.6])
+def test_diagonals_that_see_an_unmeasured_component_are_used_where_its_form_is_within_the_noise(tmp_path, lag1):
+    """The same campaign without Z straightness runs, on a machine whose Z axis has no form
+    (ZX and ZY zero) and a YZ squareness of 30 urad, under white noise or AR(1) noise of lag-1
+    0.6 along each run: the model leaves no structure on the diagonals (noise correlated in time
+    is none), so they are used, and they give the YZ squareness, which only they see."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([44, int(10 * lag1)])
+    tr = {a: (0.0, float(rng.uniform(500.0, 2500.0))) for a in "XYZ"}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 20.0)) for c in ("XY", "XZ", "YX", "YZ")}
+    m = ForeignMachine("NOZ2", tr, shapes, noise_um=0.05 if lag1 else 0.4, squareness_urad={"YZ": 30.0})
+    runs = [r for r in full_plan(m, rng, {a: int(rng.integers(18, 36)) for a in "XYZ"}, T0)
+            if not (r["test"][0] == "straightness" and r["axis"][0] == "Z")]
+    table = concat(runs)
+    write_csv(with_time_correlated_noise(table, rng, 0.4, lag1) if lag1 else table, tmp_path / "noz.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "noz.csv").table)).to_report("NOZ2", 1)
+    assert rep["unmeasured_components"]["components"] == ["ZX", "ZY"]
+    assert rep["unmeasured_components"]["left_out"] is False, rep["unmeasured_components"]
+    found = {(e["effect"], e.get("plane") or e.get("component")): e for e in rep["effects"]}
+    assert set(found) == {("squareness", "YZ")}, list(found)
+    e = found[("squareness", "YZ")]
+    assert abs(e["parameters"]["urad"] - 30.0) <= 3.0 * e["uncertainty"]["urad"], (e["parameters"], e["uncertainty"])
+
+
 def _ar_campaign(tmp_path, rng, tr: dict, *, lag1: float, sd_um: float, machine_id: str,
                  n_targets: dict | None = None, cycles: int = 1, **effects) -> tuple[ForeignMachine, dict]:
     """The other tool's full plan on travels ``tr`` with line-free shapes of 3-12 um, 0.05 um of
