@@ -36,6 +36,12 @@ _GCV_GRID = 161
 #: there let the shape follow the sinusoid between the targets: 2 of that tool's 20 periodic
 #: errors lost). 3 sds is also where a single reading stands out of the noise.
 MIDPOINT_POSTERIOR_SD_NOISE = 3.0
+#: The same where the component has fewer targets than the periodic search needs
+#: (:data:`diagnosis.effects.periodic.MIN_TARGETS_PER_PASS`): no periodic error can be tested
+#: there, so a knot costs nothing, and one reading's sd is the bound. On the other tool's
+#: campaigns with waves of up to 4 cycles on 6-13 targets, 3 left false positioning terms on 1 of
+#: 12 machines (4.3 um of volumetric error, 1.9 without them); 1 finds the right effects on all 12.
+MIDPOINT_POSTERIOR_SD_NOISE_SPARSE = 1.0
 
 
 def distinct_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM) -> np.ndarray:
@@ -169,7 +175,8 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     a regression spline may thin them, Ruppert 2002). It is added where that prior, at the
     smoothing the straightness runs chose (``lam``; the curvature penalty is the same integral
     in any basis), leaves the shape's posterior sd at the midpoint above
-    :data:`MIDPOINT_POSTERIOR_SD_NOISE` readings' (the smoothing spline as a Gaussian process,
+    :data:`MIDPOINT_POSTERIOR_SD_NOISE` readings' (:data:`MIDPOINT_POSTERIOR_SD_NOISE_SPARSE` on
+    fewer targets than a periodic search needs) (the smoothing spline as a Gaussian process,
     Wahba 1983: covariance sigma^2 (B'B + lam Omega)^-1 of the coefficients), and a diagonal that
     sees the component takes a position inside the interval. Where the targets are dense the
     prior pins the shape between them and nothing is added (the simulated plans' 25-60 targets
@@ -191,7 +198,10 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     Bp = meas.project_rows(spline.design(meas.pos_mm[idx, ip]) * meas.u[idx, iq][:, None], idx)
     b = spline.design(mids)  # (j, k)
     var = np.einsum("ij,ji->i", b, np.linalg.solve(Bp.T @ Bp + lam * spline.penalty, b.T))  # / sigma^2
-    keep = np.flatnonzero(var > MIDPOINT_POSTERIOR_SD_NOISE**2)
+    from .effects.periodic import MIN_TARGETS_PER_PASS  # (the effects import this module)
+
+    bound = MIDPOINT_POSTERIOR_SD_NOISE_SPARSE if breaks_mm.size < MIN_TARGETS_PER_PASS else MIDPOINT_POSTERIOR_SD_NOISE
+    keep = np.flatnonzero(var > bound**2)
     room = MAX_SEGMENTS - (breaks_mm.size - 1)
     keep = keep[np.argsort(-var[keep], kind="stable")[:room]]  # the most uncertain, within the cap
     return np.sort(mids[keep])

@@ -962,18 +962,23 @@ N_POSITIONING = 5
 N_SPARSE_TARGET_MACHINES = 12
 
 
-def test_form_between_sparse_straightness_targets_is_taken_by_the_shapes_not_by_a_positioning_error(tmp_path):
+@pytest.mark.parametrize("k2_max, max_ratio, median_ratio", [(2.6, 5.0, 1.6), (4.0, 6.0, 2.0)])
+def test_form_between_sparse_straightness_targets_is_taken_by_the_shapes_not_by_a_positioning_error(
+        tmp_path, k2_max, max_ratio, median_ratio):
     """Straightness runs of 6-13 targets on axes of 0.4-4 m (down to 1.6 per metre, below ISO
     230-2's 5) and this tool's 40- and 30-point diagonals: the diagonals see the guideways' form
     between the straightness targets, which a cubic through the targets does not follow (forms of
-    2-25 um with waves of up to 2.6 cycles over the travel; no positioning error). With knots at
-    the targets alone that form was left to the diagonals' residual and taken as positioning
-    errors of 8-11 um on 4 of these 12 machines, and the volumetric error (7^3 grid, rigid motion
-    removed) reached 12-31x the noise on 5 of them (median 2.8x). Where the roughness prior leaves
-    the shape between two targets more uncertain than diagnosis.shapes.MIDPOINT_POSTERIOR_SD_NOISE
-    readings, a knot there lets the joint fit follow the diagonals: the declared effect alone is
-    found on all 12, the volumetric error is at most 4.5x the noise (3.7-4.5x on the machines
-    with 6-8 targets on two axes or more) and its median 1.3x."""
+    2-25 um with waves of up to ``k2_max`` cycles over the travel; no positioning error). With
+    knots at the targets alone that form was left to the diagonals' residual and taken as
+    positioning errors of 8-11 um on 4 of the 12 machines of waves up to 2.6 cycles, and the
+    volumetric error (7^3 grid, rigid motion removed) reached 12-31x the noise on 5 of them
+    (median 2.8x). Where the roughness prior leaves the shape between two targets more uncertain
+    than diagnosis.shapes.MIDPOINT_POSTERIOR_SD_NOISE readings (..._SPARSE on fewer targets than
+    a periodic search needs), a knot there lets the joint fit follow the diagonals: the declared
+    effect alone is found on all 12 of both families; the volumetric error is at most 4.2x the
+    noise (median 1.4x) with waves up to 2.6 cycles, and 5.1x (median 1.8x) with waves up to 4,
+    which 6-8 targets undersample (the 3-sd bound alone left one machine there with two false
+    positioning terms, and 7.5x)."""
     from diagnosis import diagnose
     from fitting import volumetric_error
     from schemas import read_v1
@@ -993,7 +998,7 @@ def test_form_between_sparse_straightness_targets_is_taken_by_the_shapes_not_by_
             c = str(rng.choice(comps))
             kw["reversal_um"] = {c: 5.0}
             truth.add(("reversal", c))
-        m = ForeignMachine("SPARSE1", tr, {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25), k2_max=2.6) for c in comps},
+        m = ForeignMachine("SPARSE1", tr, {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25), k2_max=k2_max) for c in comps},
                            noise_um=float(rng.uniform(0.2, 0.8)), **kw)
         n_targets = {a: int(rng.integers(6, 14)) for a in "XYZ"}
         write_csv(concat(full_plan(m, rng, n_targets, T0, face_diagonals=bool(rng.integers(0, 2)))), tmp_path / "s.csv")
@@ -1008,7 +1013,7 @@ def test_form_between_sparse_straightness_targets_is_taken_by_the_shapes_not_by_
         v = volumetric_error(m.field_um(pos, np.zeros_like(pos)), pred, pos, remove="rigid")["rms_um"]
         ratios.append(v / m.noise_um)
     assert not wrong, wrong
-    assert max(ratios) <= 5.0 and np.median(ratios) <= 1.6, np.round(ratios, 2)
+    assert max(ratios) <= max_ratio and np.median(ratios) <= median_ratio, np.round(ratios, 2)
 
 
 
