@@ -182,6 +182,8 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     prior pins the shape between them and nothing is added (the simulated plans' 25-60 targets
     per axis), so the shapes do not follow the diagonals' own features there either.
     """
+    from .effects.periodic import MIN_TARGETS_PER_PASS  # here: the effects import this module
+
     ip, iq = AXES.index(comp[0]), AXES.index(comp[1])
     diag = diagonal_rows(meas, comp[0], comp[1])
     if not diag.any() or breaks_mm.size - 1 >= MAX_SEGMENTS:  # quantile knots: the penalty rules
@@ -198,8 +200,6 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     Bp = meas.project_rows(spline.design(meas.pos_mm[idx, ip]) * meas.u[idx, iq][:, None], idx)
     b = spline.design(mids)  # (j, k)
     var = np.einsum("ij,ji->i", b, np.linalg.solve(Bp.T @ Bp + lam * spline.penalty, b.T))  # / sigma^2
-    from .effects.periodic import MIN_TARGETS_PER_PASS  # (the effects import this module)
-
     bound = MIDPOINT_POSTERIOR_SD_NOISE_SPARSE if breaks_mm.size < MIN_TARGETS_PER_PASS else MIDPOINT_POSTERIOR_SD_NOISE
     keep = np.flatnonzero(var > bound**2)
     room = MAX_SEGMENTS - (breaks_mm.size - 1)
