@@ -471,6 +471,11 @@ def _check_runs(
     # engineer learns which readings the diagnosis fills in from the run's own either side
     warnings.extend(_temperature_gap_warnings(path, t_valid, inv, counts, label))
 
+    # a run partly 'cutting' and partly 'no_load' (or blank): one set-up is measured under one
+    # condition, and a condition written on a run's first rows only leaves the rest no_load
+    warnings.extend(_condition_mix_warnings(path, codes["condition"] == v1.CONDITIONS.index("cutting"), inv,
+                                            first_idx, counts, label))
+
     # isolated reading errors: the file lands, and the engineer learns where the fits will not look
     warnings.extend(_reading_error_warnings(path, P, num["error_um"], inv, counts, starts, trav, t_us,
                                             codes["direction"] == v1.DIRECTIONS.index("path"), label))
@@ -523,6 +528,25 @@ def _temperature_gap_warnings(path, t_valid, inv, counts, label) -> list[str]:
     return [f"{path}: row {i + 1}: {label(run)}: temperature_c blank on {int(counts[run] - have[run])} of its "
             f"{int(counts[run])} rows{_more(int(gaps.size), 'runs')}; the diagnosis takes each blank reading from "
             "the run's readings either side in time [rule temperature_gaps]"]
+
+
+def _condition_mix_warnings(path, cutting, inv, first_idx, counts, label) -> list[str]:
+    """One warning for the runs with ``condition`` cutting on some rows and no_load (a blank cell,
+    contracts §1) on others: a run is one instrument set-up, taken from one surface under one
+    condition, and a tool (or a hand) that writes the condition on a run's first row only leaves
+    the rest no_load, so the load shape would be read from a few of its points. The first row whose
+    condition differs from its run's first row's, its run and the count. ``cutting`` (n,) bool,
+    ``inv`` (n,) each row's run, ``first_idx`` (R,) each run's first row, ``counts`` (R,) rows."""
+    cut = np.bincount(inv, weights=cutting, minlength=counts.size)
+    mixed = np.flatnonzero((cut > 0) & (cut < counts))
+    if not mixed.size:
+        return []
+    i = int(np.argmax(np.isin(inv, mixed) & (cutting != cutting[first_idx][inv])))
+    run = int(inv[i])
+    return [f"{path}: row {i + 1}: {label(run)}: condition cutting on {int(cut[run])} of its {int(counts[run])} "
+            f"rows and no_load (or blank) on the others{_more(int(mixed.size), 'runs')}; a run is measured under one "
+            "condition: if it was written on some rows only, write it on every row (a blank cell is no_load) "
+            "[rule condition_mix]"]
 
 
 #: Reading-error warnings listed one by one per file; beyond, one line counts the rest.

@@ -67,8 +67,8 @@ def test_good_two_runs_exact_rows_and_utc():
     assert ts[12] == dt.datetime(2024, 5, 2, 9, 0, 0, tzinfo=UTC)
     assert str(t.schema.field("measured_at").type.tz) == "UTC"
     cond = t.column("condition").to_pylist()
-    assert cond[:12] == ["no_load"] * 12
-    assert cond[12:16] == ["cutting"] * 4 and cond[16:] == ["no_load"] * 8  # empty -> default
+    assert cond[:12] == ["no_load"] * 12  # R001's last six cells empty -> default
+    assert cond[12:] == ["cutting"] * 12
     assert t.column("temperature_c").null_count == 12
     assert t.column("instrument").to_pylist()[0] == "XL-80 s/n 1234"
     assert t.column("instrument").null_count == 12
@@ -126,6 +126,20 @@ def test_temperature_blank_on_some_rows_of_a_run_lands_with_one_warning(tmp_path
     assert w.startswith(f"{p}: row 3: run 'R001' of machine 'M01': temperature_c blank on 2 of its 12 rows;")
     assert "[rule temperature_gaps]" in w
 
+
+
+def test_a_run_partly_cutting_lands_with_one_warning(tmp_path):
+    """R002 is cutting on every row; its last eight cells left blank (a condition written on a
+    run's first rows only) make them no_load: the file lands with every row as written (blank is
+    no_load, contracts §1), and one warning names the first row whose condition differs from its
+    run's first, the run and how many rows are cutting. R001, no_load throughout (half of it
+    blank), is not warned of."""
+    p = _two_runs_edited(tmp_path / "mixed.csv", range(17, 25), "condition", "")
+    r = read_v1(p)
+    assert r.table.column("condition").to_pylist()[12:] == ["cutting"] * 4 + ["no_load"] * 8
+    (w,) = r.warnings
+    assert w.startswith(f"{p}: row 17: run 'R002' of machine 'M01': condition cutting on 4 of its 12 rows")
+    assert "[rule condition_mix]" in w
 
 def test_a_run_stamped_once_lands_with_one_warning_on_its_untimed_passes(tmp_path):
     """R001's twelve points all stamped 08:00:00+02:00 (a tool that stamps the run, not the
