@@ -956,11 +956,8 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     unseen, comps = _unmeasured_rows(d.meas)
     if not unseen.any():
         return d
-    kinds = set(_run_kinds(d.meas)[np.unique(d.meas.run[unseen])])
-    # structure the model leaves there (noise correlated in time is none, as for the effects'
-    # unexplained_on_its_runs)
-    in_time = {u["runs"] for u in d.unexplained if (u.get("passes") or {}).get("pattern") == "in_time"}
-    structure = sorted(str(k) for k in {u["runs"] for u in d.unexplained if u["runs"] not in in_time} & kinds)
+    kinds = {str(k) for k in _run_kinds(d.meas)[np.unique(d.meas.run[unseen])]}
+    structure = sorted(_structured_kinds(d.unexplained) & kinds)  # what the model leaves there
     entry = {"components": comps, "run_ids": [str(r) for r in d.meas.run_ids[np.unique(d.meas.run[unseen])]],
              "n_points": int(unseen.sum()), "structure_on": structure, "left_out": bool(structure)}
     if structure:  # the unmeasured shape is there: diagnosed without the rows that see it
@@ -990,6 +987,15 @@ def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.nda
         d = _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
     d.outliers["without_temperature"] = {**entry, "left_out": bool(thermal), "thermal_components": thermal}
     return d
+
+
+def _structured_kinds(unexplained: list[dict]) -> set[str]:
+    """The run kinds on which ``unexplained`` (the report's list) shows structure that noise
+    correlated in time does not account for: a kind whose signs entry is ``in_time`` carries no
+    such structure, whatever its other entries (an effect's ``unexplained_on_its_runs``, and
+    whether diagonals that see an unmeasured component are kept)."""
+    in_time = {u["runs"] for u in unexplained if (u.get("passes") or {}).get("pattern") == "in_time"}
+    return {str(u["runs"]) for u in unexplained if u["runs"] not in in_time}
 
 
 def _unmeasured_rows(meas: Measurements) -> tuple[np.ndarray, list[str]]:
@@ -1538,7 +1544,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     # an effect seen on runs that still carry structure may stand in for part of an effect outside
     # the vocabulary (e.g. a load or Abbe shape taking up a thermal change that is not linear in
     # temperature): say so beside it (noise correlated in time is no such structure)
-    left = {str(u["runs"]) for u in unexplained if u["runs"] not in in_time}
+    left = _structured_kinds(unexplained)
     for f in accepted:
         f.evidence["unexplained_on_its_runs"] = sorted(left & {str(x) for x in kinds[np.unique(meas.run[f.rows])]})
     if drift is None and not drift_refused and meas.drift_runs is None and meas.t_h is not None:
