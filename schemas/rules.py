@@ -513,13 +513,19 @@ def _untimed_pass_warnings(path, t_us, key, size, label) -> list[str]:
             "a file sorted by position gets it wrong; write each point's own time [rule untimed_pass]"]
 
 
+def _partly(flag, inv, counts) -> tuple[np.ndarray, np.ndarray]:
+    """``(per run (R,) how many rows have flag, the runs (k,) that have it on some rows but not
+    all)`` for ``flag`` (n,) bool, ``inv`` (n,) each row's run, ``counts`` (R,) rows per run."""
+    have = np.bincount(inv, weights=flag, minlength=counts.size)
+    return have, np.flatnonzero((have > 0) & (have < counts))
+
+
 def _temperature_gap_warnings(path, t_valid, inv, counts, label) -> list[str]:
     """One warning for the runs whose temperature_c is blank on some rows but not all (the column
     is optional, contracts §1: a run with none was measured without a sensor, no warning): the
     first blank row, its run and how many. ``t_valid`` (n,) bool, ``inv`` (n,) each row's run,
     ``counts`` (R,) rows per run."""
-    have = np.bincount(inv, weights=t_valid, minlength=counts.size)
-    gaps = np.flatnonzero((have > 0) & (have < counts))
+    have, gaps = _partly(t_valid, inv, counts)
     if not gaps.size:
         return []
     blank = ~t_valid & np.isin(inv, gaps)
@@ -537,8 +543,7 @@ def _condition_mix_warnings(path, cutting, inv, first_idx, counts, label) -> lis
     the rest no_load, so the load shape would be read from a few of its points. The first row whose
     condition differs from its run's first row's, its run and the count. ``cutting`` (n,) bool,
     ``inv`` (n,) each row's run, ``first_idx`` (R,) each run's first row, ``counts`` (R,) rows."""
-    cut = np.bincount(inv, weights=cutting, minlength=counts.size)
-    mixed = np.flatnonzero((cut > 0) & (cut < counts))
+    cut, mixed = _partly(cutting, inv, counts)
     if not mixed.size:
         return []
     i = int(np.argmax(np.isin(inv, mixed) & (cutting != cutting[first_idx][inv])))
