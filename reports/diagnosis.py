@@ -6,7 +6,9 @@
   model and of the extended model, as the run measured it (set-up line, or constant for a path
   diagonal, removed), one panel per kind of run.
 - ``effect_<n>_<name>.png``: the evidence for each effect: the residual of the extended model
-  without that effect, on the runs that see it, next to the residual with it.
+  without that effect, on the runs that see it, next to the residual with it. A periodic error
+  has its own figure (:func:`periodic_evidence`): its search's periodogram, and the sinusoid in
+  its component's straightness runs.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -95,6 +98,122 @@ def _plot_effect(path: Path, title: str, without, with_, travel_without, travel_
         a.set_title(f"{name}: RMS {rms:.2f} um", fontsize=9)
         a.set_xlabel("distance along run, mm", fontsize=8)
     ax[0].set_ylabel("residual, um", fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _component_runs(columns: Mapping[str, np.ndarray], component: str) -> np.ndarray:
+    """(n,) bool: the straightness rows of ``component`` (PQ: axis P, direction Q)."""
+    return ((np.asarray(columns["test"]).astype(str) == "straightness")
+            & (np.asarray(columns["axis"]).astype(str) == component[0])
+            & (np.asarray(columns["direction"]).astype(str) == component[1]))
+
+
+class EffectEvidence(NamedTuple):
+    """What the report draws for one accepted effect."""
+
+    #: the extended model refitted without the effect (``Diagnosis.extended_model(without=...)``)
+    model_without: object
+    #: (n,) bool: the rows of the runs that see the effect (``FoundEffect.rows``, caller's order)
+    rows: np.ndarray
+    #: the effect's term as fitted in the extended model (``FoundEffect.term``); None: not drawn
+    term: object = None
+    #: ``Candidate.plot``: arrays of the effect's own search (periodic: its periodogram)
+    plot: dict | None = None
+
+
+def _target_index(p_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(targets_mm (t,), index (m,))``: the distinct positions of ``p_mm`` (m,) as
+    :func:`diagnosis.shapes.distinct_positions` merges them, and each row's target."""
+    from diagnosis.shapes import TARGET_TOL_MM
+
+    order = np.argsort(p_mm, kind="stable")
+    new = np.concatenate([[True], np.diff(p_mm[order]) > TARGET_TOL_MM])
+    index = np.empty(p_mm.size, dtype=np.int64)
+    index[order] = np.cumsum(new) - 1
+    return np.bincount(index, weights=p_mm) / np.bincount(index), index
+
+
+def periodic_evidence(columns: Mapping[str, np.ndarray], model, term, rows: np.ndarray) -> dict:
+    """A periodic error as its component's straightness runs show it: the partial residual,
+    the residual of ``model`` (the extended model, with ``term``; each run's set-up line removed,
+    :func:`fitting.holdout.measurement_residuals`) plus ``term``'s own contribution. Nothing is
+    refitted.
+
+    The figure of the other effects refits the model without the effect; for a periodic error
+    that shows nothing, because a straightness spline refitted through the targets takes most of
+    a sinusoid there (the trade the periodic test weighs, diagnosis.effects.periodic). The
+    partial residual shows what the term carries, against the scatter of the data about it.
+
+    Parameters
+    ----------
+    columns : the machine's v1 columns (n,) each.
+    model : the extended model (``fitting.SpatialModel``).
+    term : its ``diagnosis.terms.PeriodicTerm`` (component PQ, period, amplitude).
+    rows : (n,) bool, the rows of the runs that see the effect; only the straightness runs of
+        the term's component are used.
+
+    Returns
+    -------
+    dict of arrays: ``position_mm`` (m,) the moving axis' position of each row, ``partial_um`` (m,)
+    the partial residual, ``target_mm`` / ``target_mean_um`` (t,) its mean at each target,
+    ``term_um`` (m,) the term at each row.
+    """
+    from fitting.holdout import measurement_residuals
+
+    comp = term.component
+    sel = np.asarray(rows, dtype=bool) & _component_runs(columns, comp)
+    res = measurement_residuals(columns, model.predict, sel)
+    pos = np.stack([np.asarray(columns[c], dtype=float)[res.rows] for c in ("x_mm", "y_mm", "z_mm")], axis=1)
+    own_um = term.predict(pos[:, 0], pos[:, 1], pos[:, 2])["XYZ".index(comp[1])]  # along Q, no state
+    partial = res.residual_um + own_um
+    p_mm = pos[:, "XYZ".index(comp[0])]
+    targets, index = _target_index(p_mm)
+    means = np.bincount(index, weights=partial) / np.bincount(index)
+    return {"position_mm": p_mm, "partial_um": partial, "target_mm": targets, "target_mean_um": means,
+            "term_um": own_um}
+
+
+def _plot_periodic(path: Path, title: str, effect: dict, evidence: dict, plot: dict | None) -> None:
+    """The periodic error's figure: the search's periodogram (``plot``: ``Candidate.plot``) and
+    the partial residual of its component's straightness runs (:func:`periodic_evidence`) with
+    the fitted sinusoid."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    par = effect["parameters"]
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1, 1.6]})
+    if plot is not None:
+        period, gain, carried = (np.asarray(plot[k]) for k in ("period_mm", "delta_bic", "carried"))
+        ax[0].plot(period, gain, color="0.6", lw=0.8, label="shape carries it (not a candidate)")
+        ax[0].plot(period, np.where(carried, np.nan, gain), color="C0", lw=1.0, label="candidate periods")
+        ax[0].axvline(par["period_mm"], color="C3", ls="--", lw=0.8, label=f"found: {par['period_mm']:.1f} mm")
+        ax[0].axhline(0.0, color="0.3", lw=0.5)
+        ax[0].legend(fontsize=7, loc="best")
+    ev = effect.get("evidence") or {}
+    if "delta_bic" in ev and "threshold_bic" in ev:
+        ax[0].text(0.02, 0.03, f"joint test, all runs: BIC gain {ev['delta_bic']:.1f} (threshold {ev['threshold_bic']:.1f})",
+                   transform=ax[0].transAxes, fontsize=7)
+    ax[0].set_title(f"periodogram of {effect['component']}: BIC gain of a sinusoid over the shape alone", fontsize=8)
+    ax[0].set_xlabel("period, mm", fontsize=8)
+    ax[0].set_ylabel("BIC gain (straightness runs)", fontsize=8)
+    p, order = evidence["position_mm"], np.argsort(evidence["position_mm"], kind="stable")
+    ax[1].plot(p, evidence["partial_um"], ".", color="0.7", ms=2, label="readings")
+    ax[1].plot(evidence["target_mm"], evidence["target_mean_um"], "o", color="k", ms=3, label="mean at each target")
+    grid = np.linspace(p.min(), p.max(), 2000)
+    w = 2.0 * np.pi * grid / par["period_mm"]
+    a, b = par["amplitude_um"] * np.cos(par["phase_rad"]), par["amplitude_um"] * np.sin(par["phase_rad"])
+    ax[1].plot(grid, a * np.sin(w) + b * np.cos(w), color="C3", lw=0.9, label="fitted sinusoid")
+    scatter = float(np.sqrt(np.mean((evidence["partial_um"] - evidence["term_um"])[order] ** 2)))
+    ax[1].set_title(f"{effect['component']} straightness runs: residual + the periodic term (nothing refitted); "
+                    f"RMS about it {scatter:.2f} um", fontsize=8)
+    ax[1].set_xlabel(f"{effect['component'][0]} position, mm", fontsize=8)
+    ax[1].set_ylabel("um", fontsize=8)
+    ax[1].legend(fontsize=7, loc="upper right")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -489,8 +608,8 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
     report : the diagnosis JSON (contracts §3).
     columns : the machine's v1 columns (as given to the diagnosis).
     base_model, extended_model : ``SpatialModel`` before and after the effects.
-    evidence : for each reported effect, ``(model_without_it, rows)``: the extended model without
-        that effect and a (n,) bool mask of the rows of the runs that see it; None to skip.
+    evidence : for each reported effect, an :class:`EffectEvidence` (or its first two fields,
+        ``(model_without_it, rows)``); None to skip the effects' figures.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -511,12 +630,16 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
                         + (f", x: {what} left out)" if what else ")"),
                         res, kinds, travel[res.rows], _row_noise(report, columns, res.rows), marked)
         written.append(out / name)
-    for i, (effect, (without_model, rows)) in enumerate(zip(report.get("effects", []), evidence or []), 1):
-        w = measurement_residuals(columns, without_model.predict, rows)
-        a = measurement_residuals(columns, extended_model.predict, rows)
+    for i, (effect, ev) in enumerate(zip(report.get("effects", []), evidence or []), 1):
+        ev = EffectEvidence(*ev)
         path = out / f"effect_{i}_{effect['effect']}.png"
-        _plot_effect(path, _headline(effect), w, a,
-                     travel[w.rows], travel[a.rows])
+        if effect["effect"] == "periodic" and ev.term is not None:
+            _plot_periodic(path, _headline(effect), effect,
+                           periodic_evidence(columns, extended_model, ev.term, ev.rows), ev.plot)
+        else:
+            w = measurement_residuals(columns, ev.model_without.predict, ev.rows)
+            a = measurement_residuals(columns, extended_model.predict, ev.rows)
+            _plot_effect(path, _headline(effect), w, a, travel[w.rows], travel[a.rows])
         written.append(path)
     return written
 

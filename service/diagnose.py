@@ -84,13 +84,14 @@ def diagnose_machine(wh, machine_id: str, *, apply: bool = False, report_dir: st
         report["applied_version"] = applied
     files = []
     if report_dir:
-        from reports.diagnosis import write_report
+        from reports.diagnosis import EffectEvidence, write_report
 
         order = result.meas.order
         evidence = []
         for effect in result.effects:
             rows = np.zeros(len(columns["error_um"]), bool)
             rows[order[effect.rows]] = True
-            evidence.append((result.extended_model(without=[effect.candidate.key]), rows))
+            evidence.append(EffectEvidence(result.extended_model(without=[effect.candidate.key]), rows,
+                                           effect.term, effect.candidate.plot))
         files = write_report(report_dir, report, columns, result.base_model(), result.extended_model(), evidence)
     return DiagnoseOutcome(report, applied, files)

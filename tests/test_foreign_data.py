@@ -829,6 +829,66 @@ def test_strong_periodic_error_is_not_screened_out_by_its_own_coarse_neighbours(
     assert got["amplitude_um"] == pytest.approx(8.0, rel=0.05)
 
 
+def test_the_report_shows_a_periodic_error_by_its_periodogram_and_what_the_term_carries(tmp_path):
+    """The evidence figure of a periodic error. The other effects' figures show the residual of
+    the model refitted without the effect; refitted without a 3 um periodic error at 3.5 target
+    spacings, the straightness spline takes most of it at the targets and that residual is the
+    noise (RMS under 1.3x the 0.4 um noise), so the figure would show nothing. Its figure shows the
+    search's periodogram, whose best candidate period is the one found (within one step of the
+    coarse grid), and the partial residual (the model's residual plus the term, nothing
+    refitted): its RMS is the sinusoid's (amplitude / sqrt 2, within 15 %) and its mean at each
+    target follows the fitted sinusoid to within 4 sds of a target mean (12 readings each)."""
+    from diagnosis import diagnose
+    from fitting.holdout import measurement_residuals
+    from reports.diagnosis import EffectEvidence, periodic_evidence, write_report
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(12)
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1500.0), "Z": (0.0, 800.0)}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(3, 15)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    noise_um, amp_um = 0.4, 3.0
+    m = ForeignMachine("PERREP", tr, shapes, noise_um=noise_um, reversal_um={"XY": 5.0},
+                       periodic={"YZ": (3.5 * 1500.0 / 20, amp_um, 1.0)})
+    write_csv(concat(full_plan(m, rng, {"X": 31, "Y": 21, "Z": 17}, T0)), tmp_path / "p.csv")
+    columns = table_columns(read_v1(tmp_path / "p.csv").table)
+    d = diagnose(columns)
+    rep = d.to_report("PERREP", 1)
+    assert sorted((e["effect"], e.get("component")) for e in rep["effects"]) == [("periodic", "YZ"), ("reversal", "XY")]
+    order = d.meas.order
+    evidence = []
+    for f in d.effects:
+        rows = np.zeros(len(columns["error_um"]), bool)
+        rows[order[f.rows]] = True
+        evidence.append(EffectEvidence(d.extended_model(without=[f.candidate.key]), rows, f.term, f.candidate.plot))
+    files = {p.name: p for p in write_report(tmp_path / "rep", rep, columns, d.base_model(), d.extended_model(), evidence)}
+    i = next(k for k, e in enumerate(rep["effects"]) if e["effect"] == "periodic")
+    f, ev = d.effects[i], evidence[i]
+    assert files[f"effect_{i + 1}_periodic.png"].stat().st_size > 20_000
+    par = rep["effects"][i]["parameters"]
+    # what the refitted model leaves of it on its component's runs: the noise
+    yz = ev.rows & (np.asarray(columns["axis"]) == "Y") & (np.asarray(columns["direction"]) == "Z") \
+        & (np.asarray(columns["test"]) == "straightness")
+    refit = measurement_residuals(columns, ev.model_without.predict, yz).residual_um
+    assert np.sqrt(np.mean(refit**2)) < 1.3 * noise_um
+    # the periodogram: the best candidate period is the one found
+    plot = f.candidate.plot
+    freq = 1.0 / plot["period_mm"]
+    best = np.argmax(np.where(plot["carried"], -np.inf, plot["delta_bic"]))
+    assert abs(freq[best] - 1.0 / par["period_mm"]) <= abs(freq[1] - freq[0])
+    # the partial residual: the sinusoid, and about it the noise of a target mean
+    pe = periodic_evidence(columns, d.extended_model(), f.term, ev.rows)
+    assert pe["position_mm"].size == int(yz.sum())
+    assert np.sqrt(np.mean(pe["partial_um"] ** 2)) == pytest.approx(par["amplitude_um"] / np.sqrt(2), rel=0.15)
+    _, index = np.unique(np.round(pe["position_mm"], 2), return_inverse=True)
+    term_at_target = np.bincount(index, pe["term_um"]) / np.bincount(index)
+    n_per_target = np.bincount(index)
+    assert set(n_per_target) == {12}  # 6 runs x 2 passes
+    sd_mean = noise_um / np.sqrt(12)
+    assert np.max(np.abs(pe["target_mean_um"] - term_at_target)) < 4 * sd_mean
+    assert pe["target_mm"] == pytest.approx(np.bincount(index, pe["position_mm"]) / n_per_target)
+
+
 def test_periodic_error_measured_far_above_the_noise_is_tested_where_the_shape_could_carry_it(tmp_path):
     """A 2.6 um periodic error at 3.7 spacings measured with a 0.06 um noise (X, 30 targets over
     5.5 m). To fit its form to that noise the straightness spline keeps almost every degree of

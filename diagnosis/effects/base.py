@@ -67,6 +67,10 @@ class Candidate:
     gate: "Candidate | None" = None
     fixed_delta_bic: float | None = None  # BIC gain decided by the effect's own search (periodic)
     evidence: dict = field(default_factory=dict)
+    #: Arrays for the report's evidence figure, too long for the JSON report (periodic: its
+    #: search's coarse periodogram, :meth:`diagnosis.effects.periodic.PeriodicEffect.candidates`).
+    #: None: the figure needs only the runs' residuals.
+    plot: dict | None = field(default=None, repr=False, compare=False)
     _projected: tuple | None = field(default=None, repr=False, compare=False)
     _cross: np.ndarray | None = field(default=None, repr=False, compare=False)
 

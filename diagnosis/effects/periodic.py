@@ -398,7 +398,11 @@ class PeriodicEffect:
                                  summarize=summarize, n_tests=n_indep, lam_update={comp: lam_best},
                                  covariance_lam={comp: lam_best},
                                  evidence=ev, variant=f"period {period:.1f} mm", extra_params=1.0, nonlinear=nonlinear,
-                                 fixed_delta_bic=float(bic0 - bic2)))
+                                 fixed_delta_bic=float(bic0 - bic2),
+                                 # the coarse scan, for the report's figure: BIC gain of a sinusoid
+                                 # over the shape alone at each period, and where the shape carries it
+                                 plot={"period_mm": 1.0 / freqs, "delta_bic": bic0 - raw,
+                                       "carried": ~np.isfinite(bic)}))
         # the decision: the best screened components in the joint model
         out.sort(key=lambda c: -c.fixed_delta_bic)
         for c in out[:JOINT_TESTS]:
