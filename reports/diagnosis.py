@@ -6,7 +6,9 @@
   model and of the extended model, as the run measured it (set-up line, or constant for a path
   diagonal, removed), one panel per kind of run.
 - ``effect_<n>_<name>.png``: the evidence for each effect: the residual of the extended model
-  without that effect, on the runs that see it, next to the residual with it. A periodic error
+  without that effect, on the runs that see it, next to the residual with it; a thermal change,
+  a load and an Abbe error with the component's other runs beside them, each pass coloured by
+  the state the effect depends on (:func:`effect_figure_state`). A periodic error
   has its own figure (:func:`periodic_evidence`): its search's periodogram, and the sinusoid in
   its component's straightness runs.
 """
@@ -83,25 +85,89 @@ def _plot_residuals(path: Path, title: str, res, kinds: np.ndarray, travel: np.n
     plt.close(fig)
 
 
-def _plot_effect(path: Path, title: str, without, with_, travel_without, travel_with) -> None:
+def _plot_effect(path: Path, title: str, without, with_, travel_without, travel_with,
+                 colour: tuple | None = None) -> None:
+    """The residual of the model refitted without the effect beside the residual with it, each
+    pass a line (dashed: reverse). ``colour``: ``(values_without (m0,), values_with (m1,), label,
+    names)``, the machine state the effect depends on at each row of either residual: each pass
+    drawn in the colour of its mean value, on a colour bar, or, with ``names`` (value -> name),
+    one colour per value with a legend (:func:`effect_figure_state`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True)
-    for a, res, travel, name in ((ax[0], without, travel_without, "without this effect"),
-                                 (ax[1], with_, travel_with, "with it")):
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True, layout="constrained")
+    cmap = norm = None
+    if colour is not None:
+        both = np.concatenate([colour[0], colour[1]])
+        both = both[np.isfinite(both)]
+        if both.size:
+            cmap = plt.get_cmap("tab10" if colour[3] else "coolwarm" if "°C" in colour[2] else "viridis")
+            lo, hi = float(both.min()), float(both.max())
+            norm = matplotlib.colors.Normalize(lo, hi if hi > lo else lo + 1.0)
+    for k, (a, res, travel, name) in enumerate(((ax[0], without, travel_without, "without this effect"),
+                                                (ax[1], with_, travel_with, "with it"))):
+        shown = set()
         for idx, t in _passes(res, travel, np.ones(res.group.size, bool)):
-            a.plot(res.s_mm[idx], res.residual_um[idx], lw=0.6, marker=".", ms=2, ls="-" if t == "forward" else "--")
+            style = {"lw": 0.6, "marker": ".", "ms": 2, "ls": "-" if t == "forward" else "--"}
+            if cmap is not None:
+                v = colour[k][idx]
+                v = float(np.mean(v[np.isfinite(v)])) if np.isfinite(v).any() else np.nan
+                if colour[3]:
+                    style["color"] = cmap(int(v)) if np.isfinite(v) else "0.75"
+                    if k == 0 and v not in shown and np.isfinite(v):
+                        style["label"] = colour[3][int(v)]
+                        shown.add(v)
+                else:
+                    style["color"] = cmap(norm(v)) if np.isfinite(v) else "0.75"
+            a.plot(res.s_mm[idx], res.residual_um[idx], **style)
         rms = float(np.sqrt(np.mean(res.residual_um**2)))
         a.set_title(f"{name}: RMS {rms:.2f} um", fontsize=9)
         a.set_xlabel("distance along run, mm", fontsize=8)
     ax[0].set_ylabel("residual, um", fontsize=8)
+    if cmap is not None and colour[3]:
+        ax[0].legend(fontsize=7, title=colour[2], title_fontsize=7)
+    elif cmap is not None:
+        bar = fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=list(ax))
+        bar.set_label(colour[2], fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def effect_figure_state(effect: dict, columns: Mapping[str, np.ndarray],
+                        rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, str, dict] | None:
+    """What an effect's figure colours its passes by: the machine state the effect depends on.
+
+    Parameters
+    ----------
+    effect : one entry of the report's ``effects``.
+    columns : the machine's v1 columns (n,) each.
+    rows : (n,) bool, the rows of the runs that see the effect.
+
+    Returns
+    -------
+    ``(rows, values (n,), label, names)`` or None for an effect drawn without a state (a
+    reversal's two passes are the line styles). ``rows`` adds the component's other straightness
+    runs, for the contrast (a load's no-load runs); ``names`` maps categorical values to names
+    ({} for a continuous state). Thermal: ``temperature_c``; load: the condition (0 no_load,
+    1 cutting); Abbe: the offset axis' position on the straightness runs (NaN, drawn grey, on
+    the diagonals, along which it changes).
+    """
+    n = len(np.asarray(columns["error_um"]))
+    if effect["effect"] == "thermal" and "temperature_c" in columns:
+        state = np.asarray(columns["temperature_c"], dtype=float), "temperature, °C", {}
+    elif effect["effect"] == "load":
+        cond = np.asarray(columns["condition"]).astype(str) if "condition" in columns else np.full(n, "no_load")
+        state = (cond == "cutting").astype(float), "condition", {0: "no_load", 1: "cutting"}
+    elif effect["effect"] == "abbe" and effect.get("offset_axis"):
+        a = effect["offset_axis"]
+        straight = np.asarray(columns["test"]).astype(str) == "straightness"
+        state = np.where(straight, np.asarray(columns[f"{a.lower()}_mm"], dtype=float), np.nan), f"{a} position, mm", {}
+    else:
+        return None
+    return (np.asarray(rows, dtype=bool) | _component_runs(columns, effect["component"]), *state)
 
 
 def _component_runs(columns: Mapping[str, np.ndarray], component: str) -> np.ndarray:
@@ -637,9 +703,12 @@ def write_report(out_dir: str | Path, report: dict, columns: Mapping[str, np.nda
             _plot_periodic(path, _headline(effect), effect,
                            periodic_evidence(columns, extended_model, ev.term, ev.rows), ev.plot)
         else:
-            w = measurement_residuals(columns, ev.model_without.predict, ev.rows)
-            a = measurement_residuals(columns, extended_model.predict, ev.rows)
-            _plot_effect(path, _headline(effect), w, a, travel[w.rows], travel[a.rows])
+            state = effect_figure_state(effect, columns, ev.rows)
+            rows = ev.rows if state is None else state[0]
+            w = measurement_residuals(columns, ev.model_without.predict, rows)
+            a = measurement_residuals(columns, extended_model.predict, rows)
+            colour = None if state is None else (state[1][w.rows], state[1][a.rows], state[2], state[3])
+            _plot_effect(path, _headline(effect), w, a, travel[w.rows], travel[a.rows], colour)
         written.append(path)
     return written
 

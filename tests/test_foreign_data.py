@@ -889,6 +889,70 @@ def test_the_report_shows_a_periodic_error_by_its_periodogram_and_what_the_term_
     assert pe["target_mm"] == pytest.approx(np.bincount(index, pe["position_mm"]) / n_per_target)
 
 
+def test_the_report_colours_each_effects_runs_by_the_state_it_depends_on(tmp_path):
+    """The evidence figures of a thermal change, a load and an Abbe error draw every run of the
+    component, coloured by the state the effect depends on, so the figure shows the effect's
+    definition: in the model refitted without it, the runs that stand out are the two measured
+    away from 20 °C (24.5 and 16.8 °C; this tool's others are within 0.5 °C of 20), the two cutting runs
+    against the component's no-load runs, which the figure adds (the shape refitted over all 8
+    takes a quarter of the load, so the no-load runs carry a third of the cutting runs' residual:
+    over 2x less with the noise), and the run at the other Z offset (the diagonals, along which Z
+    changes, are not coloured)."""
+    from diagnosis import diagnose
+    from fitting.holdout import measurement_residuals
+    from reports.diagnosis import EffectEvidence, effect_figure_state, write_report
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(4)
+    tr = {"X": (0.0, 2600.0), "Y": (0.0, 1400.0), "Z": (0.0, 1200.0)}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 12)) for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")}
+    m = ForeignMachine("STATES", tr, shapes, noise_um=0.35, thermal={"XY": _smooth(rng, *tr["X"], 2.4)},
+                       load={"XY": _smooth(rng, *tr["X"], 7.5)}, abbe={("XZ", "Z"): _smooth(rng, *tr["X"], 19.0)})
+    write_csv(concat(full_plan(m, rng, {"X": 27, "Y": 24, "Z": 22}, T0)), tmp_path / "s.csv")
+    columns = table_columns(read_v1(tmp_path / "s.csv").table)
+    d = diagnose(columns)
+    rep = d.to_report("STATES", 1)
+    found = {e["effect"]: e for e in rep["effects"]}
+    assert sorted((e["effect"], e.get("component"), e.get("offset_axis")) for e in rep["effects"]) == [
+        ("abbe", "XZ", "Z"), ("load", "XY", None), ("thermal", "XY", None)]
+    run_id = np.asarray(columns["run_id"]).astype(str)
+    evidence = []
+    for f in d.effects:
+        rows = np.zeros(run_id.size, bool)
+        rows[d.meas.order[f.rows]] = True
+        evidence.append(EffectEvidence(d.extended_model(without=[f.candidate.key]), rows, f.term, f.candidate.plot))
+    files = write_report(tmp_path / "rep", rep, columns, d.base_model(), d.extended_model(), evidence)
+    assert all(p.stat().st_size > 20_000 for p in files if p.name.startswith("effect_"))
+
+    def standing_out(effect, k):
+        """The k runs of the figure whose residual without the effect has the largest RMS, their
+        colour values, and the RMS of the figure's other straightness runs."""
+        i = rep["effects"].index(effect)
+        rows, values, _, _ = effect_figure_state(effect, columns, evidence[i].rows)
+        res = measurement_residuals(columns, evidence[i].model_without.predict, rows)
+        ids, g = np.unique(run_id[res.rows], return_inverse=True)
+        rms = np.sqrt(np.bincount(g, res.residual_um**2) / np.bincount(g))
+        straight = np.bincount(g, np.asarray(columns["test"])[res.rows] == "straightness") > 0
+        top = np.argsort(-np.where(straight, rms, -1.0))[:k]
+        value = np.bincount(g, values[res.rows]) / np.bincount(g)
+        rest = straight & ~np.isin(np.arange(ids.size), top)
+        return ids[top], value[top], rms[top], rms[rest], rows, values
+
+    _, temps, _, _, rows, values = standing_out(found["thermal"], 2)
+    assert sorted(temps) == pytest.approx([16.8, 24.5], abs=0.4)
+    xy = (np.asarray(columns["test"]) == "straightness") & (np.asarray(columns["axis"]) == "X") \
+        & (np.asarray(columns["direction"]) == "Y")
+    assert np.all(rows[xy]) and np.array_equal(values[rows], np.asarray(columns["temperature_c"], float)[rows])
+    ids, cutting, top_rms, rest_rms, rows, _ = standing_out(found["load"], 2)
+    assert list(cutting) == [1.0, 1.0] and all(r.startswith("C") for r in ids)
+    assert np.all(rows[xy]) and np.min(top_rms) > 2 * np.max(rest_rms)  # the no-load runs are drawn too
+    _, z_mm, _, _, rows, values = standing_out(found["abbe"], 1)
+    assert z_mm[0] == pytest.approx(0.2 * 1200.0)  # this tool's offset run: 20 % of Z
+    diagonal = rows & (np.asarray(columns["test"]) == "diagonal")
+    assert diagonal.any() and np.all(np.isnan(values[diagonal]))
+
+
 def test_periodic_error_measured_far_above_the_noise_is_tested_where_the_shape_could_carry_it(tmp_path):
     """A 2.6 um periodic error at 3.7 spacings measured with a 0.06 um noise (X, 30 targets over
     5.5 m). To fit its form to that noise the straightness spline keeps almost every degree of
