@@ -537,6 +537,11 @@ def report_text(report: dict) -> str:
                     f"{r['delta_bic']:+.1f} (needs > {r['threshold_bic']:.1f})")
             if r.get("marginal_delta_bic") is not None:  # null in JSON when not finite
                 line += f", marginal likelihood {r['marginal_delta_bic']:+.1f} (needs > 0)"
+                if r["effect"] == "periodic" and r["delta_bic"] > r["threshold_bic"] and r["marginal_delta_bic"] <= 0:
+                    line += ("\n    the straightness shape explains these readings as well as the sinusoid:"
+                             "\n    the runs cannot tell a periodic error from the form at this period."
+                             f"\n    Compare it with the pitch of {r['component'][0]}'s drive elements "
+                             "(screw lead, rack, pinion, scale).")
             if r.get("delta_bic_small_sample") is not None:
                 line += (f", F form {r['delta_bic_small_sample']:+.1f} (noise variance on the residual's degrees "
                          "of freedom; needs the same)")

@@ -216,8 +216,8 @@ def test_strongest_rejected_shows_how_close_the_missed_periodic_error_came():
     the engineer the candidate at the right place and period (611 vs 589 mm: 4 %, a quarter of
     the 1/6 Rayleigh resolution of a 6-cycle record), its BIC gain above the threshold and the
     marginal likelihood that
-    vetoed it; every listed candidate failed one of the two tests, one per effect, strongest
-    first."""
+    vetoed it, and says that the runs cannot tell it from the form (the drive's pitch can);
+    every listed candidate failed one of the two tests, one per effect, strongest first."""
     from diagnosis.effects import EFFECTS
     from reports.diagnosis import report_text
 
@@ -234,7 +234,11 @@ def test_strongest_rejected_shows_how_close_the_missed_periodic_error_came():
     period = float(top["variant"].split()[1])
     assert period == pytest.approx(truth.period_mm, rel=0.04)
     assert top["delta_bic"] > top["threshold_bic"] and top["marginal_delta_bic"] < 0.0
-    assert f"periodic ({truth.component}, period {period:.1f} mm)" in report_text(rep)
+    text = report_text(rep)
+    assert f"periodic ({truth.component}, period {period:.1f} mm)" in text
+    # what the engineer can do about it: the runs alone cannot say; the drive's pitch can
+    assert f"the pitch of {truth.component[0]}'s drive elements" in text
+    assert text.count("cannot tell a periodic error from the form") == 1  # only the one that passed BIC
 
 
 def test_report_says_what_the_runs_could_test_and_what_they_need():
