@@ -957,10 +957,22 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     if not unseen.any():
         return d
     kinds = {str(k) for k in _run_kinds(d.meas)[np.unique(d.meas.run[unseen])]}
-    structure = sorted(_structured_kinds(d.unexplained) & kinds)  # what the model leaves there
     entry = {"components": comps, "run_ids": [str(r) for r in d.meas.run_ids[np.unique(d.meas.run[unseen])]],
-             "n_points": int(unseen.sum()), "structure_on": structure, "left_out": bool(structure)}
-    if structure:  # the unmeasured shape is there: diagnosed without the rows that see it
+             "n_points": int(unseen.sum())}
+    carried: dict = {}  # effects that the unmeasured form could stand in for: not tested
+    for _ in range(UNMEASURED_ROUNDS):
+        structure = sorted(_structured_kinds(d.unexplained) & kinds)  # what the model leaves there
+        more = {} if structure else _carried_by_unmeasured(d, comps)
+        if not more:
+            break
+        carried.update(more)  # the diagnosis again without them; the form may pass to another
+        d = _diagnose_rows(columns, *args, exclude=frozenset(carried))
+    else:  # each round passed the form on to another effect
+        structure = sorted(_structured_kinds(d.unexplained) & kinds)
+        more = {} if structure else _carried_by_unmeasured(d, comps)
+    left_out = bool(structure or more)
+    entry.update({"structure_on": structure, "not_tested": {} if left_out else carried, "left_out": left_out})
+    if left_out:  # the unmeasured shape is there: diagnosed without the rows that see it
         drop = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
         drop[d.meas.order[unseen]] = True
         d = _diagnose_rows(columns, *args, drop=drop)
@@ -968,12 +980,15 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     return d
 
 
-def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.ndarray | None = None) -> Diagnosis:
-    """:func:`diagnose` of the rows of ``columns`` not in ``drop`` (n,) bool (caller's order)."""
+def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.ndarray | None = None,
+                   exclude: frozenset = frozenset()) -> Diagnosis:
+    """:func:`diagnose` of the rows of ``columns`` not in ``drop`` (n,) bool (caller's order),
+    without testing the places ``exclude`` (effect keys)."""
     meas, outliers, noise = _screened(columns, drop)
     no_temp = _runs_without_temperature(meas)
     if not no_temp.any():
-        return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
+        return _diagnose(columns, meas, names, base_method, folds, max_effects, exclude=exclude, outliers=outliers,
+                         noise=noise)
     # runs without a temperature on a machine whose other runs have one: at 20 °C (what the model
     # takes them at) a run measured warm contradicts a thermal change the others show. Diagnosed
     # without them first: if a thermal change is found, they stay out, else all runs are diagnosed
@@ -981,10 +996,12 @@ def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.nda
     drop_t = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool) if drop is None else drop.copy()
     drop_t[meas.order[no_temp[meas.run]]] = True
     meas_t, outliers_t, noise_t = _screened(columns, drop_t)
-    d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, outliers=outliers_t, noise=noise_t)
+    d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, exclude=exclude, outliers=outliers_t,
+                  noise=noise_t)
     thermal = sorted(str(f.candidate.place["component"]) for f in d.effects if f.candidate.effect == "thermal")
     if not thermal:
-        d = _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers, noise=noise)
+        d = _diagnose(columns, meas, names, base_method, folds, max_effects, exclude=exclude, outliers=outliers,
+                      noise=noise)
     d.outliers["without_temperature"] = {**entry, "left_out": bool(thermal), "thermal_components": thermal}
     return d
 
@@ -1019,6 +1036,66 @@ def _unmeasured_rows(meas: Measurements) -> tuple[np.ndarray, list[str]]:
             out |= rows
             comps.append(c)
     return out, comps
+
+
+#: Diagnoses run again without the effects an unmeasured component's form could stand in for
+#: (:func:`diagnose`): the form may pass to another such effect, which the next round leaves out
+#: too; one that still leaves such an effect leaves the diagonals out.
+UNMEASURED_ROUNDS = 3
+
+
+def _carried_by_unmeasured(d: "Diagnosis", comps: list[str]) -> dict[str, float]:
+    """``{effect key: BIC gain}`` of the accepted effects of ``d`` that the form of the unmeasured
+    components ``comps`` could stand in for: each effect's BIC gain over the final model without
+    it once that model also holds a free line-free shape of each such component (along the
+    diagonals that see it, at the finest of the effects' resolutions their positions allow,
+    :data:`diagnosis.effects.base.SHAPE_SEGMENTS`: an effect's shape may use it), where that gain
+    is no longer above the threshold the effect was accepted at and the same gain without the
+    stand-ins is (both at the model's smoothing).
+
+    Along a body diagonal every axis moves in proportion to the path, so there a shape of one
+    axis is a shape of any other: positioning, thermal and load terms seen through the diagonals
+    can take an unmeasured component's form, and positioning terms of 2.1-12.9 um did on 5 of 12
+    of the other tool's campaigns missing one component with two or three body diagonals, so that
+    the model left no structure on those runs. A squareness is a line along each diagonal, which
+    line-free shapes do not hold, so three body diagonals without a ZX run still give every
+    plane's angle; an effect the straightness runs see keeps its gain there."""
+    from .basis import LineFreeSpline
+    from .effects.base import SHAPE_SEGMENTS
+
+    m = d.meas
+    blocks = []
+    for c in comps:
+        rows = diagonal_rows(m, c[0], c[1])
+        p = m.pos_mm[:, AXES.index(c[0])]
+        lo, hi = float(p[rows].min()), float(p[rows].max())
+        n_pos = distinct_positions(p[rows]).size
+        segments = [k for k in SHAPE_SEGMENTS if k + 1 <= n_pos - 3]  # as the effects' shapes allow
+        if hi - lo <= TARGET_TOL_MM or not segments:
+            continue
+        spline = LineFreeSpline.uniform(lo, hi, segments[-1])
+        X = np.zeros((m.n, spline.k))
+        X[rows] = m.u[rows, AXES.index(c[1])][:, None] * spline.design(p[rows])
+        blocks.append(X)
+    if not blocks or not d.effects:
+        return {}
+    Xu = m.project(np.hstack(blocks))
+    st = d.final_state
+    log_n = np.log(st.n_eff)
+    out = {}
+    for f in d.effects:
+        without = ablate(st, d.effects, [f], d.shapes, d.lam)[0]
+        E = f.candidate.projected_full(m)
+        # all by the Schur complement, which equilibrates the columns before its rank test
+        # (the stand-ins' scale is far below the stiff shapes' penalty's)
+        with_shapes = without.extend(Xu)
+        gain = float(with_shapes.bic - (without.extend(np.hstack([Xu, E])).bic + log_n * f.candidate.extra_params))
+        # at the model's smoothing, as the stand-ins' test is (a periodic error was accepted with its
+        # shape's smoothing re-chosen): the stand-ins must be what takes the gain away
+        plain = float(without.bic - (without.extend(E).bic + log_n * f.candidate.extra_params))
+        if gain <= f.threshold < plain:
+            out[f.candidate.key] = gain
+    return out
 
 
 def _runs_without_temperature(meas: Measurements) -> np.ndarray:
@@ -1306,7 +1383,8 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
               drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None,
-              row_info: np.ndarray | None = None, drift_refused: bool = False) -> "Diagnosis":
+              row_info: np.ndarray | None = None, drift_refused: bool = False,
+              exclude: frozenset = frozenset()) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance;
     and, once, if some kinds of run carry noise correlated in time (:func:`_pass_pattern`), the
@@ -1314,7 +1392,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     (:func:`_time_correlation_info`): every test's likelihood ratio scaled by its rows' share
     (:func:`_info_gain`). A drift the white-noise test found is then judged again with that share
     (:func:`_drift_under_correlation`); refused, the diagnosis runs once more without it and with
-    ``drift_refused`` (no drift test), measuring the share there."""
+    ``drift_refused`` (no drift test), measuring the share there. ``exclude``: keys of places not
+    tested (:func:`diagnose`: effects the form of an unmeasured component could stand in for)."""
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
     lam = {b.comp: b.lam for b in shapes}
@@ -1332,7 +1411,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     cache: dict = {}  # candidate columns and projections, kept across steps
     for step in range(max_effects):
         ctx = Context(meas, state, shapes, taken, dict(lam), cache)
-        cands = [c for name in names for c in EFFECTS[name].candidates(ctx) if c.key not in taken]
+        cands = [c for name in names for c in EFFECTS[name].candidates(ctx)
+                 if c.key not in taken and c.key not in exclude]
         last_cands = cands
         if step == 0:  # the first step sees every place the runs can test
             coverage = _coverage(names, cands)
@@ -1492,8 +1572,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         reweighted = one_pass_weights(meas, state.residual() / meas.row_weight, leverage, *noise)
         if reweighted is not None:
             return _diagnose(columns, meas.with_weights(reweighted[0]), names, base_method, folds, max_effects,
-                             drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]), row_info=row_info,
-                             drift_refused=drift_refused)
+                             exclude=exclude, drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]),
+                             row_info=row_info, drift_refused=drift_refused)
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
     cv_base = state0.cv_residual()
@@ -1552,8 +1632,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         if found is not None and _drift_passes(found[0]):
             runs = np.zeros(meas.R, dtype=bool)
             runs[found[1]] = True
-            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, drift=found[0],
-                             outliers=outliers, noise=noise, row_info=row_info)
+            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, exclude=exclude,
+                             drift=found[0], outliers=outliers, noise=noise, row_info=row_info)
     if row_info is None:
         info_rows = _time_correlation_info(meas, unexplained)
         if info_rows is not None:
@@ -1562,9 +1642,9 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 if not _drift_passes(drift):  # refused: the diagnosis again without it, and the
                     # noise's correlation measured there (the rates took up part of it)
                     return _diagnose(columns, replace(meas, drift_runs=None), names, base_method, folds, max_effects,
-                                     outliers=outliers, noise=noise, drift_refused=True)
-            return _diagnose(columns, meas, names, base_method, folds, max_effects, drift=drift, outliers=outliers,
-                             noise=noise, row_info=info_rows, drift_refused=drift_refused)
+                                     exclude=exclude, outliers=outliers, noise=noise, drift_refused=True)
+            return _diagnose(columns, meas, names, base_method, folds, max_effects, exclude=exclude, drift=drift,
+                             outliers=outliers, noise=noise, row_info=info_rows, drift_refused=drift_refused)
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
         drift = {**{k: v for k, v in drift.items() if k != "_likelihood_ratio"},

@@ -346,6 +346,12 @@ REJECTED_SHOWN = 3
 UNEXPLAINED_RUNS_SHOWN = 6
 
 
+def _key_name(key: str) -> str:
+    """An effect key (``"positioning:ZZ"``, ``"abbe:XY:Z"``) as the report names the effect."""
+    effect, *place = key.split(":")
+    return f"{effect} {place[0]}" + (f" (offset {place[1]})" if len(place) > 1 else "")
+
+
 def _short_place(d: dict) -> str:
     """``"XY"``, ``"XZ, offset Z"``: the place of an alias or rejected candidate."""
     where = str(d.get("plane") or d.get("component"))
@@ -456,14 +462,20 @@ def report_text(report: dict) -> str:
     unmeasured = report.get("unmeasured_components")
     if unmeasured:
         comps, runs = ", ".join(unmeasured["components"]), len(unmeasured["run_ids"])
-        lines.append(
-            f"No straightness run measured {comps}; {unmeasured['n_points']} diagonal points in {runs} runs see "
-            + (f"them, and the model left structure on those runs ({', '.join(unmeasured['structure_on'])}): "
-               "the unmeasured shape is there and would be taken for other effects, so they are left out. "
-               f"Measure the straightness of {comps} to use them." if unmeasured["left_out"] else
-               "them; the model leaves no structure on those runs, so they are used (the unmeasured shape is "
-               "within the noise along them).")
-        )
+        if unmeasured["left_out"]:
+            why = (f"the model left structure on those runs ({', '.join(unmeasured['structure_on'])})"
+                   if unmeasured.get("structure_on") else "effects that the unmeasured shape could stand in for "
+                   "kept taking it")
+            tail = (f"them, and {why}: the unmeasured shape is there and would be taken for other effects, so "
+                    f"they are left out. Measure the straightness of {comps} to use them.")
+        else:
+            tail = ("them; the model leaves no structure on those runs, so they are used (the unmeasured shape is "
+                    "within the noise along them)")
+            not_tested = unmeasured.get("not_tested") or {}
+            tail += ("; not tested, since the unmeasured shape could stand in for them along those runs: "
+                     + ", ".join(_key_name(k) for k in not_tested) + "." if not_tested else ".")
+        lines.append(f"No straightness run measured {comps}; {unmeasured['n_points']} diagonal points in {runs} "
+                     "runs see " + tail)
     no_t = report.get("runs_without_temperature")
     if no_t:
         runs = ", ".join(no_t["run_ids"])

@@ -2305,6 +2305,83 @@ def _ar_campaign(tmp_path, rng, tr: dict, *, lag1: float, sd_um: float, machine_
     return m, diagnose(table_columns(read_v1(tmp_path / "ar.csv").table)).to_report(machine_id, 1)
 
 
+def _one_component_unmeasured(seed: int, missing: str, n_diagonals: int, **effects) -> list[dict]:
+    """This tool's campaign without the straightness runs of ``missing``: two runs of each other
+    component (18-29 uneven targets, at mid-travel and at 25 % of the other axes), forms of 3-15
+    um, and ``n_diagonals`` of the four body diagonals (40 points each), which see the missing
+    component's form."""
+    rng = np.random.default_rng([seed, 606])
+    tr = {a: (0.0, float(rng.uniform(400, 3000))) for a in "XYZ"}
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    m = ForeignMachine("UNM", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3, 15))) for c in comps},
+                       noise_um=0.4, **effects)
+    mid = {a: 0.5 * sum(tr[a]) for a in "XYZ"}
+    runs, k = [], 0
+    for c in comps:
+        if c == missing:
+            continue
+        targets = uneven_targets(rng, *tr[c[0]], int(rng.integers(18, 30)))
+        for j in range(2):
+            k += 1
+            fixed = {a: mid[a] if j == 0 else tr[a][0] + 0.25 * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], targets, fixed, T0 + dt.timedelta(minutes=25 * k)))
+    hi = np.array([tr[a][1] for a in "XYZ"])
+    for j in rng.permutation(4)[:n_diagonals]:
+        a, b = BODY_DIAGONALS[j]
+        runs.append(diagonal_path_run(m, rng, f"D{j}", hi * np.array(a), hi * np.array(b), 40,
+                                      T0 + dt.timedelta(days=1, minutes=30 * int(j)), "XYZ"))
+    return runs
+
+
+def test_effects_that_an_unmeasured_components_form_could_stand_in_for_are_not_taken_for_it(tmp_path):
+    """One component unmeasured, two or three body diagonals, no effect: 12 machines (each
+    component missing twice). The model left no structure on the diagonals on 5 of them because
+    a positioning term of 2.1-12.9 um had taken the unmeasured form (along a body diagonal every
+    axis moves in proportion to the path, so a shape of one axis there is a shape of any other).
+    Such an effect is now tested once more beside a free shape of the unmeasured component
+    (core._carried_by_unmeasured), is not tested where that shape takes its gain, and the form
+    then shows as structure and the diagonals are left out: no effect on any of the 12, the noise
+    at the laser's (within 15 %)."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    comps = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
+    found, noise = {}, []
+    for seed in range(12):
+        write_csv(concat(_one_component_unmeasured(seed, comps[seed % 6], 2 + seed % 2)), tmp_path / "u.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "u.csv").table)).to_report("UNM", 1)
+        found[seed] = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
+        noise.append(rep["noise_um"])
+        assert rep["unmeasured_components"]["components"] == [comps[seed % 6]]
+    assert all(f == [] for f in found.values()), found
+    assert np.max(np.abs(np.array(noise) / 0.4 - 1.0)) < 0.15, noise
+
+
+def test_an_effect_the_unmeasured_form_cannot_stand_in_for_is_still_found_beside_it(tmp_path):
+    """The same kind of campaign (XZ unmeasured, three body diagonals) with a 30 urad YZ
+    squareness and a 5 um YZ reversal. The diagonals are kept: a squareness is a line along each
+    of them, which no line-free shape of the unmeasured component holds, and the reversal is on
+    the YZ straightness runs. Both are found within 5 %; the positioning term the unmeasured form
+    gave before (2.7 um on ZZ) is not tested, and the report says so."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    write_csv(concat(_one_component_unmeasured(7, "XZ", 3, squareness_urad={"YZ": 30.0}, reversal_um={"YZ": 5.0})),
+              tmp_path / "u.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "u.csv").table)).to_report("UNM", 1)
+    got = {(e["effect"], e.get("plane") or e.get("component")): e["parameters"] for e in rep["effects"]}
+    assert set(got) == {("squareness", "YZ"), ("reversal", "YZ")}
+    assert got[("squareness", "YZ")]["urad"] == pytest.approx(30.0, rel=0.05)
+    assert got[("reversal", "YZ")]["um"] == pytest.approx(5.0, rel=0.05)
+    entry = rep["unmeasured_components"]
+    assert not entry["left_out"] and list(entry["not_tested"]) == ["positioning:ZZ"]
+    assert "not tested, since the unmeasured shape could stand in for them along those runs: positioning ZZ" \
+        in report_text(rep)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_noise_correlated_in_time_is_told_from_a_machine_error_by_the_two_passes(tmp_path, seed):
     """AR(1) noise along each run (lag-1 0.6, sd 0.4 um over 0.05 um of white noise), no effect,
