@@ -55,6 +55,8 @@ __all__ = [
     "fit_component",
     "COMPONENTS",
     "TARGET_TOL_MM",
+    "TARGET_TOL_REL",
+    "target_tolerance_mm",
     "MIN_RUN_DISTINCT_POSITIONS",
 ]
 
@@ -65,6 +67,20 @@ COMPONENTS = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
 #: repeated targets agree to the writer's float formatting; 0.01 mm is far below any practical
 #: straightness target spacing (>= 1 mm) and far above formatting noise.
 TARGET_TOL_MM = 0.01
+#: ... or closer than this fraction of the positions' span. A tool that writes the position it
+#: reached (scattered by 0.05 mm about each target) made every reading its own target and knot:
+#: knots 0.001 mm apart between gaps of 500 mm on a 6.5 m axis left the curvature penalty not
+#: numerically positive definite (``fit`` refused the machine) and the diagnosis' noise at 1.5-5x
+#: the laser's. Targets of a straightness run are a few % of the travel apart (ISO 230-2: five per
+#: metre at least, so 20 % of a 1 m travel), and 0.01 % (1.4 mm on a 14 m axis) merges no two of
+#: them; at 0.1 % the paper machine's B-spline fit changed (14 mm on its 14.3 m X axis).
+TARGET_TOL_REL = 1e-4
+
+
+def target_tolerance_mm(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM) -> float:
+    """Positions of ``p_mm`` (n,) closer than this (mm) are one target: ``tol_mm``, or
+    :data:`TARGET_TOL_REL` of their span if larger."""
+    return max(float(tol_mm), TARGET_TOL_REL * float(np.ptp(p_mm)) if np.size(p_mm) else 0.0)
 
 #: A run needs this many distinct positions: two are absorbed by its own set-up line, so a run
 #: with fewer carries no information about the shape.
@@ -130,13 +146,14 @@ class ComponentData:
 
 
 def cluster_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM):
-    """Group positions into targets: sorted positions closer than ``tol_mm`` chain into one.
+    """Group positions into targets: sorted positions closer than ``tol_mm`` (or
+    :data:`TARGET_TOL_REL` of their span, :func:`target_tolerance_mm`) chain into one.
 
     Returns ``(gid (n,) int, centres_mm (G,) increasing)``, centres being the group means.
     """
     order = np.argsort(p_mm, kind="stable")
     ps = p_mm[order]
-    new = np.concatenate([[True], np.diff(ps) > tol_mm])
+    new = np.concatenate([[True], np.diff(ps) > target_tolerance_mm(p_mm, tol_mm)])
     gs = np.cumsum(new) - 1
     gid = np.empty_like(gs)
     gid[order] = gs

@@ -522,6 +522,48 @@ def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
     assert rep["error_after_um"]["rms"] < 2.0 * s.noise_um
 
 
+def test_positions_written_as_reached_on_a_long_axis_are_one_target_each(tmp_path, capsys):
+    """A tool that writes the position each reading was taken at rather than the commanded
+    target: every position 0-0.05 mm off its target, on a 6.5 m X axis with 18 targets measured
+    in two bidirectional cycles in each of four set-ups. Every reading was its own target: over
+    101 positions, knots at their quantiles sat within a target's scatter (0.001-0.01 mm apart)
+    between gaps of 380 mm, the curvature penalty was not numerically positive definite, ``fit``
+    refused the machine ("leading minor ... not positive definite") and the diagnosis put the
+    noise at 0.77 um against the laser's 0.3. Readings within 0.01 % of the span are now one
+    target (fitting.component.TARGET_TOL_REL): every method fits with the plan's targets, and the
+    diagnosis finds nothing on this clean machine, its noise the laser's."""
+    from fitting import fit_machine
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(33)
+    tr = {"X": (0.0, 6500.0), "Y": (-1800.0, 0.0), "Z": (0.0, 1100.0)}
+    m = ForeignMachine("REACHED", tr, {c: _smooth(rng, *tr[c[0]], size) for c, size in
+                                       zip(("XY", "XZ", "YX", "YZ", "ZX", "ZY"), (6, 3, 4, 2, 5, 3))}, noise_um=0.3)
+    n_t = {"X": 18, "Y": 35, "Z": 25}
+    runs, k = [], 0
+    for c in ("XY", "XZ", "YX", "YZ", "ZX", "ZY"):
+        targets = np.linspace(*tr[c[0]], n_t[c[0]])
+        for j in range(4):
+            k += 1
+            fixed = {a: tr[a][0] + (0.2 + 0.2 * j) * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+            run = straightness_run(m, rng, f"S{k:02d}", c[0], c[1], targets, fixed, T0 + dt.timedelta(minutes=30 * k),
+                                   cycles=2)
+            p = np.asarray(run[f"{c[0].lower()}_mm"])
+            run[f"{c[0].lower()}_mm"] = np.clip(p + rng.uniform(-0.05, 0.05, p.size), *tr[c[0]])  # as reached
+            runs.append(run)
+    runs += _body_diagonals(m, rng, 40)
+    write_csv(concat(runs), tmp_path / "r.csv", float_fmt="{:.4f}")
+    columns = table_columns(read_v1(tmp_path / "r.csv").table)
+    for method in ("lsq", "bspline", "linear", "poly7"):
+        fit = fit_machine(columns, method=method)
+        assert {c: f.stats["n_targets"] for c, f in fit.model.components.items()} == {
+            "XY": 18, "XZ": 18, "YX": 35, "YZ": 35, "ZX": 25, "ZY": 25}, method
+    home, rep, _ = _ingest_fit_diagnose(capsys, tmp_path, tmp_path / "r.csv", "REACHED")
+    assert rep["effects"] == []
+    assert rep["noise_um"] == pytest.approx(0.3, rel=0.15)
+
+
 def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honestly(tmp_path):
     """δz(x) changes with the Z position (an Abbe error, 20 urad), but only one run of XZ was
     taken away from mid-Z. Holding that run out leaves the training runs at one offset, where
