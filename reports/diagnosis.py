@@ -190,18 +190,6 @@ class EffectEvidence(NamedTuple):
     plot: dict | None = None
 
 
-def _target_index(p_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(targets_mm (t,), index (m,))``: the distinct positions of ``p_mm`` (m,) as
-    :func:`diagnosis.shapes.distinct_positions` merges them, and each row's target."""
-    from diagnosis.shapes import TARGET_TOL_MM
-
-    order = np.argsort(p_mm, kind="stable")
-    new = np.concatenate([[True], np.diff(p_mm[order]) > TARGET_TOL_MM])
-    index = np.empty(p_mm.size, dtype=np.int64)
-    index[order] = np.cumsum(new) - 1
-    return np.bincount(index, weights=p_mm) / np.bincount(index), index
-
-
 def periodic_evidence(columns: Mapping[str, np.ndarray], model, term, rows: np.ndarray) -> dict:
     """A periodic error as its component's straightness runs show it: the partial residual,
     the residual of ``model`` (the extended model, with ``term``; each run's set-up line removed,
@@ -227,6 +215,7 @@ def periodic_evidence(columns: Mapping[str, np.ndarray], model, term, rows: np.n
     the partial residual, ``target_mm`` / ``target_mean_um`` (t,) its mean at each target,
     ``term_um`` (m,) the term at each row.
     """
+    from fitting.component import cluster_positions
     from fitting.holdout import measurement_residuals
 
     comp = term.component
@@ -236,7 +225,7 @@ def periodic_evidence(columns: Mapping[str, np.ndarray], model, term, rows: np.n
     own_um = term.predict(pos[:, 0], pos[:, 1], pos[:, 2])["XYZ".index(comp[1])]  # along Q, no state
     partial = res.residual_um + own_um
     p_mm = pos[:, "XYZ".index(comp[0])]
-    targets, index = _target_index(p_mm)
+    index, targets = cluster_positions(p_mm)  # the targets as the fits group them
     means = np.bincount(index, weights=partial) / np.bincount(index)
     return {"position_mm": p_mm, "partial_um": partial, "target_mm": targets, "target_mean_um": means,
             "term_um": own_um}
@@ -267,14 +256,14 @@ def _plot_periodic(path: Path, title: str, effect: dict, evidence: dict, plot: d
     ax[0].set_title(f"periodogram of {effect['component']}: BIC gain of a sinusoid over the shape alone", fontsize=8)
     ax[0].set_xlabel("period, mm", fontsize=8)
     ax[0].set_ylabel("BIC gain (straightness runs)", fontsize=8)
-    p, order = evidence["position_mm"], np.argsort(evidence["position_mm"], kind="stable")
+    p = evidence["position_mm"]
     ax[1].plot(p, evidence["partial_um"], ".", color="0.7", ms=2, label="readings")
     ax[1].plot(evidence["target_mm"], evidence["target_mean_um"], "o", color="k", ms=3, label="mean at each target")
     grid = np.linspace(p.min(), p.max(), 2000)
     w = 2.0 * np.pi * grid / par["period_mm"]
     a, b = par["amplitude_um"] * np.cos(par["phase_rad"]), par["amplitude_um"] * np.sin(par["phase_rad"])
     ax[1].plot(grid, a * np.sin(w) + b * np.cos(w), color="C3", lw=0.9, label="fitted sinusoid")
-    scatter = float(np.sqrt(np.mean((evidence["partial_um"] - evidence["term_um"])[order] ** 2)))
+    scatter = float(np.sqrt(np.mean((evidence["partial_um"] - evidence["term_um"]) ** 2)))
     ax[1].set_title(f"{effect['component']} straightness runs: residual + the periodic term (nothing refitted); "
                     f"RMS about it {scatter:.2f} um", fontsize=8)
     ax[1].set_xlabel(f"{effect['component'][0]} position, mm", fontsize=8)
