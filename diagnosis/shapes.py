@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fitting.component import target_tolerance_mm
+from fitting.component import cluster_positions
 
 from .basis import LineFreeSpline
 from .data import AXES, COMPONENTS, Measurements, diagonal_rows
@@ -47,12 +47,10 @@ MIDPOINT_POSTERIOR_SD_NOISE_SPARSE = 1.0
 
 
 def distinct_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM) -> np.ndarray:
-    """Sorted distinct positions (chains closer than tol_mm, or than 0.1 % of their span,
-    :func:`fitting.component.target_tolerance_mm`, merged to their mean)."""
-    ps = np.sort(p_mm)
-    new = np.concatenate([[True], np.diff(ps) > target_tolerance_mm(p_mm, tol_mm)])
-    g = np.cumsum(new) - 1
-    return np.bincount(g, weights=ps) / np.bincount(g)
+    """Sorted distinct positions: the targets as the fits group them
+    (:func:`fitting.component.cluster_positions`: chains closer than ``tol_mm``, or than 0.01 %
+    of their span, merged to their mean)."""
+    return cluster_positions(np.asarray(p_mm, dtype=float), tol_mm)[1]
 
 
 class DemmlerReinsch:

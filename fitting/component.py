@@ -70,8 +70,8 @@ TARGET_TOL_MM = 0.01
 #: ... or closer than this fraction of the positions' span. A tool that writes the position it
 #: reached (scattered by 0.05 mm about each target) made every reading its own target and knot:
 #: knots 0.001 mm apart between gaps of 500 mm on a 6.5 m axis left the curvature penalty not
-#: numerically positive definite (``fit`` refused the machine) and the diagnosis' noise at 1.5-5x
-#: the laser's. Targets of a straightness run are a few % of the travel apart (ISO 230-2: five per
+#: numerically positive definite (``fit`` refused the machine) and the diagnosis' noise at
+#: 1.6-5.5x the laser's. Targets of a straightness run are a few % of the travel apart (ISO 230-2: five per
 #: metre at least, so 20 % of a 1 m travel), and 0.01 % (1.4 mm on a 14 m axis) merges no two of
 #: them; at 0.1 % the paper machine's B-spline fit changed (14 mm on its 14.3 m X axis).
 TARGET_TOL_REL = 1e-4
