@@ -960,16 +960,13 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     entry = {"components": comps, "run_ids": [str(r) for r in d.meas.run_ids[np.unique(d.meas.run[unseen])]],
              "n_points": int(unseen.sum())}
     carried: dict = {}  # effects that the unmeasured form could stand in for: not tested
-    for _ in range(UNMEASURED_ROUNDS):
+    for rounds in range(UNMEASURED_ROUNDS + 1):
         structure = sorted(_structured_kinds(d.unexplained) & kinds)  # what the model leaves there
         more = {} if structure else _carried_by_unmeasured(d, comps)
-        if not more:
+        if not more or rounds == UNMEASURED_ROUNDS:  # done, or each round passed the form on
             break
         carried.update(more)  # the diagnosis again without them; the form may pass to another
         d = _diagnose_rows(columns, *args, exclude=frozenset(carried))
-    else:  # each round passed the form on to another effect
-        structure = sorted(_structured_kinds(d.unexplained) & kinds)
-        more = {} if structure else _carried_by_unmeasured(d, comps)
     left_out = bool(structure or more)
     entry.update({"structure_on": structure, "not_tested": {} if left_out else carried, "left_out": left_out})
     if left_out:  # the unmeasured shape is there: diagnosed without the rows that see it
