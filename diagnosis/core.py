@@ -54,7 +54,8 @@ from .data import AXES, COMPONENTS, Measurements, diagonal_rows
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, _solve_spd, evidence_parts, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
-from .shapes import TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix
+from .shapes import (TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix,
+                     targets_of_one_run)
 
 __all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA", "ablate"]
 
@@ -1066,7 +1067,7 @@ def _carried_by_unmeasured(d: "Diagnosis", comps: list[str]) -> dict[str, float]
         rows = diagonal_rows(m, c[0], c[1])
         p = m.pos_mm[:, AXES.index(c[0])]
         lo, hi = float(p[rows].min()), float(p[rows].max())
-        n_pos = distinct_positions(p[rows]).size
+        n_pos = targets_of_one_run(m, rows, AXES.index(c[0]))
         segments = [k for k in SHAPE_SEGMENTS if k + 1 <= n_pos - 3]  # as the effects' shapes allow
         if hi - lo <= TARGET_TOL_MM or not segments:
             continue

@@ -19,7 +19,7 @@ from fitting.component import cluster_positions
 from .basis import LineFreeSpline
 from .data import AXES, COMPONENTS, Measurements, diagonal_rows
 
-__all__ = ["ShapeBlock", "build_shapes", "DemmlerReinsch", "MAX_SEGMENTS", "TARGET_TOL_MM"]
+__all__ = ["ShapeBlock", "build_shapes", "DemmlerReinsch", "MAX_SEGMENTS", "TARGET_TOL_MM", "targets_of_one_run"]
 
 #: Upper bound on spline segments per component; beyond it the penalty, not the knot count, sets
 #: the resolution (Ruppert 2002). 60 resolves features of ~2 % of the travel (the plans' finest
@@ -51,6 +51,28 @@ def distinct_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM) -> np.nd
     (:func:`fitting.component.cluster_positions`: chains closer than ``tol_mm``, or than 0.01 %
     of their span, merged to their mean)."""
     return cluster_positions(np.asarray(p_mm, dtype=float), tol_mm)[1]
+
+
+def targets_of_one_run(meas: Measurements, rows: np.ndarray, ip: int) -> int:
+    """The most distinct positions of axis ``ip`` that one run takes on ``rows`` (n,) bool: the
+    target count that sets how finely an effect's shape seen on those rows may be resolved
+    (:func:`diagnosis.effects.base.shape_candidate`), 0 where no row is selected.
+
+    Runs that share their targets (a component's straightness runs) give the targets' count.
+    Runs that each sample at positions of their own (diagonals of different lengths, foreign
+    plans) do not resolve a shape finer than one run does: every run brings its own set-up
+    nuisance, so a spline with knots closer than one run's spacing can give each run's
+    interleaved points a pattern of their own. On the other tool's campaign of seed 38
+    (tests/foreign_fuzz.py: three body diagonals of 19-23 targets over a 217 mm Z axis, 59
+    positions pooled) a 32-segment Z positioning shape did so: 510 +- 162 um at 2.7 mm, its sd
+    between the positions 16x that at them (1.0-1.7x at 2-16 segments), for an Abbe error the
+    runs could not test."""
+    idx = np.flatnonzero(rows)
+    if not idx.size:
+        return 0
+    run = meas.run[idx]
+    p = meas.pos_mm[idx, ip]
+    return max(distinct_positions(p[run == r]).size for r in np.unique(run))
 
 
 class DemmlerReinsch:
@@ -110,6 +132,8 @@ class ShapeBlock:
     lam: float
     rows: np.ndarray  # (n,) bool straightness rows of the component
     n_targets: int
+    #: the most distinct positions one straightness run takes (:func:`targets_of_one_run`)
+    n_run_targets: int
     dr: DemmlerReinsch
 
 
@@ -141,7 +165,7 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
             spline, X, Bp = _basis(meas, c, rows, np.sort(np.concatenate([br, mids])))
             dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff)
         blocks.append(ShapeBlock(c, spline, slice(start, start + spline.k), spline.penalty, lam, rows,
-                                 targets.size, dr))
+                                 targets.size, targets_of_one_run(meas, rows, ip), dr))
         cols.append(X)
         start += spline.k
     if not blocks:

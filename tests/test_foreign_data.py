@@ -564,6 +564,50 @@ def test_positions_written_as_reached_on_a_long_axis_are_one_target_each(tmp_pat
     assert rep["noise_um"] == pytest.approx(0.3, rel=0.15)
 
 
+def test_diagonals_that_each_sample_an_axis_at_their_own_positions_resolve_it_no_finer_than_one_does(tmp_path):
+    """Three body diagonals of 19, 21 and 23 targets over a 217 mm Z axis: together they take 57
+    Z positions, each alone 23 at most. A positioning shape seen through them was offered 32
+    segments (the pooled positions allowed it): knots closer than any one run's spacing let the
+    shape give each run's interleaved points a pattern of their own, each run bringing its own
+    zero. On the other tool's random campaign of seed 38 (tests/foreign_fuzz.py) that took an
+    Abbe error the straightness runs could not test (ZY's runs all at one Y) as a Z positioning
+    error of 510 +- 162 um at 2.7 mm (its sd between the positions 16x that at them). The shape is
+    now resolved no finer than one run allows (diagnosis.shapes.targets_of_one_run): 23 targets,
+    16 segments and the finest, 19. On seed 38 the diagonals' structure is still taken for a
+    positioning term (the runs cannot tell it from the Abbe error they do not test), but one
+    the runs determine: under 100 um, its sd under 5 um."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from diagnosis.data import Measurements
+    from diagnosis.effects.positioning import diagonal_span
+    from diagnosis.shapes import distinct_positions
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng(38)
+    tr = {"X": (-953.9, 0.0), "Y": (0.0, 1870.4), "Z": (0.0, 216.8)}
+    m = ForeignMachine("STAG", tr, {c: _smooth(rng, *tr[c[0]], 5.0) for c in COMPONENTS}, noise_um=0.3)
+    runs = [straightness_run(m, rng, f"S{k}", c[0], c[1], np.linspace(*tr[c[0]], 20),
+                             {a: 0.5 * sum(tr[a]) for a in "XYZ" if a != c[0]}, T0 + dt.timedelta(minutes=30 * k))
+            for k, c in enumerate(COMPONENTS)]
+    lo, hi = (np.array([tr[a][i] for a in "XYZ"]) for i in (0, 1))
+    runs += [diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(BODY_DIAGONALS[j][0]),
+                               lo + (hi - lo) * np.array(BODY_DIAGONALS[j][1]), n, T0 + dt.timedelta(days=1, hours=j),
+                               "XYZ") for j, n in ((0, 19), (1, 21), (3, 23))]
+    write_csv(concat(runs), tmp_path / "s.csv")
+    meas = Measurements.from_columns(table_columns(read_v1(tmp_path / "s.csv").table))
+    diag = meas.run_test[meas.run] == "diagonal"
+    assert distinct_positions(meas.pos_mm[diag, 2]).size == 57
+    assert diagonal_span(meas, "Z") == (0.0, 216.8, 23)
+
+    machine, camp, _, _, _ = foreign_fuzz.campaign(38)
+    write_csv(concat(camp), tmp_path / "f38.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "f38.csv").table)).to_report(machine.machine_id, 1)
+    pos = [e for e in rep["effects"] if e["effect"] == "positioning"]
+    assert pos and all(e["parameters"]["um"] < 100.0 and e["uncertainty"]["um"] < 5.0 for e in pos), pos
+    assert all(int(e["evidence"]["variant"].split()[0]) <= 19 for e in pos)
+
+
 def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honestly(tmp_path):
     """δz(x) changes with the Z position (an Abbe error, 20 urad), but only one run of XZ was
     taken away from mid-Z. Holding that run out leaves the training runs at one offset, where

@@ -64,7 +64,7 @@ class AbbeEffect:
                 r_ref = float(np.mean(rpos[sb.rows]))
                 tilted, levelled = _extras(ctx, comp, r, r_ref, sb.spline)
                 c = shape_candidate(
-                    "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_targets,
+                    "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
                     lambda spline, th, comp=comp, r=r, r_ref=r_ref, t=tilted, lv=levelled:
                         AbbeTerm(comp, r, r_ref, spline, th, t, lv),
                     "urad", n_extra=int(tilted) + int(levelled), variant_key=(tilted, levelled),

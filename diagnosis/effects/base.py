@@ -191,7 +191,9 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
 
     Screened at :data:`SCREEN_SEGMENTS` (or the finest resolution the targets allow below it);
     ``alternatives`` builds the other resolutions of :data:`SHAPE_SEGMENTS` that ``n_targets``
-    allow (s + 1 <= n_targets - 3) and the finest they allow below 32, and ``n_tests``
+    (the most distinct positions one of the place's runs takes,
+    :func:`diagnosis.shapes.targets_of_one_run`) allow (s + 1 <= n_targets - 3) and the finest
+    they allow below 32, and ``n_tests``
     counts them all in the multiplicity. ``make_term(spline, theta)`` builds the term; its
     parameters are the line-free spline's plus ``n_extra`` (abbe: its tilt and level). ``variant_key``
     tells apart candidates of one place with other terms (it is part of the cache key).

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..data import COMPONENTS
-from ..shapes import distinct_positions
+from ..shapes import targets_of_one_run
 from ..terms import LoadTerm
 from .base import Candidate, Context, axis_index, shape_candidate
 
@@ -41,7 +41,7 @@ class LoadEffect:
                 continue
             ip = axis_index(comp[0])
             ps = m.pos_mm[cut, ip]  # the cutting straightness runs
-            n_t = distinct_positions(ps).size
+            n_t = targets_of_one_run(m, cut, ip)
             # every cutting row that sees ΔQ while P moves (a run with P fixed sees h at one point only)
             p = m.pos_mm[m.cutting & (m.u[:, axis_index(comp[1])] != 0.0) & (m.motion[:, ip] != 0.0), ip]
             lo, hi = float(p.min()), float(p.max())

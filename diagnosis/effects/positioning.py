@@ -23,7 +23,7 @@ import numpy as np
 
 from ..basis import LineFreeSpline
 from ..data import AXES, diagonal_rows
-from ..shapes import distinct_positions
+from ..shapes import targets_of_one_run
 from ..terms import PositioningTerm
 from .base import (Candidate, Context, axis_index, columns_of, shape_candidate,
                    share_apart_from_squareness, visible)
@@ -69,16 +69,18 @@ class PositioningEffect:
 
 
 def diagonal_span(m, a: str) -> tuple[float, float, int] | None:
-    """``(lo, hi, distinct positions)`` of axis ``a`` over the diagonal rows that see its
-    positioning error (``a`` moves, the measuring direction has an ``a`` part), or None where
-    they span :data:`MIN_SPAN_MM` or less."""
+    """``(lo, hi, targets)`` of axis ``a`` over the diagonal rows that see its positioning error
+    (``a`` moves, the measuring direction has an ``a`` part), ``targets`` the most distinct
+    positions one of those runs takes (:func:`diagnosis.shapes.targets_of_one_run`: diagonals
+    of different lengths interleave their points), or None where they span :data:`MIN_SPAN_MM`
+    or less."""
     i = axis_index(a)
     rows = diagonal_rows(m, a, a)
     if not np.any(rows):
         return None
     p = m.pos_mm[rows, i]
     lo, hi = float(p.min()), float(p.max())
-    return (lo, hi, distinct_positions(p).size) if hi - lo > MIN_SPAN_MM else None
+    return (lo, hi, targets_of_one_run(m, rows, i)) if hi - lo > MIN_SPAN_MM else None
 
 
 def _scale_columns(ctx: Context) -> dict:

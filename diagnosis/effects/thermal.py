@@ -53,7 +53,7 @@ class ThermalEffect:
                 continue
             sloped = (((lambda spline, th, comp=comp: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,),
                        "with the slope's change"),) if _sloped(ctx, comp, sb.spline) else ()
-            c = shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_targets,
+            c = shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
                                 lambda spline, th, comp=comp: ThermalTerm(comp, spline, th), "um_per_c",
                                 more_terms=sloped)
             if c is not None:
