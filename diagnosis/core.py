@@ -135,8 +135,12 @@ class Diagnosis:
 
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
                  base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=(),
-                 validated_rows=None, rejected=(), coverage=None, drift=None, outliers=None, noise=None):
+                 validated_rows=None, rejected=(), coverage=None, drift=None, outliers=None, noise=None,
+                 standin_segments=None):
         self._columns = columns
+        #: {component: segments} of the unmeasured components' free shapes in the base model
+        #: (:func:`_standin_columns`)
+        self.standin_segments = dict(standin_segments or {})
         #: noise per instrument group and the weights of its rows (:func:`diagnosis.noise.noise_weights`)
         self.noise_by_instrument = list(noise or [])
         #: isolated reading errors left out of every fit (:func:`_screened`), or None
@@ -951,26 +955,21 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     if unknown:
         raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
     args = (names, base_method, folds, max_effects)
-    d = _diagnose_rows(columns, *args)
-    # diagonals that see a component no straightness run measured: the model has no shape for it,
-    # and its form, where it is more than the noise, is taken for the effects the diagonals see
-    unseen, comps = _unmeasured_rows(d.meas)
+    # diagonals that see a component no straightness run measured: its form, where it is more
+    # than the noise, would be taken for the effects the diagonals see; the model holds a free
+    # shape of it there (:func:`_standin_columns`), and the rows are left out where the model
+    # still leaves structure on them
+    comps = _unmeasured_rows(Measurements.from_columns(columns))[1]
+    d = _diagnose_rows(columns, *args, standins=tuple(comps))
+    unseen = _unmeasured_rows(d.meas)[0]
     if not unseen.any():
         return d
-    kinds = {str(k) for k in _run_kinds(d.meas)[np.unique(d.meas.run[unseen])]}
-    entry = {"components": comps, "run_ids": [str(r) for r in d.meas.run_ids[np.unique(d.meas.run[unseen])]],
-             "n_points": int(unseen.sum())}
-    carried: dict = {}  # effects that the unmeasured form could stand in for: not tested
-    for rounds in range(UNMEASURED_ROUNDS + 1):
-        structure = sorted(_structured_kinds(d.unexplained) & kinds)  # what the model leaves there
-        more = {} if structure else _carried_by_unmeasured(d, comps)
-        if not more or rounds == UNMEASURED_ROUNDS:  # done, or each round passed the form on
-            break
-        carried.update(more)  # the diagnosis again without them; the form may pass to another
-        d = _diagnose_rows(columns, *args, exclude=frozenset(carried))
-    left_out = bool(structure or more)
-    entry.update({"structure_on": structure, "not_tested": {} if left_out else carried, "left_out": left_out})
-    if left_out:  # the unmeasured shape is there: diagnosed without the rows that see it
+    runs = np.unique(d.meas.run[unseen])
+    kinds = {str(k) for k in _run_kinds(d.meas)[runs]}
+    structure = sorted(_structured_kinds(d.unexplained) & kinds)  # what the model leaves there
+    entry = {"components": comps, "run_ids": [str(r) for r in d.meas.run_ids[runs]], "n_points": int(unseen.sum()),
+             "standin_segments": dict(d.standin_segments), "structure_on": structure, "left_out": bool(structure)}
+    if structure:  # the unmeasured shape is there beyond its stand-in: diagnosed without the rows that see it
         drop = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool)
         drop[d.meas.order[unseen]] = True
         d = _diagnose_rows(columns, *args, drop=drop)
@@ -979,13 +978,14 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
 
 
 def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.ndarray | None = None,
-                   exclude: frozenset = frozenset()) -> Diagnosis:
+                   standins: tuple = ()) -> Diagnosis:
     """:func:`diagnose` of the rows of ``columns`` not in ``drop`` (n,) bool (caller's order),
-    without testing the places ``exclude`` (effect keys)."""
+    with free shapes of the unmeasured components ``standins`` in the base model
+    (:func:`_standin_columns`)."""
     meas, outliers, noise = _screened(columns, drop)
     no_temp = _runs_without_temperature(meas)
     if not no_temp.any():
-        return _diagnose(columns, meas, names, base_method, folds, max_effects, exclude=exclude, outliers=outliers,
+        return _diagnose(columns, meas, names, base_method, folds, max_effects, standins=standins, outliers=outliers,
                          noise=noise)
     # runs without a temperature on a machine whose other runs have one: at 20 °C (what the model
     # takes them at) a run measured warm contradicts a thermal change the others show. Diagnosed
@@ -994,11 +994,11 @@ def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.nda
     drop_t = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool) if drop is None else drop.copy()
     drop_t[meas.order[no_temp[meas.run]]] = True
     meas_t, outliers_t, noise_t = _screened(columns, drop_t)
-    d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, exclude=exclude, outliers=outliers_t,
+    d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, standins=standins, outliers=outliers_t,
                   noise=noise_t)
     thermal = sorted(str(f.candidate.place["component"]) for f in d.effects if f.candidate.effect == "thermal")
     if not thermal:
-        d = _diagnose(columns, meas, names, base_method, folds, max_effects, exclude=exclude, outliers=outliers,
+        d = _diagnose(columns, meas, names, base_method, folds, max_effects, standins=standins, outliers=outliers,
                       noise=noise)
     d.outliers["without_temperature"] = {**entry, "left_out": bool(thermal), "thermal_components": thermal}
     return d
@@ -1036,64 +1036,56 @@ def _unmeasured_rows(meas: Measurements) -> tuple[np.ndarray, list[str]]:
     return out, comps
 
 
-#: Diagnoses run again without the effects an unmeasured component's form could stand in for
-#: (:func:`diagnose`): the form may pass to another such effect, which the next round leaves out
-#: too; one that still leaves such an effect leaves the diagonals out.
-UNMEASURED_ROUNDS = 3
+#: Relative singular value below which a direction of the stand-in shapes' projected columns is
+#: no direction the runs see (:func:`_standin_columns`): two unmeasured components seen along
+#: the same two body diagonals hold one shape of the path between them.
+STANDIN_RCOND = 1e-8
 
 
-def _carried_by_unmeasured(d: "Diagnosis", comps: list[str]) -> dict[str, float]:
-    """``{effect key: BIC gain}`` of the accepted effects of ``d`` that the form of the unmeasured
-    components ``comps`` could stand in for: each effect's BIC gain over the final model without
-    it once that model also holds a free line-free shape of each such component (along the
-    diagonals that see it, at the finest of the effects' resolutions their positions allow,
-    :data:`diagnosis.effects.base.SHAPE_SEGMENTS`: an effect's shape may use it), where that gain
-    is no longer above the threshold the effect was accepted at and the same gain without the
-    stand-ins is (both at the model's smoothing).
+def _standin_columns(meas: Measurements, comps) -> tuple[np.ndarray, dict]:
+    """Free shapes of the unmeasured components ``comps`` along the diagonals that see them:
+    ``(X (n, r), {comp: segments})``, base columns of the joint model, unpenalised.
 
     Along a body diagonal every axis moves in proportion to the path, so there a shape of one
     axis is a shape of any other: positioning, thermal and load terms seen through the diagonals
-    can take an unmeasured component's form, and positioning terms of 2.1-12.9 um did on 5 of 12
-    of the other tool's campaigns missing one component with two or three body diagonals, so that
-    the model left no structure on those runs. A squareness is a line along each diagonal, which
-    line-free shapes do not hold, so three body diagonals without a ZX run still give every
-    plane's angle; an effect the straightness runs see keeps its gain there."""
+    took an unmeasured component's form (positioning terms of 2.1-12.9 um on 5 of 12 of the
+    other tool's campaigns missing one component with two or three body diagonals, the model
+    then leaving no structure on those runs). With a line-free shape of each such component in
+    the model, an effect gains only what that form cannot stand in for. A squareness is a line
+    along each diagonal, which line-free shapes do not hold, so three body diagonals without a
+    ZX run still give every plane's angle; an effect the straightness runs see keeps its gain.
+
+    Each shape spans the positions of the diagonals that see it at the finest resolution of
+    :data:`diagnosis.effects.base.SHAPE_SEGMENTS` their runs allow (as an effect's shape there
+    could take, :func:`diagnosis.shapes.targets_of_one_run`). The columns are an orthonormal
+    basis of the shapes' projected span (directions below :data:`STANDIN_RCOND` dropped), unprojected:
+    the shapes are nuisance (not in the compensation), so only their span matters, and unit
+    columns keep the joint normal matrix equilibrated beside the stiff shapes' penalty."""
     from .basis import LineFreeSpline
     from .effects.base import SHAPE_SEGMENTS
 
-    m = d.meas
-    blocks = []
+    blocks, segs = [], {}
     for c in comps:
-        rows = diagonal_rows(m, c[0], c[1])
-        p = m.pos_mm[:, AXES.index(c[0])]
+        rows = diagonal_rows(meas, c[0], c[1])
+        p = meas.pos_mm[:, AXES.index(c[0])]
+        if not rows.any():
+            continue
         lo, hi = float(p[rows].min()), float(p[rows].max())
-        n_pos = targets_of_one_run(m, rows, AXES.index(c[0]))
+        n_pos = targets_of_one_run(meas, rows, AXES.index(c[0]))
         segments = [k for k in SHAPE_SEGMENTS if k + 1 <= n_pos - 3]  # as the effects' shapes allow
         if hi - lo <= TARGET_TOL_MM or not segments:
             continue
         spline = LineFreeSpline.uniform(lo, hi, segments[-1])
-        X = np.zeros((m.n, spline.k))
-        X[rows] = m.u[rows, AXES.index(c[1])][:, None] * spline.design(p[rows])
+        X = np.zeros((meas.n, spline.k))
+        X[rows] = meas.u[rows, AXES.index(c[1])][:, None] * spline.design(p[rows])
         blocks.append(X)
-    if not blocks or not d.effects:
-        return {}
-    Xu = m.project(np.hstack(blocks))
-    st = d.final_state
-    log_n = np.log(st.n_eff)
-    out = {}
-    for f in d.effects:
-        without = ablate(st, d.effects, [f], d.shapes, d.lam)[0]
-        E = f.candidate.projected_full(m)
-        # all by the Schur complement, which equilibrates the columns before its rank test
-        # (the stand-ins' scale is far below the stiff shapes' penalty's)
-        with_shapes = without.extend(Xu)
-        gain = float(with_shapes.bic - (without.extend(np.hstack([Xu, E])).bic + log_n * f.candidate.extra_params))
-        # at the model's smoothing, as the stand-ins' test is (a periodic error was accepted with its
-        # shape's smoothing re-chosen): the stand-ins must be what takes the gain away
-        plain = float(without.bic - (without.extend(E).bic + log_n * f.candidate.extra_params))
-        if gain <= f.threshold < plain:
-            out[f.candidate.key] = gain
-    return out
+        segs[c] = segments[-1]
+    if not blocks:
+        return np.zeros((meas.n, 0)), segs
+    X = np.hstack(blocks)
+    U, sv, Vt = np.linalg.svd(meas.project(X), full_matrices=False)
+    keep = sv > STANDIN_RCOND * max(float(sv.max(initial=0.0)), 1e-300)
+    return X @ (Vt[keep].T / sv[keep]), segs
 
 
 def _runs_without_temperature(meas: Measurements) -> np.ndarray:
@@ -1382,7 +1374,7 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
               drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None,
               row_info: np.ndarray | None = None, drift_refused: bool = False,
-              exclude: frozenset = frozenset()) -> "Diagnosis":
+              standins: tuple = ()) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance;
     and, once, if some kinds of run carry noise correlated in time (:func:`_pass_pattern`), the
@@ -1390,10 +1382,13 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     (:func:`_time_correlation_info`): every test's likelihood ratio scaled by its rows' share
     (:func:`_info_gain`). A drift the white-noise test found is then judged again with that share
     (:func:`_drift_under_correlation`); refused, the diagnosis runs once more without it and with
-    ``drift_refused`` (no drift test), measuring the share there. ``exclude``: keys of places not
-    tested (:func:`diagnose`: effects the form of an unmeasured component could stand in for)."""
+    ``drift_refused`` (no drift test), measuring the share there. ``standins``: unmeasured
+    components whose free shapes along the diagonals join the base model (:func:`_standin_columns`;
+    :func:`diagnose`)."""
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
+    Xu, standin_segments = _standin_columns(meas, standins)
+    Xs = np.hstack([Xs, Xu])  # the stand-ins are base columns, unpenalised (penalty_matrix: zeros)
     lam = {b.comp: b.lam for b in shapes}
     fold_of_run = make_folds(meas, min(folds, meas.R))
     Xsp = meas.project(Xs)
@@ -1409,8 +1404,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     cache: dict = {}  # candidate columns and projections, kept across steps
     for step in range(max_effects):
         ctx = Context(meas, state, shapes, taken, dict(lam), cache)
-        cands = [c for name in names for c in EFFECTS[name].candidates(ctx)
-                 if c.key not in taken and c.key not in exclude]
+        cands = [c for name in names for c in EFFECTS[name].candidates(ctx) if c.key not in taken]
         last_cands = cands
         if step == 0:  # the first step sees every place the runs can test
             coverage = _coverage(names, cands)
@@ -1570,7 +1564,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         reweighted = one_pass_weights(meas, state.residual() / meas.row_weight, leverage, *noise)
         if reweighted is not None:
             return _diagnose(columns, meas.with_weights(reweighted[0]), names, base_method, folds, max_effects,
-                             exclude=exclude, drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]),
+                             standins=standins, drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]),
                              row_info=row_info, drift_refused=drift_refused)
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
@@ -1630,7 +1624,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         if found is not None and _drift_passes(found[0]):
             runs = np.zeros(meas.R, dtype=bool)
             runs[found[1]] = True
-            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, exclude=exclude,
+            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, standins=standins,
                              drift=found[0], outliers=outliers, noise=noise, row_info=row_info)
     if row_info is None:
         info_rows = _time_correlation_info(meas, unexplained)
@@ -1640,8 +1634,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 if not _drift_passes(drift):  # refused: the diagnosis again without it, and the
                     # noise's correlation measured there (the rates took up part of it)
                     return _diagnose(columns, replace(meas, drift_runs=None), names, base_method, folds, max_effects,
-                                     exclude=exclude, outliers=outliers, noise=noise, drift_refused=True)
-            return _diagnose(columns, meas, names, base_method, folds, max_effects, exclude=exclude, drift=drift,
+                                     standins=standins, outliers=outliers, noise=noise, drift_refused=True)
+            return _diagnose(columns, meas, names, base_method, folds, max_effects, standins=standins, drift=drift,
                              outliers=outliers, noise=noise, row_info=info_rows, drift_refused=drift_refused)
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
@@ -1657,7 +1651,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                      X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
                      validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers,
-                     noise=noise_report)
+                     noise=noise_report, standin_segments=standin_segments)
 
 
 def _drift_test(meas: Measurements, state: FitState,

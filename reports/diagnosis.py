@@ -451,18 +451,17 @@ def report_text(report: dict) -> str:
     unmeasured = report.get("unmeasured_components")
     if unmeasured:
         comps, runs = ", ".join(unmeasured["components"]), len(unmeasured["run_ids"])
+        segs = "; ".join(f"{c}: {n} segments" for c, n in (unmeasured.get("standin_segments") or {}).items())
+        standin = (f"a free shape of each along those runs ({segs}; not in the compensation)" if segs else
+                   "no free shape of it, since the runs' positions allow none")
         if unmeasured["left_out"]:
-            why = (f"the model left structure on those runs ({', '.join(unmeasured['structure_on'])})"
-                   if unmeasured.get("structure_on") else "effects that the unmeasured shape could stand in for "
-                   "kept taking it")
-            tail = (f"them, and {why}: the unmeasured shape is there and would be taken for other effects, so "
-                    f"they are left out. Measure the straightness of {comps} to use them.")
+            tail = (f"them. The model held {standin}, and still left structure on those runs "
+                    f"({', '.join(unmeasured['structure_on'])}): the unmeasured shape would be taken for other "
+                    f"effects, so they are left out. Measure the straightness of {comps} to use them.")
         else:
-            tail = ("them; the model leaves no structure on those runs, so they are used (the unmeasured shape is "
-                    "within the noise along them)")
-            not_tested = unmeasured.get("not_tested") or {}
-            tail += ("; not tested, since the unmeasured shape could stand in for them along those runs: "
-                     + ", ".join(_key_name(k) for k in not_tested) + "." if not_tested else ".")
+            tail = (f"them. The model holds {standin}, so an effect the diagonals see gains only what that shape "
+                    "cannot stand in for (a squareness, a line along each diagonal, keeps its gain), and it leaves "
+                    "no structure on those runs, so they are used.")
         lines.append(f"No straightness run measured {comps}; {unmeasured['n_points']} diagonal points in {runs} "
                      "runs see " + tail)
     no_t = report.get("runs_without_temperature")

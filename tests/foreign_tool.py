@@ -221,11 +221,11 @@ def uneven_targets(rng, lo: float, hi: float, n: int) -> np.ndarray:
 
 
 def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime, cycles: int = 1,
-              face_diagonals: bool = False, ramp_c: float = 0.0) -> list[dict]:
+              face_diagonals: bool = False, ramp_c: float = 0.0, diagonal_points: int = 40) -> list[dict]:
     """This tool's campaign (not the simulator's): per component two runs at mid-travel of the
     other axes, one each at 20 % of either other axis, two more at mid (24.5 °C and 16.8 °C), all
     bidirectional (``cycles`` times each); two ``cutting`` runs of the X components; four body
-    diagonals at 20.1 °C; with ``face_diagonals`` also both diagonals of each face (ISO 230-6) at
+    diagonals at 20.1 °C (``diagonal_points`` each); with ``face_diagonals`` also both diagonals of each face (ISO 230-6) at
     mid-travel of the third axis, 30 points each; ``ramp_c``: each straightness run warms by this
     much while measured (:func:`straightness_run`)."""
     tr = mach.travel_mm
@@ -252,7 +252,8 @@ def full_plan(mach: ForeignMachine, rng, n_targets: dict, t0: dt.datetime, cycle
     for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)),
                                 ((0, 0, 1), (1, 1, 0))]):
         runs.append(diagonal_path_run(mach, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b),
-                                      40, t0 + dt.timedelta(days=3, minutes=30 * j), "XYZ", temperature_c=20.1))
+                                      diagonal_points, t0 + dt.timedelta(days=3, minutes=30 * j), "XYZ",
+                                      temperature_c=20.1))
     if face_diagonals:
         for j, (plane, a, b) in enumerate([(p, a, b) for p in ("XY", "YZ", "ZX") for a, b in (((0, 0), (1, 1)),
                                                                                              ((1, 0), (0, 1)))]):

@@ -2311,15 +2311,15 @@ NO_Z_RUNS = [({}, set()), ({"squareness_urad": {"XY": 35.0}}, {("squareness", "X
 
 
 @pytest.mark.parametrize("case", range(len(NO_Z_RUNS)))
-def test_diagonals_that_see_a_component_no_straightness_run_measured_are_left_out(tmp_path, case):
+def test_diagonals_that_see_a_component_no_straightness_run_measured_carry_a_free_shape_of_it(tmp_path, case):
     """This tool's full plan with its face diagonals, but no Z straightness runs (ZX and ZY not
     measured; forms of 2-20 um on every component). The body diagonals and the YZ and ZX face
-    diagonals see the Z axis' form, which the model has no shape for: it was taken for
+    diagonals see the Z axis' form, which the model had no shape for: it was taken for
     positioning, load and Abbe terms of the other axes on 10 of 10 such campaigns (noise
-    estimated at 1.2-7.7x the laser's). The final model leaves structure on those runs, so they
-    are now left out and reported (core._unmeasured_rows, ``unmeasured_components``); the XY
-    face diagonals, which hold Z fixed, stay and still give the XY squareness. What is found is
-    the declared effect, and the noise is the laser's within 15 %."""
+    estimated at 1.2-7.7x the laser's), and then those runs were left out. The base model now
+    holds a free line-free shape of ZX and of ZY along them (core._standin_columns, 32 segments
+    at these runs' 40 points): what is found is the declared effect, the noise is the laser's
+    within 15 %, and the runs are used, every one of them."""
     from diagnosis import diagnose
     from reports.diagnosis import report_text
     from schemas import read_v1
@@ -2338,11 +2338,43 @@ def test_diagonals_that_see_a_component_no_straightness_run_measured_are_left_ou
     assert rep["noise_um"] == pytest.approx(0.4, rel=0.15)
     unmeasured = rep["unmeasured_components"]
     moves_z = [r for r in runs if r["test"][0] == "diagonal" and np.ptp(r["z_mm"]) > 0]
-    assert unmeasured["left_out"] and unmeasured["components"] == ["ZX", "ZY"], unmeasured
+    assert not unmeasured["left_out"] and unmeasured["components"] == ["ZX", "ZY"], unmeasured
+    assert unmeasured["standin_segments"] == {"ZX": 32, "ZY": 32} and unmeasured["structure_on"] == []
     assert unmeasured["n_points"] == sum(len(r["z_mm"]) for r in moves_z) and len(unmeasured["run_ids"]) == 8
-    assert rep["method"]["n_runs"] == len(runs) - 8
+    assert rep["method"]["n_runs"] == len(runs)
     assert "No straightness run measured ZX, ZY" in report_text(rep)
+    assert "The model holds a free shape of each along those runs (ZX: 32 segments; ZY: 32 segments" in report_text(rep)
 
+
+def test_diagonals_whose_unmeasured_form_is_finer_than_its_free_shape_are_left_out(tmp_path):
+    """The same campaign without Z straightness runs, the body diagonals at 9 points each: their
+    runs allow the unmeasured components' free shapes 4 segments, and the Z axis' form (waves of
+    3-6 cycles, 10-15 um) needs more. The model leaves structure on the runs that see it, so they
+    are left out and the report says why; what is found is the declared reversal, on the XY
+    straightness runs."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    rng = np.random.default_rng([45, 0])
+    tr = {a: (0.0, float(rng.uniform(800.0, 2500.0))) for a in "XYZ"}
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2.0, 10.0)) for c in ("XY", "XZ", "YX", "YZ")}
+    for c in ("ZX", "ZY"):
+        cycles, amp, phase = rng.uniform(3, 6), rng.uniform(10, 15), rng.uniform(0, 2 * np.pi)
+        shapes[c] = (lambda p, cy=cycles, a=amp, ph=phase, L=tr["Z"][1]: a * np.sin(2 * np.pi * cy * p / L + ph))
+    m = ForeignMachine("NOZ3", tr, shapes, noise_um=0.4, reversal_um={"XY": 5.0})
+    runs = [r for r in full_plan(m, rng, {a: int(rng.integers(18, 36)) for a in "XYZ"}, T0, diagonal_points=9)
+            if not (r["test"][0] == "straightness" and r["axis"][0] == "Z")]
+    write_csv(concat(runs), tmp_path / "noz.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "noz.csv").table)).to_report("NOZ3", 1)
+    unmeasured = rep["unmeasured_components"]
+    assert unmeasured["left_out"] and unmeasured["structure_on"], unmeasured
+    assert unmeasured["standin_segments"] == {"ZX": 4, "ZY": 4}
+    sees_z = [r for r in runs if r["test"][0] == "diagonal" and np.ptp(r["z_mm"]) > 0]
+    assert rep["method"]["n_runs"] == len(runs) - len(sees_z)
+    assert {(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]} == {("reversal", "XY")}
+    assert "and still left structure on those runs" in report_text(rep)
 
 
 @pytest.mark.parametrize("lag1", [0.0, 0.6])
@@ -2424,10 +2456,9 @@ def test_effects_that_an_unmeasured_components_form_could_stand_in_for_are_not_t
     component missing twice). The model left no structure on the diagonals on 5 of them because
     a positioning term of 2.1-12.9 um had taken the unmeasured form (along a body diagonal every
     axis moves in proportion to the path, so a shape of one axis there is a shape of any other).
-    Such an effect is now tested once more beside a free shape of the unmeasured component
-    (core._carried_by_unmeasured), is not tested where that shape takes its gain, and the form
-    then shows as structure and the diagonals are left out: no effect on any of the 12, the noise
-    at the laser's (within 15 %)."""
+    The base model now holds a free shape of the unmeasured component along the diagonals
+    (core._standin_columns), and an effect gains only what that shape cannot stand in for: no
+    effect on any of the 12, the noise at the laser's (within 15 %), the diagonals used."""
     from diagnosis import diagnose
     from schemas import read_v1
     from service.modeling import table_columns
@@ -2440,16 +2471,17 @@ def test_effects_that_an_unmeasured_components_form_could_stand_in_for_are_not_t
         found[seed] = [(e["effect"], e.get("plane") or e.get("component")) for e in rep["effects"]]
         noise.append(rep["noise_um"])
         assert rep["unmeasured_components"]["components"] == [comps[seed % 6]]
+        assert not rep["unmeasured_components"]["left_out"], rep["unmeasured_components"]
     assert all(f == [] for f in found.values()), found
     assert np.max(np.abs(np.array(noise) / 0.4 - 1.0)) < 0.15, noise
 
 
 def test_an_effect_the_unmeasured_form_cannot_stand_in_for_is_still_found_beside_it(tmp_path):
     """The same kind of campaign (XZ unmeasured, three body diagonals) with a 30 urad YZ
-    squareness and a 5 um YZ reversal. The diagonals are kept: a squareness is a line along each
-    of them, which no line-free shape of the unmeasured component holds, and the reversal is on
-    the YZ straightness runs. Both are found within 5 %; the positioning term the unmeasured form
-    gave before (2.7 um on ZZ) is not tested, and the report says so."""
+    squareness and a 5 um YZ reversal. A squareness is a line along each diagonal, which no
+    line-free shape of the unmeasured component holds, and the reversal is on the YZ straightness
+    runs: both are found within 5 % beside XZ's free shape, and the positioning term the
+    unmeasured form gave before (2.7 um on ZZ) is not. The report says what the model holds."""
     from diagnosis import diagnose
     from reports.diagnosis import report_text
     from schemas import read_v1
@@ -2463,9 +2495,34 @@ def test_an_effect_the_unmeasured_form_cannot_stand_in_for_is_still_found_beside
     assert got[("squareness", "YZ")]["urad"] == pytest.approx(30.0, rel=0.05)
     assert got[("reversal", "YZ")]["um"] == pytest.approx(5.0, rel=0.05)
     entry = rep["unmeasured_components"]
-    assert not entry["left_out"] and list(entry["not_tested"]) == ["positioning:ZZ"]
-    assert "not tested, since the unmeasured shape could stand in for them along those runs: positioning ZZ" \
-        in report_text(rep)
+    assert not entry["left_out"] and entry["standin_segments"] == {"XZ": 32}
+    assert ("The model holds a free shape of each along those runs (XZ: 32 segments; not in the compensation), so "
+            "an effect the diagonals see gains only what that shape cannot stand in for") in report_text(rep)
+
+
+def test_a_squareness_is_found_beside_the_free_shape_of_an_unmeasured_component(tmp_path):
+    """One component unmeasured (each twice), three or four body diagonals, a squareness of
+    20-40 urad in a plane drawn in turn: 12 machines. The diagonals were left out before (the
+    unmeasured form left structure on them), and with them the squareness, which only they see:
+    0 of 12 found. Beside the unmeasured component's free shape it is found on all 12 in the
+    right plane, within 3 % (measured: 1.2 % at most; its sd is 0.1-0.3 urad), with no other
+    effect and the noise at the laser's (within 15 %)."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    comps, planes = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"], ["XY", "YZ", "ZX"]
+    for seed in range(12):
+        rng = np.random.default_rng([seed, 77])
+        plane, s_urad = planes[seed % 3], float(rng.choice([-1, 1]) * rng.uniform(20, 40))
+        runs = _one_component_unmeasured(seed, comps[seed % 6], 3 + (seed // 6) % 2, squareness_urad={plane: s_urad})
+        write_csv(concat(runs), tmp_path / "u.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / "u.csv").table)).to_report("UNM", 1)
+        got = [(e["effect"], e.get("plane"), e["parameters"]) for e in rep["effects"]]
+        assert [g[:2] for g in got] == [("squareness", plane)], (seed, got)
+        assert got[0][2]["urad"] == pytest.approx(s_urad, rel=0.03), (seed, got, s_urad)
+        assert not rep["unmeasured_components"]["left_out"]
+        assert rep["noise_um"] == pytest.approx(0.4, rel=0.15)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
