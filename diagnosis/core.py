@@ -479,42 +479,51 @@ def _canonical_correlation(J: np.ndarray, k_f: int) -> float:
 def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, Xsp: np.ndarray) -> dict:
     """Other explanations of each accepted effect that the data cannot tell from it.
 
-    For every accepted effect f and every candidate c at another place seen on some of f's runs:
+    For every accepted effect f and every candidate c at another place seen on some of f's runs
+    (``cands``: the last step's, and places the runs cannot test, evidence ``testable`` False):
     the correlation of the two estimates given every other column (largest canonical
     correlation of their joint penalised information, 1.0 when the runs see only their
     combination); where it reaches :data:`ALIAS_SCREEN_CORRELATION`, the BIC of the final model
     with f swapped for c (each of c's resolutions), minus the final model's. Swaps within
     :data:`ALIAS_DELTA_BIC` make c an alias of f.
 
+    Then the effects seen on diagonal runs only, together: an untestable place may explain what
+    the diagonals show as well as several of them do between them (an Abbe error whose
+    component's runs are all at one offset, taken as a positioning error and three squareness
+    angles along three body diagonals), which no swap of one effect finds. Where swapping them
+    all for such a c is within :data:`ALIAS_DELTA_BIC`, c is an alias of each (``"in_place_of"``:
+    the keys swapped together).
+
     Returns ``{f.candidate.key: [{"effect", place..., "delta_bic", "correlation"}]}`` (every
     accepted key; empty lists for identifiable effects).
     """
     log_n = np.log(state.n_eff)
     keys = {f.candidate.key for f in accepted}
-    out = {}
-    for f in accepted:
-        out[f.candidate.key] = []
-        f_runs = np.unique(meas.run[f.rows])
-        others = [c for c in cands if c.key not in keys
-                  and np.isin(meas.run[c.projected(meas)[0]], f_runs).any()]
-        if not others:
-            continue
-        cols_f = np.arange(f.cols.start, f.cols.stop)
+
+    def entry(c, d_bic, rho, **more):
+        return {"effect": c.effect, **c.place, "delta_bic": float(d_bic), "correlation": float(rho),
+                **({"testable": False} if c.evidence.get("testable") is False else {}), **more}
+
+    def swap(group: list, others: list) -> list:
+        """[(c, delta_bic, correlation)] of the candidates ``others`` that explain the data within
+        ALIAS_DELTA_BIC of the accepted effects ``group`` together."""
+        cols_f = np.concatenate([np.arange(f.cols.start, f.cols.stop) for f in group])
         abl = state.drop(cols_f)
         Ef = state.Xp[:, cols_f]
         keep = np.setdiff1d(np.arange(state.p), cols_f)  # abl's columns
         C_f, D_f = state.G[np.ix_(keep, cols_f)], state.G[np.ix_(cols_f, cols_f)]
-        bic_f = state.bic + log_n * f.candidate.extra_params
+        bic_f = state.bic + log_n * sum(f.candidate.extra_params for f in group)
 
         def correlation(c):
-            # joint information of (f, c) given abl's columns, from cross products: c's with the
-            # base columns are cached (cross_base), the rest are on c's rows only
+            # joint information of (group, c) given abl's columns, from cross products: c's with
+            # the base columns are cached (cross_base), the rest are on c's rows only
             idx, E = c.projected(meas)
             C_c = np.vstack([c.cross_base(meas, Xsp), abl.Xp[idx, abl.n_base:].T @ E])
             D_fc = Ef[idx].T @ E
             D = np.block([[D_f, D_fc], [D_fc.T, E.T @ E]])
             return _canonical_correlation(abl.schur(np.hstack([C_f, C_c]), D), cols_f.size)
 
+        found = []
         for c in others:
             if correlation(c) < ALIAS_SCREEN_CORRELATION:
                 continue
@@ -524,9 +533,29 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
                 if best is None or d_bic < best[0]:
                     best = (d_bic, r)
             if best[0] <= ALIAS_DELTA_BIC:
-                out[f.candidate.key].append({"effect": c.effect, **c.place, "delta_bic": float(best[0]),
-                                             "correlation": correlation(best[1])})
-        out[f.candidate.key].sort(key=lambda a: a["delta_bic"])
+                found.append((c, best[0], correlation(best[1])))
+        return found
+
+    def seen_by(c, runs):
+        return np.isin(meas.run[c.projected(meas)[0]], runs).any()
+
+    out = {}
+    for f in accepted:
+        f_runs = np.unique(meas.run[f.rows])
+        others = [c for c in cands if c.key not in keys and seen_by(c, f_runs)]
+        out[f.candidate.key] = [entry(c, d, rho) for c, d, rho in swap([f], others)]
+    diagonal_only = [f for f in accepted if np.all(meas.run_test[meas.run[f.rows]] == "diagonal")]
+    if len(diagonal_only) >= 2:
+        runs = np.unique(meas.run[np.any([f.rows for f in diagonal_only], axis=0)])
+        untested = [c for c in cands if c.evidence.get("testable") is False and seen_by(c, runs)]
+        group = sorted(f.candidate.key for f in diagonal_only)
+        for c, d, rho in swap(diagonal_only, untested):
+            for f in diagonal_only:
+                if not any(a["effect"] == c.effect and all(a.get(k) == v for k, v in c.place.items())
+                           for a in out[f.candidate.key]):
+                    out[f.candidate.key].append(entry(c, d, rho, in_place_of=group))
+    for v in out.values():
+        v.sort(key=lambda a: a["delta_bic"])
     return out
 
 
@@ -1573,7 +1602,9 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     cv_final = np.where(_untestable_rows(state, accepted), np.nan, cv_final)
     cov = state.Ainv * state.sigma2
     w_row = meas.row_weight  # fits are in weighted units; errors are reported in um
-    aliases = _aliases(state, accepted, last_cands, meas, Xsp)
+    ctx = Context(meas, state, shapes, taken, dict(lam), cache)
+    untested = [c for name in names if hasattr(EFFECTS[name], "untested") for c in EFFECTS[name].untested(ctx)]
+    aliases = _aliases(state, accepted, last_cands + untested, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]
         # under noise correlated in time its rows tell info of what independent readings would:

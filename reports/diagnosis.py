@@ -354,15 +354,26 @@ def _on_positioning(effect: dict) -> bool:
 
 
 def _alias_lines(effect: dict, aliases: list) -> list[str]:
-    alt = "; ".join(f"{a['effect']} {_short_place(a)}"
-                    + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f})" for a in aliases)
+    def untested(a):  # an Abbe place whose component's runs are all at one position of its offset axis
+        return (f", which these runs cannot test: the {a['component']} runs are all at one {a['offset_axis']} position"
+                if a.get("testable") is False else "")
+
+    def together(a):  # swapped for several effects at once (core._aliases)
+        return (" in place of " + ", ".join(_key_name(k) for k in a["in_place_of"]) + " together"
+                if a.get("in_place_of") else "")
+
+    alt = "; ".join(f"{a['effect']} {_short_place(a)}{together(a)}"
+                    + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f}{untested(a)})"
+                    for a in aliases)
     hint = _SEPARATE.get("positioning" if _on_positioning(effect) else effect["effect"],
                          "measure runs that see one and not the other")
     if effect["effect"] == "thermal" and _on_positioning(effect):
         hint += ", at two or more temperatures"
-    return [f"   NOT IDENTIFIABLE: these runs explain the data as well with {alt}. The value is one "
-            "resolution of their combination, not a finding about this place; it is not applied to the "
-            f"model. To separate them, {hint}."]
+    hint += "".join(f"; measure {a['component']} at two or more {a['offset_axis']} positions"
+                    for a in aliases if a.get("testable") is False)
+    return [f"   NOT IDENTIFIABLE: these runs explain the data as well{' or better' if min(a['delta_bic'] for a in aliases) < 0 else ''} "
+            f"with {alt}. The value is one resolution of their combination, not a finding about this place; it is "
+            f"not applied to the model. To separate them, {hint}."]
 
 
 def _coverage_lines(method: Mapping) -> list[str]:

@@ -6,8 +6,8 @@ noise, forms up to 25 um), a campaign (components left unmeasured at random, 1-4
 random offsets, forward-only or bidirectional, 1-5 cycles, positions as reached, temperatures,
 cutting runs, 0-4 body diagonals, face diagonals) and up to three undeclared effects, writes it
 as CSV or Parquet, and runs ingest, fit, diagnose, diagnose --apply --report, predict and the
-three exports. It prints, per seed, the effects declared and found, and every command that
-refused or raised. Usage::
+three exports. It prints, per seed, the effects declared and found (a place marked ``?`` is not
+identifiable: reported, never applied), and every command that refused or raised. Usage::
 
     uv run python tests/foreign_fuzz.py 0 60          # seeds 0-59
     uv run python tests/foreign_fuzz.py 3,15,32 x     # these seeds
@@ -148,7 +148,9 @@ def run(seed: int, d: str):
         out[name] = (code, e.getvalue().strip()[-400:], round(time.time() - t, 1))
         if name == "diagnose" and code == 0:
             rep = json.loads(o.getvalue())
-            out["effects"] = [(x["effect"], x.get("plane") or x.get("component")) for x in rep["effects"]]
+            # "?" after the place: not identifiable (reported, never applied)
+            out["effects"] = [(x["effect"], (x.get("plane") or x.get("component"))
+                               + ("" if x["evidence"].get("identifiable", True) else "?")) for x in rep["effects"]]
         if code != 0 and name in ("ingest", "fit"):
             break
     return m, truth, fmt, out

@@ -272,6 +272,77 @@ def test_two_body_diagonals_squareness_planes_not_identifiable_reported_and_not_
     assert "NOT IDENTIFIABLE" in text and "four body diagonals" in text
 
 
+def _abbe_offset_campaign(seed: int, zy_at_two_y: bool) -> tuple[float, list[dict]]:
+    """This tool's campaign on a machine with an Abbe error on ZY with offset Y (ε of 15-30 urad
+    times Y, on a 2-4 m Y axis: up to 120 um) and line-free forms of 3-10 um: two runs of each
+    component (20-29 uneven targets), one at mid-travel and one at 25 % of the other axes, except
+    that both ZY runs are at mid-Y unless ``zy_at_two_y``; three body diagonals of 40 points.
+    Returns (max |ε| urad, runs)."""
+    rng = np.random.default_rng([seed, 515])
+    tr = {"X": (0.0, float(rng.uniform(1500, 3000))), "Y": (0.0, float(rng.uniform(2000, 4000))),
+          "Z": (0.0, float(rng.uniform(400, 800)))}
+    size = float(rng.uniform(15, 30))
+    eps = _smooth(rng, *tr["Z"], size)
+    m = ForeignMachine("ABY", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(3, 10))) for c in COMPONENTS},
+                       noise_um=0.3, abbe={("ZY", "Y"): eps})
+    mid = {a: 0.5 * sum(tr[a]) for a in "XYZ"}
+    runs, k = [], 0
+    for c in COMPONENTS:
+        targets = uneven_targets(rng, *tr[c[0]], int(rng.integers(20, 30)))
+        for j in range(2):
+            k += 1
+            fixed = {a: mid[a] if j == 0 or (c == "ZY" and a == "Y" and not zy_at_two_y)
+                     else tr[a][0] + 0.25 * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], targets, fixed, T0 + dt.timedelta(minutes=25 * k)))
+    hi = np.array([tr[a][1] for a in "XYZ"])
+    for j in (0, 1, 3):
+        a, b = BODY_DIAGONALS[j]
+        runs.append(diagonal_path_run(m, rng, f"D{j}", hi * np.array(a), hi * np.array(b), 40,
+                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
+    return size, runs
+
+
+def test_diagonal_structure_an_untestable_abbe_error_explains_is_not_identifiable_and_not_applied(tmp_path, capsys):
+    """An Abbe error on ZY with offset Y, and both ZY runs at one Y: the straightness runs cannot
+    test it, and the diagonals alone cannot tell ε(z) y along their path from a Z positioning
+    error. On 4 of 4 machines it was taken for a Z positioning error of 67-213 um and three
+    squareness angles (up to 52 urad), all applied (the random sweep's seed 38: 510 um). The
+    places the runs cannot test are now weighed as aliases too (diagnosis.effects.abbe
+    AbbeEffect.untested), also for the diagonal-only effects together (core._aliases): here the
+    Abbe error alone explains the diagonals better than the four (BIC 6-22 lower), so every one
+    is reported as not identifiable, naming it, and none is applied. Measured as the report
+    advises (ZY at two Y positions), the Abbe error is found alone, within 20 %."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    for seed in range(4):
+        size, runs = _abbe_offset_campaign(seed, zy_at_two_y=False)
+        write_csv(concat(runs), tmp_path / f"a{seed}.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / f"a{seed}.csv").table)).to_report("ABY", 1)
+        assert rep["effects"] and all(not e["evidence"]["identifiable"] for e in rep["effects"]), rep["effects"]
+        for e in rep["effects"]:
+            assert any(a["effect"] == "abbe" and a["component"] == "ZY" and a["offset_axis"] == "Y"
+                       and a.get("testable") is False and a["delta_bic"] <= 2.0 for a in e["evidence"]["aliases"]), e
+        text = report_text(rep)
+        assert "which these runs cannot test: the ZY runs are all at one Y position" in text
+        assert "measure ZY at two or more Y positions" in text
+
+        size, runs = _abbe_offset_campaign(seed, zy_at_two_y=True)
+        write_csv(concat(runs), tmp_path / f"b{seed}.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / f"b{seed}.csv").table)).to_report("ABY", 1)
+        (e,) = rep["effects"]
+        assert (e["effect"], e["component"], e["offset_axis"]) == ("abbe", "ZY", "Y") and e["evidence"]["identifiable"]
+        assert e["parameters"]["urad"] == pytest.approx(size, rel=0.2)
+
+    # the command line applies none of them
+    write_csv(concat(_abbe_offset_campaign(0, zy_at_two_y=False)[1]), tmp_path / "c.csv")
+    home, rep, err = _ingest_fit_diagnose(capsys, tmp_path, tmp_path / "c.csv", "ABY", "--apply")
+    assert len(rep["not_applied"]) == len(rep["effects"]) >= 2 and "applied_version" not in rep
+    assert err.count("not applied: ") == len(rep["effects"]) and "not identifiable: the runs cannot tell it from abbe ZY Y" in err
+
+
 def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, list[dict]]:
     """An 8 um load bow on XY; two no-load runs per component near 20 °C, two cutting runs of
     each X component at ``cutting_temperature_c``."""

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..data import AXES, COMPONENTS
+from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import AbbeTerm
 from .base import (Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate,
                    share_apart_from_squareness, visible)
@@ -72,6 +72,40 @@ class AbbeEffect:
                 if c is not None:
                     if c.gate is None:
                         c.gate = _straightness_gate(c, sb.rows, int(tilted) + int(levelled))
+                    out.append(c)
+        return out
+
+
+    def untested(self, ctx: Context) -> list[Candidate]:
+        """Candidates at the places the straightness runs cannot test but the diagonals see:
+        the component's runs all at one position of the offset axis R (within
+        :data:`MIN_OFFSET_SPREAD_MM`), the diagonal rows that see the component spread over R.
+        Never tested or accepted (the change of shape with the offset that defines the effect is
+        not measured), only weighed as another explanation of an accepted effect the diagonals
+        carry (``core._aliases``): diagonals alone cannot tell an ε(p) r along their path from an
+        axis' positioning error. Their evidence says ``"testable": False``."""
+        m = ctx.meas
+        out = []
+        for comp in COMPONENTS:
+            sb = ctx.shape_of(comp)
+            if sb is None:
+                continue
+            diag = diagonal_rows(m, comp[0], comp[1])
+            for r in AXES:
+                if r == comp[0]:
+                    continue
+                rpos = m.pos_mm[:, axis_index(r)]
+                if rows_vary(rpos, sb.rows, MIN_OFFSET_SPREAD_MM) or not rows_vary(rpos, diag, MIN_OFFSET_SPREAD_MM):
+                    continue
+                r_ref = float(np.mean(rpos[sb.rows]))
+                tilted, levelled = _extras(ctx, comp, r, r_ref, sb.spline)
+                c = shape_candidate(
+                    "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
+                    lambda spline, th, comp=comp, r=r, r_ref=r_ref, t=tilted, lv=levelled:
+                        AbbeTerm(comp, r, r_ref, spline, th, t, lv),
+                    "urad", n_extra=int(tilted) + int(levelled), variant_key=(tilted, levelled, "untested"),
+                    evidence={"testable": False})
+                if c is not None:
                     out.append(c)
         return out
 

@@ -115,6 +115,9 @@ class Effect(Protocol):
 
     def candidates(self, ctx: "Context") -> list[Candidate]: ...
 
+    #: Optional: ``untested(ctx) -> list[Candidate]``, places the runs cannot test whose columns
+    #: some runs still see; weighed only as other explanations of accepted effects (aliases).
+
 
 @dataclass
 class Context:
