@@ -173,15 +173,30 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
     return blocks, np.hstack(cols)
 
 
+def at_targets(meas: Measurements, rows: np.ndarray, ip: int) -> np.ndarray:
+    """(n,) positions of axis ``ip`` on every row, the straightness ``rows`` (n,) bool of one
+    component at their targets (:func:`fitting.component.cluster_positions`' centres), as
+    fitting's ``lsq`` takes them: readings of one target written 1e-4-0.05 mm apart (as reached,
+    or rounded to float32) would otherwise alone determine the shape's directions that vanish at
+    every target, and a near-zero smoothing fits the noise between them (YX and ZY shapes of 0.8
+    and 2.9 mm from 14 and 6 targets on the random sweep's seed 34). Other rows keep theirs."""
+    p = meas.pos_mm[:, ip].copy()
+    if np.any(rows):
+        gid, centres = cluster_positions(p[rows], TARGET_TOL_MM)
+        p[rows] = centres[gid]
+    return p
+
+
 def _basis(meas: Measurements, comp: str, rows: np.ndarray, breaks_mm: np.ndarray):
     """Component ``comp``'s line-free spline on ``breaks_mm``, its columns ``u_Q b_j(p)`` on
-    every row (n, k) and those columns projected (run nuisance off, rows weighted) on its
-    straightness ``rows`` (n,) bool: ``(spline, X (n, k), Bp (rows.sum(), k))``."""
+    every row (n, k), its straightness ``rows`` (n,) bool at their targets (:func:`at_targets`),
+    and those columns projected (run nuisance off, rows weighted) on ``rows``:
+    ``(spline, X (n, k), Bp (rows.sum(), k))``."""
     ip, iq = AXES.index(comp[0]), AXES.index(comp[1])
     spline = LineFreeSpline(breaks_mm)
     X = np.zeros((meas.n, spline.k))
     vis = meas.u[:, iq] != 0.0
-    X[vis] = spline.design(meas.pos_mm[vis, ip]) * meas.u[vis, iq][:, None]
+    X[vis] = spline.design(at_targets(meas, rows, ip)[vis]) * meas.u[vis, iq][:, None]
     return spline, X, meas.project(X)[rows]
 
 
@@ -222,7 +237,7 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     # the projected design on the straightness rows only (whole runs: project_rows, O(rows k))
     idx = np.flatnonzero(rows)
     spline = LineFreeSpline(np.sort(np.concatenate([breaks_mm, mids])))
-    Bp = meas.project_rows(spline.design(meas.pos_mm[idx, ip]) * meas.u[idx, iq][:, None], idx)
+    Bp = meas.project_rows(spline.design(at_targets(meas, rows, ip)[idx]) * meas.u[idx, iq][:, None], idx)
     b = spline.design(mids)  # (j, k)
     var = np.einsum("ij,ji->i", b, np.linalg.solve(Bp.T @ Bp + lam * spline.penalty, b.T))  # / sigma^2
     bound = MIDPOINT_POSTERIOR_SD_NOISE_SPARSE if breaks_mm.size < MIN_TARGETS_PER_PASS else MIDPOINT_POSTERIOR_SD_NOISE

@@ -89,7 +89,13 @@ class _PSplineCore:
 
     def __init__(self, prep: Prepared, max_segments: int = LSQ_MAX_SEGMENTS):
         span = prep.hi - prep.lo
-        u = (prep.p - prep.lo) / span
+        # each reading at its target (the centre of its positions, Prepared.centres_mm): a
+        # position written as reached, or rounded to float32, differs from its target's other
+        # readings by 1e-4-0.05 mm, and with knots at the targets those differences alone would
+        # determine the spline's directions that vanish at every target: at the GCV's near-zero
+        # smoothing they fitted the noise between readings 1e-4 mm apart, a 6-target ZY shape
+        # swinging +-4.8 mm between its targets on the random sweep's seed 34
+        u = (prep.centres_mm[prep.gid] - prep.lo) / span
         br = _knots(prep, max_segments)
         t = np.concatenate([[0.0] * 3, br, [1.0] * 3])
         K = t.size - 4

@@ -679,6 +679,37 @@ def test_diagonals_that_each_sample_an_axis_at_their_own_positions_resolve_it_no
     assert all(int(e["evidence"]["variant"].split()[0]) <= 19 for e in pos)
 
 
+def test_readings_of_one_target_written_apart_do_not_let_a_shape_swing_between_targets(tmp_path, capsys):
+    """The random sweep's seed 34 (tests/foreign_fuzz.py), written as float32 Parquet: ZY has 6
+    targets over 2.3 m in two runs, YX 14, and a target's readings come out 1e-4 mm apart. With
+    knots at the targets those differences alone determined the spline's directions that vanish
+    at every target, and at GCV's near-zero smoothing they fitted the noise between the readings:
+    ZY swung +-4.8 mm between its targets in ``fit`` (the export refused the 4836 um table), and
+    YX and ZY reached 0.8 and 2.9 mm in the diagnosis' model. Each reading is now taken at its
+    target (fitting's lsq, diagnosis.shapes.at_targets): every shape of both models stays within
+    the machine's forms (at most 25 um), and the tables export."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from fitting import fit_machine
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    machine, runs, _, fmt, _ = foreign_fuzz.campaign(34)
+    assert fmt == "parquet32"
+    path = tmp_path / "f34.parquet"
+    write_parquet(concat(runs), path, float32=True)
+    columns = table_columns(read_v1(path).table)
+    for model in (fit_machine(columns, method="lsq").model, diagnose(columns).base_model()):
+        for name, c in model.components.items():
+            p = np.linspace(*c.travel_mm, 2001)
+            assert np.abs(c.shape(p)).max() < 25.0 + 3 * machine.noise_um, (name, np.abs(c.shape(p)).max())
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", machine.machine_id]) == 0
+    assert main(["--home", home, "export", "--machine", machine.machine_id, "--format", "csv",
+                 "--out", str(tmp_path / "e")]) == 0
+
+
 def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honestly(tmp_path):
     """δz(x) changes with the Z position (an Abbe error, 20 urad), but only one run of XZ was
     taken away from mid-Z. Holding that run out leaves the training runs at one offset, where
@@ -1216,8 +1247,9 @@ def test_a_column_the_model_already_holds_adds_nothing_to_the_fit_whatever_its_u
     """FitState.extend on the positioning campaign's final model (a scale on X in it): a Y or Z
     positioning candidate with its scale column (um/mm, beside spline coefficients of order 1)
     is, along body diagonals, the X scale's column again. Its RSS must be the candidate's without
-    that column (to 1e-9). Unequilibrated, the rank check passed a 1e-14 pivot and the RSS came
-    out 0.09-0.36 um^2 low here, in another campaign 0 (a BIC gain of 1.9e6)."""
+    that column, to 1e-8 (the RSS is y'y - 2 theta'b + theta'G theta, whose rounding is ~1e-9-1e-8
+    of it here). Unequilibrated, the rank check passed a 1e-14 pivot and the RSS came out
+    0.09-0.36 um^2 (3e-4 of it) low here, in another campaign 0 (a BIC gain of 1.9e6)."""
     from diagnosis.basis import LineFreeSpline
     from diagnosis.terms import PositioningTerm, prepare_state
 
@@ -1232,7 +1264,7 @@ def test_a_column_the_model_already_holds_adds_nothing_to_the_fit_whatever_its_u
         B = PositioningTerm(comp, spline, np.zeros(spline.k + 1)).basis(m.pos_mm, rs)
         E = m.project(np.einsum("ni,nik->nk", m.u, B))
         with_scale, without = st.extend(E), st.extend(E[:, :-1])
-        assert with_scale.rss == pytest.approx(without.rss, rel=1e-9), comp
+        assert with_scale.rss == pytest.approx(without.rss, rel=1e-8), comp
 
 
 #: Random campaigns per plan in the positioning test.
