@@ -1550,7 +1550,20 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                     continue
                 abl = state.drop(np.arange(f.cols.start, f.cols.stop))
                 cv_abl = abl.cv_residual()
-                ok = f.rows & _validated(cv_now, cv_abl) & ~untestable
+                valid = _validated(cv_now, cv_abl) & ~untestable
+                # nor may it predict the other runs worse (pooled, by the practical size): a
+                # positioning term seen through two face diagonals that no fold can predict (an
+                # Abbe error and a load there, neither testable) doubled a ZY straightness run's
+                # held-out error (5.7 -> 12.5 um RMS: the random sweep's seed 16), the report's
+                # overall error with the effects 2.1x that without
+                other = valid & ~f.rows
+                if other.any():
+                    harm = float(np.sqrt(max(float(np.mean(cv_now[other] ** 2) - np.mean(cv_abl[other] ** 2)), 0.0))) / sig
+                    if harm > MIN_CV_GAIN_SIGMA:
+                        if worst is None or -harm < worst[0]:
+                            worst = (-harm, f, abl)
+                        continue
+                ok = f.rows & valid
                 # the CV judges the effect only where its evidence is: the in-sample RSS it
                 # removes must lie mostly (CV_EVIDENCE_FRAC) in runs whose fold keeps most of
                 # the data's information about it. Otherwise (e.g. an Abbe error seen through the
