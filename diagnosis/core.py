@@ -1551,19 +1551,22 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 abl = state.drop(np.arange(f.cols.start, f.cols.stop))
                 cv_abl = abl.cv_residual()
                 valid = _validated(cv_now, cv_abl) & ~untestable
-                # nor may it predict the other runs worse (pooled, by the practical size): a
-                # positioning term seen through two face diagonals that no fold can predict (an
-                # Abbe error and a load there, neither testable) doubled a ZY straightness run's
-                # held-out error (5.7 -> 12.5 um RMS: the random sweep's seed 16), the report's
-                # overall error with the effects 2.1x that without
+                ok = f.rows & valid
+                # where no fold can test it on its own runs, what it does to the others' held-out
+                # error is the only out-of-sample evidence: it must not predict them worse
+                # (pooled) by more than the practical size. A positioning term seen through two
+                # face diagonals that no fold can predict (an Abbe error and a load there, neither
+                # testable) doubled the one ZY run's held-out error (5.7 -> 12.5 um RMS: the random
+                # sweep's seed 16), the report's overall error with the effects 2.1x that without.
+                # An effect its own runs test is judged there: beside a true Abbe error on XY (seed
+                # 22) the one YX run, predicted from one diagonal, came out worse too.
                 other = valid & ~f.rows
-                if other.any():
+                if not ok.any() and other.any():
                     harm = float(np.sqrt(max(float(np.mean(cv_now[other] ** 2) - np.mean(cv_abl[other] ** 2)), 0.0))) / sig
                     if harm > MIN_CV_GAIN_SIGMA:
                         if worst is None or -harm < worst[0]:
                             worst = (-harm, f, abl)
                         continue
-                ok = f.rows & valid
                 # the CV judges the effect only where its evidence is: the in-sample RSS it
                 # removes must lie mostly (CV_EVIDENCE_FRAC) in runs whose fold keeps most of
                 # the data's information about it. Otherwise (e.g. an Abbe error seen through the

@@ -710,16 +710,18 @@ def test_readings_of_one_target_written_apart_do_not_let_a_shape_swing_between_t
                  "--out", str(tmp_path / "e")]) == 0
 
 
-def test_an_effect_that_predicts_the_other_runs_worse_is_dropped(tmp_path, capsys):
+def test_an_effect_no_fold_tests_that_predicts_the_other_runs_worse_is_dropped(tmp_path, capsys):
     """The random sweep's seed 16 (tests/foreign_fuzz.py: an Abbe error on XZ with offset Z and
     a load on YX, neither testable by its runs; ZX unmeasured, so the body and ZX face diagonals
     are left out). A Z positioning term was accepted from the two remaining face diagonals, which
     no fold can predict, so the backward check's cross-validation on its own rows had nothing to
     judge; yet it took up part of what those runs carry and doubled a ZY straightness run's
     held-out error (5.7 -> 12.5 um RMS), the report's overall error with the effects 2.1x that
-    without (5.37 against 2.53 um). The check now also compares the other runs' held-out error
-    with and without each effect: the term is dropped, and the error with the effects found is
-    the error without."""
+    without (5.37 against 2.53 um). Where no fold tests an effect on its own runs, the check now
+    compares the other runs' held-out error with and without it: the term is dropped, and the
+    error with the effects found is the error without. An effect its own runs test is judged
+    there alone: on seed 22 a true Abbe error on XY with offset Y (XY's runs at four Y positions)
+    makes the one YX run, predicted from one diagonal, worse too, and it is kept."""
     import foreign_fuzz
 
     machine, runs, _, _, _ = foreign_fuzz.campaign(16)
@@ -729,6 +731,12 @@ def test_an_effect_that_predicts_the_other_runs_worse_is_dropped(tmp_path, capsy
     assert [e for e in rep["effects"] if e["effect"] == "positioning"] == []
     assert rep["error_after_um"]["rms"] <= rep["error_before_um"]["rms"] * 1.001, (rep["error_before_um"],
                                                                                   rep["error_after_um"])
+
+    machine, runs, _, _, _ = foreign_fuzz.campaign(22)
+    assert list(machine.abbe) == [("XY", "Y")]
+    write_parquet(concat(runs), tmp_path / "f22.parquet")
+    _, rep, _ = _ingest_fit_diagnose(capsys, tmp_path / "f22", tmp_path / "f22.parquet", machine.machine_id)
+    assert [(e["effect"], e["component"], e["offset_axis"]) for e in rep["effects"]] == [("abbe", "XY", "Y")]
 
 
 def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honestly(tmp_path):
