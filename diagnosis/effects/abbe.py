@@ -49,32 +49,7 @@ class AbbeEffect:
     needs = f"runs of the same component at positions of another axis at least {MIN_OFFSET_SPREAD_MM:g} mm apart"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
-        m = ctx.meas
-        out = []
-        for comp in COMPONENTS:
-            sb = ctx.shape_of(comp)
-            if sb is None:
-                continue
-            for r in AXES:
-                if r == comp[0]:
-                    continue
-                rpos = m.pos_mm[:, axis_index(r)]
-                if not rows_vary(rpos, sb.rows, MIN_OFFSET_SPREAD_MM):
-                    continue
-                r_ref = float(np.mean(rpos[sb.rows]))
-                tilted, levelled = _extras(ctx, comp, r, r_ref, sb.spline)
-                c = shape_candidate(
-                    "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
-                    lambda spline, th, comp=comp, r=r, r_ref=r_ref, t=tilted, lv=levelled:
-                        AbbeTerm(comp, r, r_ref, spline, th, t, lv),
-                    "urad", n_extra=int(tilted) + int(levelled), variant_key=(tilted, levelled),
-                    evidence={"level_is_also": f"positioning:{comp[1]}{comp[1]}"} if levelled else None)
-                if c is not None:
-                    if c.gate is None:
-                        c.gate = _straightness_gate(c, sb.rows, int(tilted) + int(levelled))
-                    out.append(c)
-        return out
-
+        return [c for comp, r, sb in _places(ctx, tested=True) if (c := _candidate(ctx, comp, r, sb, True)) is not None]
 
     def untested(self, ctx: Context) -> list[Candidate]:
         """Candidates at the places the straightness runs cannot test but the diagonals see:
@@ -84,30 +59,47 @@ class AbbeEffect:
         not measured), only weighed as another explanation of an accepted effect the diagonals
         carry (``core._aliases``): diagonals alone cannot tell an ε(p) r along their path from an
         axis' positioning error. Their evidence says ``"testable": False``."""
-        m = ctx.meas
-        out = []
-        for comp in COMPONENTS:
-            sb = ctx.shape_of(comp)
-            if sb is None:
+        return [c for comp, r, sb in _places(ctx, tested=False) if (c := _candidate(ctx, comp, r, sb, False)) is not None]
+
+
+def _places(ctx: Context, tested: bool):
+    """``(component, offset axis, shape block)`` of every Abbe place: with ``tested``, where the
+    component's straightness runs spread over the offset axis by :data:`MIN_OFFSET_SPREAD_MM`;
+    without, where they do not and the diagonal rows that see the component do."""
+    m = ctx.meas
+    for comp in COMPONENTS:
+        sb = ctx.shape_of(comp)
+        if sb is None:
+            continue
+        diag = diagonal_rows(m, comp[0], comp[1])
+        for r in AXES:
+            if r == comp[0]:
                 continue
-            diag = diagonal_rows(m, comp[0], comp[1])
-            for r in AXES:
-                if r == comp[0]:
-                    continue
-                rpos = m.pos_mm[:, axis_index(r)]
-                if rows_vary(rpos, sb.rows, MIN_OFFSET_SPREAD_MM) or not rows_vary(rpos, diag, MIN_OFFSET_SPREAD_MM):
-                    continue
-                r_ref = float(np.mean(rpos[sb.rows]))
-                tilted, levelled = _extras(ctx, comp, r, r_ref, sb.spline)
-                c = shape_candidate(
-                    "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
-                    lambda spline, th, comp=comp, r=r, r_ref=r_ref, t=tilted, lv=levelled:
-                        AbbeTerm(comp, r, r_ref, spline, th, t, lv),
-                    "urad", n_extra=int(tilted) + int(levelled), variant_key=(tilted, levelled, "untested"),
-                    evidence={"testable": False})
-                if c is not None:
-                    out.append(c)
-        return out
+            rpos = m.pos_mm[:, axis_index(r)]
+            spread = rows_vary(rpos, sb.rows, MIN_OFFSET_SPREAD_MM)
+            if spread if tested else not spread and rows_vary(rpos, diag, MIN_OFFSET_SPREAD_MM):
+                yield comp, r, sb
+
+
+def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate | None:
+    """The candidate at (``comp``, offset ``r``) on shape block ``sb``: ε's line-free shape over
+    the component's travel with the tilt and level :func:`_extras` gives it, ``r`` about the
+    straightness runs' mean position; a tested one gated by its shape on those runs
+    (:func:`_straightness_gate`), an untested one marked ``"testable": False``."""
+    r_ref = float(np.mean(ctx.meas.pos_mm[sb.rows, axis_index(r)]))
+    tilted, levelled = _extras(ctx, comp, r, r_ref, sb.spline)
+    n_extra = int(tilted) + int(levelled)
+    evidence = {"level_is_also": f"positioning:{comp[1]}{comp[1]}"} if levelled else {}
+    if not tested:
+        evidence["testable"] = False
+    c = shape_candidate(
+        "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
+        lambda spline, th: AbbeTerm(comp, r, r_ref, spline, th, tilted, levelled),
+        "urad", n_extra=n_extra, variant_key=(tilted, levelled) + (() if tested else ("untested",)),
+        evidence=evidence or None)
+    if c is not None and tested and c.gate is None:
+        c.gate = _straightness_gate(c, sb.rows, n_extra)
+    return c
 
 
 def _straightness_gate(c: Candidate, rows: np.ndarray, n_extra: int) -> Candidate:
