@@ -1112,7 +1112,7 @@ def _standin_columns(meas: Measurements, comps) -> tuple[np.ndarray, dict]:
     if not blocks:
         return np.zeros((meas.n, 0)), segs
     X = np.hstack(blocks)
-    U, sv, Vt = np.linalg.svd(meas.project(X), full_matrices=False)
+    _, sv, Vt = np.linalg.svd(meas.project(X), full_matrices=False)
     keep = sv > STANDIN_RCOND * max(float(sv.max(initial=0.0)), 1e-300)
     return X @ (Vt[keep].T / sv[keep]), segs
 
@@ -1552,28 +1552,22 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 cv_abl = abl.cv_residual()
                 valid = _validated(cv_now, cv_abl) & ~untestable
                 ok = f.rows & valid
-                # where no fold can test it on its own runs, what it does to the others' held-out
-                # error is the only out-of-sample evidence: it must not predict them worse
-                # (pooled) by more than the practical size. A positioning term seen through two
-                # face diagonals that no fold can predict (an Abbe error and a load there, neither
-                # testable) doubled the one ZY run's held-out error (5.7 -> 12.5 um RMS: the random
-                # sweep's seed 16), the report's overall error with the effects 2.1x that without.
-                # An effect its own runs test is judged there: beside a true Abbe error on XY (seed
-                # 22) the one YX run, predicted from one diagonal, came out worse too.
-                other = valid & ~f.rows
-                if not ok.any() and other.any():
-                    harm = float(np.sqrt(max(float(np.mean(cv_now[other] ** 2) - np.mean(cv_abl[other] ** 2)), 0.0))) / sig
-                    if harm > MIN_CV_GAIN_SIGMA:
-                        if worst is None or -harm < worst[0]:
-                            worst = (-harm, f, abl)
-                        continue
                 # the CV judges the effect only where its evidence is: the in-sample RSS it
                 # removes must lie mostly (CV_EVIDENCE_FRAC) in runs whose fold keeps most of
                 # the data's information about it. Otherwise (e.g. an Abbe error seen through the
                 # one run at another offset, squareness through three body diagonals) BIC decides.
-                if not ok.any():
+                # Where no fold can test it on its own runs at all, what it does to the others'
+                # held-out error is the only out-of-sample evidence, and it must not predict them
+                # worse: a positioning term seen through two face diagonals that no fold can
+                # predict (an Abbe error and a load there, neither testable) doubled the one ZY
+                # run's held-out error (5.7 -> 12.5 um RMS: the random sweep's seed 16), the
+                # report's overall error with the effects 2.1x that without. An effect its own
+                # runs test is judged there: beside a true Abbe error on XY (seed 22) the one YX
+                # run, predicted from one diagonal, came out worse too.
+                judged = ok if ok.any() else valid & ~f.rows
+                if not judged.any():
                     continue
-                r_a, r_b = cv_now[ok], cv_abl[ok]
+                r_a, r_b = cv_now[judged], cv_abl[judged]
                 d_ms = float(np.mean(r_b**2) - np.mean(r_a**2))  # > 0: the effect predicts better
                 # Wherever the CV can test an effect, it must not predict worse with it than
                 # without, by more than the practical size: an effect of the wrong form (a linear
@@ -1583,6 +1577,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 if harm > MIN_CV_GAIN_SIGMA:
                     if worst is None or -harm < worst[0]:
                         worst = (-harm, f, abl)
+                    continue
+                if not ok.any():  # judged by the other runs: no harm is all they can tell
                     continue
                 d_rss = abl.residual() ** 2 - r_now**2
                 if not d_rss[ok].sum() >= CV_EVIDENCE_FRAC * d_rss[f.rows].sum():
