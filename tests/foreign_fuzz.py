@@ -14,6 +14,12 @@ identifiable: reported, never applied), and every command that refused or raised
 
 The 2026-12-15 sweep of seeds 0-59 found the knots of positions written as reached (``fit``
 refused two machines) and effects taking an unmeasured component's form along the diagonals.
+The next found shapes resolved finer than one diagonal run's points (seed 38), positioning terms
+standing in for Abbe errors the runs cannot test (3, 35, 38), shapes swinging millimetres between
+targets whose readings were written 1e-4 mm apart (34), a term no fold tests that spoilt another
+run's prediction (16), and lost squareness wherever a component went unmeasured (1, 19, 29, 40).
+Still open: seed 25 (0.05 mm scatter about the targets of a 237 mm axis, above the target
+tolerance: a 1.6 mm table, which the export refuses).
 """
 import contextlib
 import datetime as dt
