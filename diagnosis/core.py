@@ -507,6 +507,8 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
     def swap(group: list, others: list) -> list:
         """[(c, delta_bic, correlation)] of the candidates ``others`` that explain the data within
         ALIAS_DELTA_BIC of the accepted effects ``group`` together."""
+        if not others:  # no state to build
+            return []
         cols_f = np.concatenate([np.arange(f.cols.start, f.cols.stop) for f in group])
         abl = state.drop(cols_f)
         Ef = state.Xp[:, cols_f]
@@ -984,13 +986,12 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     if unknown:
         raise ValueError(f"diagnose: unknown effects {unknown}; registered: {sorted(EFFECTS)}")
     args = (names, base_method, folds, max_effects)
+    d = _diagnose_rows(columns, *args)
     # diagonals that see a component no straightness run measured: its form, where it is more
     # than the noise, would be taken for the effects the diagonals see; the model holds a free
     # shape of it there (:func:`_standin_columns`), and the rows are left out where the model
     # still leaves structure on them
-    comps = _unmeasured_rows(Measurements.from_columns(columns))[1]
-    d = _diagnose_rows(columns, *args, standins=tuple(comps))
-    unseen = _unmeasured_rows(d.meas)[0]
+    unseen, comps = _unmeasured_rows(d.meas)
     if not unseen.any():
         return d
     runs = np.unique(d.meas.run[unseen])
@@ -1006,15 +1007,12 @@ def diagnose(columns: Mapping[str, np.ndarray], *, base_method: str = "lsq", fol
     return d
 
 
-def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.ndarray | None = None,
-                   standins: tuple = ()) -> Diagnosis:
-    """:func:`diagnose` of the rows of ``columns`` not in ``drop`` (n,) bool (caller's order),
-    with free shapes of the unmeasured components ``standins`` in the base model
-    (:func:`_standin_columns`)."""
+def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.ndarray | None = None) -> Diagnosis:
+    """:func:`diagnose` of the rows of ``columns`` not in ``drop`` (n,) bool (caller's order)."""
     meas, outliers, noise = _screened(columns, drop)
     no_temp = _runs_without_temperature(meas)
     if not no_temp.any():
-        return _diagnose(columns, meas, names, base_method, folds, max_effects, standins=standins, outliers=outliers,
+        return _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers,
                          noise=noise)
     # runs without a temperature on a machine whose other runs have one: at 20 °C (what the model
     # takes them at) a run measured warm contradicts a thermal change the others show. Diagnosed
@@ -1023,11 +1021,11 @@ def _diagnose_rows(columns, names, base_method, folds, max_effects, drop: np.nda
     drop_t = np.zeros(np.asarray(columns["error_um"]).shape[0], dtype=bool) if drop is None else drop.copy()
     drop_t[meas.order[no_temp[meas.run]]] = True
     meas_t, outliers_t, noise_t = _screened(columns, drop_t)
-    d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, standins=standins, outliers=outliers_t,
+    d = _diagnose(columns, meas_t, names, base_method, folds, max_effects, outliers=outliers_t,
                   noise=noise_t)
     thermal = sorted(str(f.candidate.place["component"]) for f in d.effects if f.candidate.effect == "thermal")
     if not thermal:
-        d = _diagnose(columns, meas, names, base_method, folds, max_effects, standins=standins, outliers=outliers,
+        d = _diagnose(columns, meas, names, base_method, folds, max_effects, outliers=outliers,
                       noise=noise)
     d.outliers["without_temperature"] = {**entry, "left_out": bool(thermal), "thermal_components": thermal}
     return d
@@ -1402,8 +1400,7 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
               drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None,
-              row_info: np.ndarray | None = None, drift_refused: bool = False,
-              standins: tuple = ()) -> "Diagnosis":
+              row_info: np.ndarray | None = None, drift_refused: bool = False) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance;
     and, once, if some kinds of run carry noise correlated in time (:func:`_pass_pattern`), the
@@ -1411,12 +1408,12 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     (:func:`_time_correlation_info`): every test's likelihood ratio scaled by its rows' share
     (:func:`_info_gain`). A drift the white-noise test found is then judged again with that share
     (:func:`_drift_under_correlation`); refused, the diagnosis runs once more without it and with
-    ``drift_refused`` (no drift test), measuring the share there. ``standins``: unmeasured
-    components whose free shapes along the diagonals join the base model (:func:`_standin_columns`;
-    :func:`diagnose`)."""
+    ``drift_refused`` (no drift test), measuring the share there. The components no straightness
+    run of ``meas`` measured get free shapes along the diagonals that see them in the base model
+    (:func:`_standin_columns`)."""
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
-    Xu, standin_segments = _standin_columns(meas, standins)
+    Xu, standin_segments = _standin_columns(meas, _unmeasured_rows(meas)[1])
     Xs = np.hstack([Xs, Xu])  # the stand-ins are base columns, unpenalised (penalty_matrix: zeros)
     lam = {b.comp: b.lam for b in shapes}
     fold_of_run = make_folds(meas, min(folds, meas.R))
@@ -1605,7 +1602,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         reweighted = one_pass_weights(meas, state.residual() / meas.row_weight, leverage, *noise)
         if reweighted is not None:
             return _diagnose(columns, meas.with_weights(reweighted[0]), names, base_method, folds, max_effects,
-                             standins=standins, drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]),
+                             drift=drift, outliers=outliers, noise=(reweighted[1], noise[1]),
                              row_info=row_info, drift_refused=drift_refused)
     sigma = float(np.sqrt(state.sigma2))
     cv_final = state.cv_residual()
@@ -1615,7 +1612,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     cov = state.Ainv * state.sigma2
     w_row = meas.row_weight  # fits are in weighted units; errors are reported in um
     ctx = Context(meas, state, shapes, taken, dict(lam), cache)
-    untested = [c for name in names if hasattr(EFFECTS[name], "untested") for c in EFFECTS[name].untested(ctx)]
+    untested = [c for name in names if accepted and hasattr(EFFECTS[name], "untested")
+                for c in EFFECTS[name].untested(ctx)]
     aliases = _aliases(state, accepted, last_cands + untested, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]
@@ -1667,7 +1665,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         if found is not None and _drift_passes(found[0]):
             runs = np.zeros(meas.R, dtype=bool)
             runs[found[1]] = True
-            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects, standins=standins,
+            return _diagnose(columns, meas.with_drift(runs), names, base_method, folds, max_effects,
                              drift=found[0], outliers=outliers, noise=noise, row_info=row_info)
     if row_info is None:
         info_rows = _time_correlation_info(meas, unexplained)
@@ -1677,8 +1675,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                 if not _drift_passes(drift):  # refused: the diagnosis again without it, and the
                     # noise's correlation measured there (the rates took up part of it)
                     return _diagnose(columns, replace(meas, drift_runs=None), names, base_method, folds, max_effects,
-                                     standins=standins, outliers=outliers, noise=noise, drift_refused=True)
-            return _diagnose(columns, meas, names, base_method, folds, max_effects, standins=standins, drift=drift,
+                                     outliers=outliers, noise=noise, drift_refused=True)
+            return _diagnose(columns, meas, names, base_method, folds, max_effects, drift=drift,
                              outliers=outliers, noise=noise, row_info=info_rows, drift_refused=drift_refused)
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))

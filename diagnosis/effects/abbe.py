@@ -71,7 +71,7 @@ def _places(ctx: Context, tested: bool):
         sb = ctx.shape_of(comp)
         if sb is None:
             continue
-        diag = diagonal_rows(m, comp[0], comp[1])
+        diag = None if tested else diagonal_rows(m, comp[0], comp[1])
         for r in AXES:
             if r == comp[0]:
                 continue
