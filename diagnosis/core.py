@@ -54,7 +54,7 @@ from .data import AXES, COMPONENTS, Measurements, diagonal_rows
 from .effects import EFFECTS, Candidate, Context
 from .joint import FitState, _solve_spd, evidence_parts, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
-from .shapes import (TARGET_TOL_MM, DemmlerReinsch, build_shapes, distinct_positions, penalty_matrix,
+from .shapes import (TARGET_TOL_MM, DemmlerReinsch, at_targets, build_shapes, distinct_positions, penalty_matrix,
                      targets_of_one_run)
 
 __all__ = ["diagnose", "Diagnosis", "FoundEffect", "DEFAULT_FOLDS", "MAX_EFFECTS", "UNEXPLAINED_ALPHA", "ablate"]
@@ -287,7 +287,7 @@ class Diagnosis:
             setup = np.column_stack([zm - slope * pm, slope])
             r = z - setup[g, 0] - setup[g, 1] * p
             shape = b.spline.to_piecewise(th[b.cols])
-            ft = b.spline.evaluate(th[b.cols], distinct_positions(p))
+            ft = b.spline.evaluate(th[b.cols], distinct_positions(p, m.run[rows]))
             sigma_c = sigma / float(np.median(m.row_weight[rows]))  # the noise of its instrument, um
             stats = {"n_points": int(rows.size), "n_runs": int(runs.size), "n_targets": int(b.n_targets),
                      "n_params": float(edf_rows[b.cols].sum()), "n_knots": int(shape.breaks_mm.size),
@@ -603,7 +603,8 @@ def gcv_lam(state: FitState, effects: list, shapes, comps, fixed=()) -> dict:
             # the runs no effect touches measure the shape alone: GCV there does not depend on
             # how well an effect's own shape is resolved
             n_eff = clean.size - int(np.sum(m.nuisance_per_run[np.unique(m.run[clean])]))
-            dr = DemmlerReinsch(state.Xp[clean, b.cols], state.yp[clean], b.omega, n_eff)
+            n_pos = np.unique(at_targets(m, b.rows, AXES.index(b.comp[0]))[clean]).size
+            dr = DemmlerReinsch(state.Xp[clean, b.cols], state.yp[clean], b.omega, n_eff, n_pos)
             out[b.comp] = dr.gcv_choose()
             continue
         b.dr.set_y(state.yp[rows] - contrib)
@@ -1216,7 +1217,7 @@ def _beyond_straightness(meas: Measurements) -> tuple[np.ndarray, dict | None]:
         if not rows.any() or not diag.any():
             continue
         ip = AXES.index(c[0])
-        targets = distinct_positions(meas.pos_mm[rows, ip])
+        targets = distinct_positions(meas.pos_mm[rows, ip], meas.run[rows])
         lo, hi = float(targets[0]), float(targets[-1])
         tol = max(TARGET_TOL_MM, BEYOND_TOL_SPACING * (hi - lo) / max(targets.size - 1, 1))
         p = meas.pos_mm[:, ip]

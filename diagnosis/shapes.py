@@ -46,11 +46,11 @@ MIDPOINT_POSTERIOR_SD_NOISE = 3.0
 MIDPOINT_POSTERIOR_SD_NOISE_SPARSE = 1.0
 
 
-def distinct_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM) -> np.ndarray:
-    """Sorted distinct positions: the targets as the fits group them
-    (:func:`fitting.component.cluster_positions`: chains closer than ``tol_mm``, or than 0.01 %
-    of their span, merged to their mean)."""
-    return cluster_positions(np.asarray(p_mm, dtype=float), tol_mm)[1]
+def distinct_positions(p_mm: np.ndarray, run: np.ndarray | None = None, tol_mm: float = TARGET_TOL_MM) -> np.ndarray:
+    """Sorted distinct positions of ``p_mm`` (n,) of runs ``run`` (n,): the targets as the fits
+    group them (:func:`fitting.component.cluster_positions`: chains closer than ``tol_mm``, than
+    0.01 % of their span or than one run's scatter about its targets, merged to their mean)."""
+    return cluster_positions(np.asarray(p_mm, dtype=float), tol_mm, run)[1]
 
 
 def targets_of_one_run(meas: Measurements, rows: np.ndarray, ip: int) -> int:
@@ -72,24 +72,34 @@ def targets_of_one_run(meas: Measurements, rows: np.ndarray, ip: int) -> int:
         return 0
     run = meas.run[idx]
     p = meas.pos_mm[idx, ip]
-    return max(distinct_positions(p[run == r]).size for r in np.unique(run))
+    return max(distinct_positions(p[run == r], run[run == r]).size for r in np.unique(run))
 
 
 class DemmlerReinsch:
     """Penalised fit ``min ||y - B c||^2 + lam c' Omega c`` in its eigen-basis.
 
     Parameters: Bp (m, k) projected basis, yp (m,), omega (k, k) positive definite, n_eff
-    (m minus nuisance parameters). ``Atil`` (m, r) orthonormal, ``mu`` (r,) so that the smoother
-    is ``S_lam = Atil diag(mu / (mu + lam)) Atil'``.
+    (m minus nuisance parameters), n_positions: the distinct positions of the m rows, if known.
+    ``Atil`` (m, r) orthonormal, ``mu`` (r,) so that the smoother is
+    ``S_lam = Atil diag(mu / (mu + lam)) Atil'``.
+
+    Rows at G distinct positions, each run's line taken off, determine at most G - 2 of the k
+    line-free directions: the k - G + 2 others have mu = 0 exactly, in floating point a roundoff
+    of up to 6e-12 of the largest (the random sweep's seed 25, tests/foreign_fuzz.py), above
+    the relative floor of 1e-12, which then drew GCV to its lowest lam. Given ``n_positions``
+    they are dropped by count, the lowest of the ascending mu.
     """
 
-    def __init__(self, Bp: np.ndarray, yp: np.ndarray, omega: np.ndarray, n_eff: int):
+    def __init__(self, Bp: np.ndarray, yp: np.ndarray, omega: np.ndarray, n_eff: int,
+                 n_positions: int | None = None):
         e, E = np.linalg.eigh(omega)
         e = np.maximum(e, e.max() * 1e-14)
         W = E / np.sqrt(e)
         A = Bp @ W
         mu, V = np.linalg.eigh(A.T @ A)
         keep = mu > mu.max() * 1e-12
+        if n_positions is not None:
+            keep[: max(mu.size - (int(n_positions) - 2), 0)] = False
         self.mu = mu[keep]
         self.Atil = (A @ V[:, keep]) / np.sqrt(self.mu)
         self.n_eff = int(n_eff)
@@ -149,7 +159,7 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
         if not np.any(rows):
             continue
         ip = AXES.index(c[0])
-        targets = distinct_positions(meas.pos_mm[rows, ip])
+        targets = distinct_positions(meas.pos_mm[rows, ip], meas.run[rows])
         if targets.size < 4:
             raise ValueError(f"diagnose: component {c} has {targets.size} distinct positions; at least 4 are needed")
         if targets.size - 1 <= MAX_SEGMENTS:
@@ -158,12 +168,12 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
             br = np.quantile(targets, np.linspace(0.0, 1.0, MAX_SEGMENTS + 1))
         n_eff = int(rows.sum()) - int(np.sum(meas.nuisance_per_run[np.unique(meas.run[rows])]))
         spline, X, Bp = _basis(meas, c, rows, br)
-        dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff)
+        dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
         lam = dr.gcv_choose()
         mids = _unresolved_midpoints(meas, c, rows, br, lam)
         if mids.size:  # the same lam: the curvature penalty is the same integral in any basis
             spline, X, Bp = _basis(meas, c, rows, np.sort(np.concatenate([br, mids])))
-            dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff)
+            dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
         blocks.append(ShapeBlock(c, spline, slice(start, start + spline.k), spline.penalty, lam, rows,
                                  targets.size, targets_of_one_run(meas, rows, ip), dr))
         cols.append(X)
@@ -182,7 +192,7 @@ def at_targets(meas: Measurements, rows: np.ndarray, ip: int) -> np.ndarray:
     and 2.9 mm from 14 and 6 targets on the random sweep's seed 34). Other rows keep theirs."""
     p = meas.pos_mm[:, ip].copy()
     if np.any(rows):
-        gid, centres = cluster_positions(p[rows], TARGET_TOL_MM)
+        gid, centres = cluster_positions(p[rows], TARGET_TOL_MM, meas.run[rows])
         p[rows] = centres[gid]
     return p
 
@@ -228,7 +238,7 @@ def _unresolved_midpoints(meas: Measurements, comp: str, rows: np.ndarray, break
     diag = diagonal_rows(meas, comp[0], comp[1])
     if not diag.any() or breaks_mm.size - 1 >= MAX_SEGMENTS:  # quantile knots: the penalty rules
         return np.zeros(0)
-    d = distinct_positions(meas.pos_mm[diag, ip])
+    d = distinct_positions(meas.pos_mm[diag, ip], meas.run[diag])
     inside = np.bincount(np.searchsorted(breaks_mm, d[(d > breaks_mm[0]) & (d < breaks_mm[-1])]),
                          minlength=breaks_mm.size)[1:]
     mids = (0.5 * (breaks_mm[:-1] + breaks_mm[1:]))[inside > 0]

@@ -77,10 +77,71 @@ TARGET_TOL_MM = 0.01
 TARGET_TOL_REL = 1e-4
 
 
-def target_tolerance_mm(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM) -> float:
+def target_tolerance_mm(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM, run: np.ndarray | None = None) -> float:
     """Positions of ``p_mm`` (n,) closer than this (mm) are one target: ``tol_mm``, or
-    :data:`TARGET_TOL_REL` of their span if larger."""
-    return max(float(tol_mm), TARGET_TOL_REL * float(np.ptp(p_mm)) if np.size(p_mm) else 0.0)
+    :data:`TARGET_TOL_REL` of their span if larger, or, given each position's ``run`` (n,), the
+    scatter of the runs' readings about their targets if larger still
+    (:func:`scatter_tolerance_mm`)."""
+    base = max(float(tol_mm), TARGET_TOL_REL * float(np.ptp(p_mm)) if np.size(p_mm) else 0.0)
+    return base if run is None else scatter_tolerance_mm(p_mm, run, base)
+
+
+#: A run's readings of one target, written as the positions reached, are one target only where
+#: their scatter is at least this many times smaller than the run's target spacing: merged to
+#: their centre, a reading moves by under 1/20 of a spacing, which on a straightness slope of
+#: 100 um/m and targets 20 mm apart (ISO 230-2: 5 per metre at least) is 0.1 um, while the
+#: scatter it removes put knots 0.01-0.05 mm apart between targets 17 mm apart (the random
+#: sweep's seed 25, tests/foreign_fuzz.py: a 1.6 mm table from 1.1 um of noise).
+SCATTER_SEPARATION = 20.0
+
+
+def scatter_tolerance_mm(p_mm: np.ndarray, run: np.ndarray, base_mm: float) -> float:
+    """The target tolerance (mm) of positions ``p_mm`` (n,) of runs ``run`` (n,): ``base_mm``, or
+    the largest step between one run's readings of one target where some run's readings scatter
+    about its targets by more than ``base_mm``.
+
+    A run visits each of its targets once per pass, so its sorted position steps fall in two
+    groups: the scatter between passes at one target and the spacing between targets. A run's
+    scatter counts where its largest step ratio (steps floored at ``base_mm``) is at least
+    :data:`SCATTER_SEPARATION`, the steps below it exceed ``base_mm``, and most of the groups
+    it forms hold two readings or more (a one-pass run with two close targets forms one pair
+    among singletons). Runs are judged one at a time: targets of different runs may interleave
+    at any distance (the paper machine's cutting and no-load runs), so the result never exceeds
+    1 / :data:`SCATTER_SEPARATION` of the smallest target spacing of any run."""
+    p = np.asarray(p_mm, dtype=float)
+    r = np.asarray(run)
+    tol, spacing = float(base_mm), np.inf
+    for label in np.unique(r):  # one pass per run, not per point
+        d = np.diff(np.sort(p[r == label]))
+        ds = np.sort(d)
+        above = ds[ds > base_mm]
+        if not above.size:
+            continue
+        t = _run_scatter_mm(d, ds, base_mm)
+        if t is None:
+            spacing = min(spacing, float(above[0]))
+            continue
+        tol = max(tol, t)
+        spacing = min(spacing, float(ds[ds > t][0]))
+    return float(base_mm) if tol <= base_mm else max(float(base_mm), min(tol, spacing / SCATTER_SEPARATION))
+
+
+def _run_scatter_mm(d: np.ndarray, ds: np.ndarray, base_mm: float) -> float | None:
+    """One run's scatter about its targets (mm) from its position steps ``d`` (m,) in position
+    order and the same sorted ``ds``, or None where its steps do not split into scatter and
+    spacing (:func:`scatter_tolerance_mm`)."""
+    if ds.size < 2:
+        return None
+    ratio = ds[1:] / np.maximum(ds[:-1], base_mm)
+    k = int(np.argmax(ratio))
+    if ratio[k] < SCATTER_SEPARATION or ds[k] <= base_mm:
+        return None
+    t = float(ds[k])
+    sizes = np.diff(np.flatnonzero(np.concatenate([[True], d > t, [True]])))
+    if sizes.size < MIN_RUN_DISTINCT_POSITIONS or np.mean(sizes >= 2) <= 0.5:
+        return None
+    return t
+
 
 #: A run needs this many distinct positions: two are absorbed by its own set-up line, so a run
 #: with fewer carries no information about the shape.
@@ -145,15 +206,16 @@ class ComponentData:
         return self.position_mm.size
 
 
-def cluster_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM):
+def cluster_positions(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM, run: np.ndarray | None = None):
     """Group positions into targets: sorted positions closer than ``tol_mm`` (or
-    :data:`TARGET_TOL_REL` of their span, :func:`target_tolerance_mm`) chain into one.
+    :data:`TARGET_TOL_REL` of their span, or, given each position's ``run`` (n,), the scatter of
+    one run's readings about its targets: :func:`target_tolerance_mm`) chain into one.
 
     Returns ``(gid (n,) int, centres_mm (G,) increasing)``, centres being the group means.
     """
     order = np.argsort(p_mm, kind="stable")
     ps = p_mm[order]
-    new = np.concatenate([[True], np.diff(ps) > target_tolerance_mm(p_mm, tol_mm)])
+    new = np.concatenate([[True], np.diff(ps) > target_tolerance_mm(p_mm, tol_mm, run)])
     gs = np.cumsum(new) - 1
     gid = np.empty_like(gs)
     gid[order] = gs
@@ -185,7 +247,7 @@ class Prepared:
         self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
         self.tol_mm = tol_mm
         if self.p.size:
-            self.gid, self.centres_mm = cluster_positions(self.p, tol_mm)
+            self.gid, self.centres_mm = cluster_positions(self.p, tol_mm, self.rid)
         else:
             self.gid, self.centres_mm = np.zeros(0, int), np.zeros(0)
         self.n_targets = self.centres_mm.size

@@ -213,6 +213,6 @@ def run_detrended_target_means(p_mm, e_um, run) -> tuple[np.ndarray, np.ndarray,
     sxx = np.bincount(r, dp * dp, n_runs)
     slope = np.bincount(r, dp * (e - e_mean[r]), n_runs) / np.where(sxx > 0, sxx, 1.0)
     z = e - e_mean[r] - slope[r] * dp
-    gid, centres = cluster_positions(p)
+    gid, centres = cluster_positions(p, run=r)
     count = np.bincount(gid)
     return centres, np.bincount(gid, weights=z) / count, count

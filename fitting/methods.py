@@ -120,6 +120,16 @@ class _PSplineCore:
         mu, V = np.linalg.eigh(G)
         mu = np.maximum(mu, 0.0)
         self.beta = V.T @ (W.T @ (MB.T @ My))
+        # The readings sit at the G targets, and the runs' lines take a line off the shape's
+        # values there: the data determine G - 2 of the shape's K - 2 directions, and the K - G
+        # others (two with a knot at every target) have mu = 0 exactly, in floating point a
+        # roundoff left in G through W (3.8e-12 of the largest, and a beta of 3e-6, on the
+        # random sweep's seed 25, where GCV's 1e-12 smoothing turned that into a 2.1 mm swing
+        # between the targets of a 17 um shape). They are the lowest of the ascending mu; the
+        # penalised optimum has no part in them at any lam.
+        n_null = max(K - prep.n_targets, 0)
+        mu[:n_null] = 0.0
+        self.beta[:n_null] = 0.0
         self.yy = float(My @ My)
         self.mu, self.V, self.W, self.t = mu, V, W, t
         self.n, self.rank_lines = prep.n, 2 * prep.R

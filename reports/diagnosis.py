@@ -225,7 +225,8 @@ def periodic_evidence(columns: Mapping[str, np.ndarray], model, term, rows: np.n
     own_um = term.predict(pos[:, 0], pos[:, 1], pos[:, 2])["XYZ".index(comp[1])]  # along Q, no state
     partial = res.residual_um + own_um
     p_mm = pos[:, "XYZ".index(comp[0])]
-    index, targets = cluster_positions(p_mm)  # the targets as the fits group them
+    run = np.asarray(columns["run_id"])[res.rows]
+    index, targets = cluster_positions(p_mm, run=run)  # the targets as the fits group them
     means = np.bincount(index, weights=partial) / np.bincount(index)
     return {"position_mm": p_mm, "partial_um": partial, "target_mm": targets, "target_mean_um": means,
             "term_um": own_um}

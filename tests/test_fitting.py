@@ -435,3 +435,67 @@ def test_lsq_on_few_targets_chooses_smoothing_without_numeric_warnings():
         fit = fit_component(data, "lsq")
     assert np.isfinite(fit.stats["lambda"]) and fit.stats["lambda"] > 0 and fit.stats["edf"] < 7
     assert fit.stats["max_residual_um"] < 0.1  # 7 points of a smooth wave, 0.01 um noise
+
+
+def _wave_at_targets(seed, scatter_mm=0.005, runs=4, cycles=5, noise_um=0.2, n_targets=14):
+    """Readings of a 16 um wave of 4.3 cycles over 14 targets of a 237 mm axis (the random
+    sweep's seed 25: a shape at the resolution of its targets, so that GCV's best is nearly to
+    interpolate them), ``runs`` runs of ``cycles`` forward passes, each run its own set-up line,
+    positions written as reached (``scatter_mm`` sd about the targets)."""
+    rng = np.random.default_rng(seed)
+    targets = np.linspace(314.7, 551.5, n_targets) + np.r_[0, rng.uniform(-4, 4, n_targets - 2), 0]
+    wave = lambda y: 8.0 * np.sin((y - 314.7) / 236.8 * 2 * np.pi * 4.3)  # noqa: E731
+    P, E, R = [], [], []
+    for run in range(runs):
+        for _ in range(cycles):
+            P.append(targets + rng.normal(0.0, scatter_mm, targets.size))
+            E.append(wave(targets) + 10.0 * run + 0.01 * run * P[-1] + rng.normal(0.0, noise_um, targets.size))
+            R.append(np.full(targets.size, run))
+    p = np.concatenate(P)
+    return ComponentData(p, np.concatenate(E), np.concatenate(R), np.ones(p.size, bool), name="YX"), targets, wave
+
+
+def test_lsq_with_a_knot_at_every_target_has_no_part_that_vanishes_at_them():
+    """With every reading at its target and a knot at each, the data determine G - 2 of the
+    shape's directions and two vanish at every target: the penalised fit has no part in them.
+    In floating point they kept a roundoff eigenvalue (~1e-13 of the largest) and coefficient,
+    and where GCV's best smoothing is near zero (a wave at the targets' resolution) that
+    roundoff divided by the smoothing swung the shape 60-250 um between its targets on 8 of
+    these 20 machines (2.1 mm on the random sweep's seed 25, whose table the export refused).
+    The wave's peak-to-valley is 16 um; a cubic through 14 targets of a 4.3-cycle wave
+    reaches a little more between them, never 25 % more."""
+    worst = 0.0
+    for seed in range(20):
+        data, targets, wave = _wave_at_targets(seed)
+        fit = fit_component(data, "lsq")
+        assert fit.stats["n_targets"] == 14
+        z = np.linspace(targets[0], targets[-1], 4001)
+        worst = max(worst, float(np.ptp(fit.shape(z))))
+        assert float(np.ptp(fit.shape(z))) < 1.25 * float(np.ptp(wave(targets))), seed
+    assert worst > 14.0  # the wave is there, not smoothed away
+
+
+def test_readings_scattered_about_their_targets_are_one_target_of_each_run():
+    """A tool writing the positions reached scatters one target's readings by 0.01-0.05 mm,
+    above the 0.024 mm tolerance of a 237 mm axis: one run's 14 targets became 28 (the random
+    sweep's seed 25), counted as targets by the fit, and by the diagnosis as the resolution its
+    effect shapes and periodic search may use. Each run's steps split into its scatter and its
+    spacing, so they are 14 again; runs whose targets interleave closer than 1/20 of a spacing
+    are not merged (the paper machine's cutting and no-load runs), nor are two close targets of
+    a one-pass run."""
+    from fitting.component import Prepared, cluster_positions, target_tolerance_mm
+
+    data, targets, _ = _wave_at_targets(3, scatter_mm=0.02, runs=1)
+    assert target_tolerance_mm(data.position_mm) < 0.025  # below the scatter: the old rule split them
+    prep = Prepared(data)
+    assert prep.n_targets == 14 and prep.run_distinct_positions().tolist() == [14]
+    assert np.abs(prep.centres_mm - targets).max() < 0.03  # the mean of 5 readings of sd 0.02 mm
+    assert fit_component(data, "lsq").stats["n_targets"] == 14
+    # two runs of 2 passes, on targets 50 mm apart interleaved 3 mm: 2 x 20 targets, not merged
+    a = np.arange(20) * 50.0
+    p = np.concatenate([a, a[::-1], a + 3.0, a[::-1] + 3.0]) + np.tile([0.0, 0.004], 40)
+    run = np.repeat([0, 1], 40)
+    assert cluster_positions(p, run=run)[1].size == 40
+    # a one-pass run whose targets 0 and 1 mm are close beside 50 mm spacing: 21 targets
+    q = np.concatenate([[0.0, 1.0], 50.0 * np.arange(1, 20)])
+    assert cluster_positions(q, run=np.zeros(q.size, int))[1].size == 21

@@ -567,8 +567,8 @@ def test_reversal_growing_along_the_travel_is_told_from_a_drift_only_by_more_cyc
 
 def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
     """Positions 0.3 mm off their targets (every point distinct), a 60 mm axis with 6 targets,
-    one run with a forward pass only: every fitting method fits, and the diagnosis finds nothing
-    on a machine with no effect."""
+    one run with a forward pass only: every fitting method fits (but poly7, which 6 targets cannot
+    hold, and says so), and the diagnosis finds nothing on a machine with no effect."""
     rng = np.random.default_rng(8)
     s = ForeignMachine("JIG1", {"X": (0, 500), "Y": (0, 400), "Z": (0, 60)},
                        {"XY": lambda p: 2 * np.sin(p / 80), "ZX": lambda p: 0.01 * p, "ZY": lambda p: 1e-3 * (p - 30) ** 2},
@@ -583,9 +583,13 @@ def test_jittered_positions_tiny_axis_forward_only_run(tmp_path, capsys):
     code, out, err = _run(capsys, "--home", home, "ingest", str(path))
     assert code == 0, err
     assert "only a forward pass" in out + err
-    for method in ("lsq", "bspline", "linear", "poly7"):  # poly7: the jittered passes give 12 positions
+    for method in ("lsq", "bspline", "linear"):
         code, out, err = _run(capsys, "--home", home, "fit", "--machine", "JIG1", "--method", method)
         assert code == 0, (method, err)
+    # each run's two passes scatter up to 0.6 mm about 6 targets 12 mm apart: 6 targets, not 12
+    # positions (fitting.component.scatter_tolerance_mm), too few for a polynomial of 8 terms
+    code, out, err = _run(capsys, "--home", home, "fit", "--machine", "JIG1", "--method", "poly7")
+    assert code == 2 and "component ZX: method 'poly7' needs at least 8 distinct positions, got 6" in err, err
     code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", "JIG1", "--json")
     assert code == 0, err
     rep = json.loads(out)
@@ -703,6 +707,41 @@ def test_readings_of_one_target_written_apart_do_not_let_a_shape_swing_between_t
         for name, c in model.components.items():
             p = np.linspace(*c.travel_mm, 2001)
             assert np.abs(c.shape(p)).max() < 25.0 + 3 * machine.noise_um, (name, np.abs(c.shape(p)).max())
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", machine.machine_id]) == 0
+    assert main(["--home", home, "export", "--machine", machine.machine_id, "--format", "csv",
+                 "--out", str(tmp_path / "e")]) == 0
+
+
+def test_a_shape_with_a_knot_at_every_target_has_no_part_that_vanishes_at_every_target(tmp_path, capsys):
+    """The random sweep's seed 25 (tests/foreign_fuzz.py): YX has 14 targets over 237 mm in four
+    runs of five passes, written as reached (0.01-0.06 mm about the targets), and the runs
+    disagree by more than the noise, so GCV's best is nearly to interpolate the targets. The
+    data determine 12 of the shape's 14 directions; the other two vanish at every target, but
+    kept a roundoff eigenvalue (4e-12 of the largest) that fitting's and the diagnosis' GCV
+    then met at their lowest smoothing: YX swung 2.1 mm between its targets in ``fit``, whose
+    table the export refused. Both now drop those directions by count; every shape of both
+    models stays within the machine's forms (at most 25 um), and the tables export."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from fitting import fit_machine
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    machine, runs, _, _, _ = foreign_fuzz.campaign(25)
+    path = tmp_path / "f25.parquet"
+    write_parquet(concat(runs), path)
+    columns = table_columns(read_v1(path).table)
+    fit = fit_machine(columns, method="lsq").model
+    assert fit.components["YX"].stats["n_targets"] == 14
+    d = diagnose(columns)
+    for model in (fit, d.base_model()):
+        for name, c in model.components.items():
+            p = np.linspace(*c.travel_mm, 2001)
+            assert np.abs(c.shape(p)).max() < 25.0 + 3 * machine.noise_um, (name, np.abs(c.shape(p)).max())
+    for b in d.shapes:  # no smoothing at the grid's floor, where only a roundoff decides
+        assert b.lam > 1e-10 * b.dr.mu.max(), (b.comp, b.lam / b.dr.mu.max())
     home = str(tmp_path / "home")
     assert main(["--home", home, "ingest", str(path)]) == 0
     assert main(["--home", home, "fit", "--machine", machine.machine_id]) == 0
