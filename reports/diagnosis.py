@@ -355,8 +355,11 @@ def _on_positioning(effect: dict) -> bool:
 
 
 def _alias_lines(effect: dict, aliases: list) -> list[str]:
-    def untested(a):  # an Abbe place whose component's runs are all at one position of its offset axis
-        return (f", which these runs cannot test: the {a['component']} runs are all at one {a['offset_axis']} position"
+    def at_one(a):  # what an untested place's runs are all at: one offset position, one temperature
+        return f"{a['offset_axis']} position" if a.get("offset_axis") else "temperature"
+
+    def untested(a):  # a place whose component's runs are all at one offset position, or temperature
+        return (f", which these runs cannot test: the {a['component']} runs are all at one {at_one(a)}"
                 if a.get("testable") is False else "")
 
     def together(a):  # swapped for several effects at once (core._aliases)
@@ -370,7 +373,8 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
                          "measure runs that see one and not the other")
     if effect["effect"] == "thermal" and _on_positioning(effect):
         hint += ", at two or more temperatures"
-    hint += "".join(f"; measure {a['component']} at two or more {a['offset_axis']} positions"
+    hint += "".join(f"; measure {a['component']} at two or more {at_one(a).replace('position', 'positions')}"
+                    .replace("more temperature", "more temperatures")
                     for a in aliases if a.get("testable") is False)
     return [f"   NOT IDENTIFIABLE: these runs explain the data as well{' or better' if min(a['delta_bic'] for a in aliases) < 0 else ''} "
             f"with {alt}. The value is one resolution of their combination, not a finding about this place; it is "

@@ -343,6 +343,85 @@ def test_diagonal_structure_an_untestable_abbe_error_explains_is_not_identifiabl
     assert err.count("not applied: ") == len(rep["effects"]) and "not identifiable: the runs cannot tell it from abbe ZY Y" in err
 
 
+def _untestable_thermal_campaign(seed: int, advised: bool) -> tuple[str, list[dict]]:
+    """A 2 um/°C thermal change of one component whose four straightness runs are all at 20 °C
+    (``advised``: two of them at 24.5 and 16.8 °C, as the report advises), the other components'
+    runs at 16.8-24.5 °C, and the body and face diagonals each at 18 and at 23 °C. Returns
+    (the component, runs)."""
+    rng = np.random.default_rng([97, seed])
+    tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
+    n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
+    comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in comps}
+    comp = str(rng.choice(comps))
+    m = ForeignMachine("THU", tr, shapes, noise_um=0.3, thermal={comp: _smooth(rng, *tr[comp[0]], 2.0)})
+    targets = {a: uneven_targets(rng, *tr[a], n_t[a]) for a in "XYZ"}
+    mid = {a: 0.5 * sum(tr[a]) for a in "XYZ"}
+    runs, k = [], 0
+    for c in comps:
+        others = [a for a in "XYZ" if a != c[0]]
+        low = {a: tr[a][0] + 0.2 * (tr[a][1] - tr[a][0]) for a in others}
+        fixes = [mid, {**mid, others[0]: low[others[0]]}, {**mid, others[1]: low[others[1]]}, mid]
+        temps = [20.0, 20.0, 24.5, 16.8] if c != comp or advised else [20.0] * 4
+        for fx, temp in zip(fixes, temps):
+            k += 1
+            runs.append(straightness_run(m, rng, f"S{k:03d}", c[0], c[1], targets[c[0]], {a: fx[a] for a in others},
+                                         T0 + dt.timedelta(minutes=25 * k), temperature_c=temp + rng.normal(0, 0.02)))
+    lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
+    paths = [("XYZ", lo3 + (hi3 - lo3) * np.array(a), lo3 + (hi3 - lo3) * np.array(b)) for a, b in BODY_DIAGONALS]
+    for plane in ("XY", "YZ", "ZX"):
+        i, j = "XYZ".index(plane[0]), "XYZ".index(plane[1])
+        for a, b in (((0, 0), (1, 1)), ((1, 0), (0, 1))):
+            start, end = 0.5 * (lo3 + hi3), 0.5 * (lo3 + hi3)
+            start[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(a)
+            end[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(b)
+            paths.append((plane, start, end))
+    for j, (axes, start, end) in enumerate(paths):
+        for kk, temp in enumerate((18.0, 23.0)):
+            runs.append(diagonal_path_run(m, rng, f"D{j}{kk}", start, end, 40,
+                                          T0 + dt.timedelta(days=3 + kk, minutes=30 * j), axes, temperature_c=temp))
+    return comp, runs
+
+
+def test_a_thermal_change_the_straightness_runs_cannot_test_is_named_and_its_stand_ins_are_not_applied(tmp_path):
+    """A component's shape changes by 2 um/°C, its straightness runs are all at 20 °C, and the
+    diagonals at 18 and 23 °C see the change (the random sweep's seed 59). The diagonals took it
+    as thermal terms of an axis' positioning and of the twin component (0.2-1.1 um/°C), all
+    identifiable and applied, on 4 of 4 machines. The components whose runs sit at one
+    temperature are now weighed as aliases too (ThermalEffect.untested): the true one explains
+    the diagonals by hundreds to thousands of BIC units better, so every stand-in is reported as not
+    identifiable, naming it, and what stays identifiable holds under 15 % of the change.
+    Measured as the report advises (the component at two more temperatures), the thermal
+    change is found alone within 10 %."""
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    for seed in range(4):
+        comp, runs = _untestable_thermal_campaign(seed, advised=False)
+        write_csv(concat(runs), tmp_path / f"t{seed}.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / f"t{seed}.csv").table)).to_report("THU", 1)
+        flagged = [e for e in rep["effects"] if not e["evidence"]["identifiable"]]
+        assert flagged, rep["effects"]
+        for e in flagged:
+            assert any(a["effect"] == "thermal" and a["component"] == comp and a.get("testable") is False
+                       and a["delta_bic"] <= 2.0 for a in e["evidence"]["aliases"]), (seed, e)
+        for e in rep["effects"]:
+            if e["evidence"]["identifiable"] and e["effect"] == "thermal":
+                assert e["parameters"]["um_per_c"] < 0.3, (seed, e)
+        text = report_text(rep)
+        assert f"which these runs cannot test: the {comp} runs are all at one temperature" in text
+        assert f"measure {comp} at two or more temperatures" in text
+
+        comp, runs = _untestable_thermal_campaign(seed, advised=True)
+        write_csv(concat(runs), tmp_path / f"a{seed}.csv")
+        rep = diagnose(table_columns(read_v1(tmp_path / f"a{seed}.csv").table)).to_report("THU", 1)
+        (e,) = rep["effects"]
+        assert (e["effect"], e["component"]) == ("thermal", comp) and e["evidence"]["identifiable"]
+        assert e["parameters"]["um_per_c"] == pytest.approx(2.0, rel=0.1)
+
+
 def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, list[dict]]:
     """An 8 um load bow on XY; two no-load runs per component near 20 °C, two cutting runs of
     each X component at ``cutting_temperature_c``."""

@@ -64,6 +64,33 @@ class ThermalEffect:
                 out.append(c)
         return out
 
+    def untested(self, ctx: Context) -> list[Candidate]:
+        """Candidates at the components the straightness runs cannot test but the diagonals
+        see: the component's runs all at one temperature (within
+        :data:`MIN_TEMPERATURE_SPREAD_C`), the diagonal rows that see it spread over
+        temperature. Never tested or accepted, only weighed as another explanation of an
+        accepted effect the diagonals carry (``core._aliases``), as Abbe's untested places: on
+        the random sweep's seed 59 (tests/foreign_fuzz.py) YZ's shape changed by 2 um/°C, YZ's
+        runs were all at one temperature, and the diagonals at five temperatures took the change
+        as a thermal term of Z's positioning, reported identifiable. Evidence ``"testable": False``."""
+        m = ctx.meas
+        if m.temperature_c is None:
+            return []
+        out = []
+        for comp in COMPONENTS:
+            sb = ctx.shape_of(comp)
+            if (sb is None or rows_vary(m.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C)
+                    or not rows_vary(m.temperature_c, diagonal_rows(m, comp[0], comp[1]), MIN_TEMPERATURE_SPREAD_C)):
+                continue
+            sloped = (((lambda spline, th, comp=comp: ThermalTerm(comp, spline, th, sloped=True)), 1,
+                       (True, "untested"), "with the slope's change"),) if _sloped(ctx, comp, sb.spline) else ()
+            c = shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
+                                lambda spline, th, comp=comp: ThermalTerm(comp, spline, th), "um_per_c",
+                                variant_key=("untested",), evidence={"testable": False}, more_terms=sloped)
+            if c is not None:
+                out.append(c)
+        return out
+
 
 def _positioning_candidate(ctx: Context, comp: str) -> Candidate | None:
     """The thermal candidate of positioning component ``comp`` ("PP"): where diagonal rows that
