@@ -605,10 +605,10 @@ def gcv_lam(state: FitState, effects: list, shapes, comps, fixed=()) -> dict:
             n_eff = clean.size - int(np.sum(m.nuisance_per_run[np.unique(m.run[clean])]))
             n_pos = np.unique(at_targets(m, b.rows, AXES.index(b.comp[0]))[clean]).size
             dr = DemmlerReinsch(state.Xp[clean, b.cols], state.yp[clean], b.omega, n_eff, n_pos)
-            out[b.comp] = dr.gcv_choose()
+            out[b.comp] = dr.choose(b.known_sigma2)
             continue
         b.dr.set_y(state.yp[rows] - contrib)
-        out[b.comp] = b.dr.gcv_choose()
+        out[b.comp] = b.dr.choose(b.known_sigma2)
         b.dr.set_y(state.yp[rows])
     return out
 

@@ -130,6 +130,20 @@ class DemmlerReinsch:
             g = np.where(dof > 0.5, self.n_eff * self.rss(lam) / dof**2, np.inf)
         return float(lam[int(np.argmin(g))])
 
+    def choose(self, known_sigma2: float | None = None) -> float:
+        """GCV's smoothing, or with the noise variance ``known_sigma2`` (in the rows' units)
+        known, UBRE's (Mallows' C_p: RSS + 2 sigma^2 tr S), as fitting's ``lsq``
+        (:func:`fitting.machine._machine_noise_um`)."""
+        if known_sigma2 is None:
+            return self.gcv_choose()
+        lam = self.lam_grid()
+        return float(lam[int(np.argmin(self.rss(lam) + 2.0 * known_sigma2 * self.edf(lam)))])
+
+    def own_noise(self, lam: float) -> tuple[float, float]:
+        """``(sigma^2, dof)`` of the residual at ``lam``: RSS / (n_eff - tr S)."""
+        dof = float(self.n_eff - self.edf(lam))
+        return (float(self.rss(lam)) / dof if dof > 0 else float("nan")), dof
+
 
 @dataclass
 class ShapeBlock:
@@ -145,15 +159,20 @@ class ShapeBlock:
     #: the most distinct positions one straightness run takes (:func:`targets_of_one_run`)
     n_run_targets: int
     dr: DemmlerReinsch
+    #: the noise variance its smoothing takes as known (UBRE), where its own readings give
+    #: fewer than :data:`MIN_OWN_NOISE_DOF` degrees of freedom (:func:`build_shapes`); else None
+    known_sigma2: float | None = None
 
 
 def build_shapes(meas: Measurements, yp: np.ndarray):
-    """Shape blocks of every component that has straightness rows.
+    """Shape blocks of every component that has straightness rows, each smoothed by GCV, or
+    where its own readings give the noise fewer than :data:`MIN_OWN_NOISE_DOF` degrees of
+    freedom (replicates at a target within a run, else GCV's residual), by UBRE with the noise
+    pooled over the others (as fitting's ``lsq``, :func:`fitting.machine._machine_noise_um`).
 
     Returns ``(blocks, X_raw (n, p_s))``: X_raw holds ``u_Q * b_j(p)`` on every row.
     """
-    blocks, cols = [], []
-    start = 0
+    parts = []
     for c in COMPONENTS:
         rows = meas.component_rows(c)
         if not np.any(rows):
@@ -169,18 +188,52 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
         n_eff = int(rows.sum()) - int(np.sum(meas.nuisance_per_run[np.unique(meas.run[rows])]))
         spline, X, Bp = _basis(meas, c, rows, br)
         dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
-        lam = dr.gcv_choose()
+        parts.append((c, rows, targets, br, n_eff, spline, X, Bp, dr, _replicate_noise(meas, yp, rows, ip)))
+    pooled, dof_sum, weak = 0.0, 0.0, set()
+    for c, rows, targets, br, n_eff, spline, X, Bp, dr, (s2_rep, dof_rep) in parts:
+        s2, dof = (s2_rep, dof_rep) if dof_rep else dr.own_noise(dr.gcv_choose())
+        if dof >= MIN_OWN_NOISE_DOF and np.isfinite(s2):
+            pooled, dof_sum = pooled + s2 * dof, dof_sum + dof
+        else:
+            weak.add(c)
+    known = pooled / dof_sum if dof_sum else None
+    blocks, cols = [], []
+    start = 0
+    for c, rows, targets, br, n_eff, spline, X, Bp, dr, _ in parts:
+        s2 = known if c in weak else None
+        lam = dr.choose(s2)
         mids = _unresolved_midpoints(meas, c, rows, br, lam)
         if mids.size:  # the same lam: the curvature penalty is the same integral in any basis
             spline, X, Bp = _basis(meas, c, rows, np.sort(np.concatenate([br, mids])))
             dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
         blocks.append(ShapeBlock(c, spline, slice(start, start + spline.k), spline.penalty, lam, rows,
-                                 targets.size, targets_of_one_run(meas, rows, ip), dr))
+                                 targets.size, targets_of_one_run(meas, rows, AXES.index(c[0])), dr, s2))
         cols.append(X)
         start += spline.k
     if not blocks:
         raise ValueError("diagnose: no straightness rows; the straightness model needs them")
     return blocks, np.hstack(cols)
+
+
+#: Degrees of freedom a component's own readings must give its noise for GCV to set its
+#: smoothing (:func:`build_shapes`), as :data:`fitting.machine.MIN_OWN_NOISE_DOF`.
+MIN_OWN_NOISE_DOF = 10
+
+
+def _replicate_noise(meas: Measurements, yp: np.ndarray, rows: np.ndarray, ip: int) -> tuple[float, int]:
+    """``(sigma^2, dof)`` of the projected readings ``yp`` (n,) of one run at one target, pooled
+    over the component's straightness ``rows`` (n,) bool; (nan, 0) where no target is read twice
+    in a run."""
+    idx = np.flatnonzero(rows)
+    p = at_targets(meas, rows, ip)[idx]
+    _, g = np.unique(np.column_stack([meas.run[idx], p]), axis=0, return_inverse=True)
+    g = g.ravel()
+    cnt = np.bincount(g)
+    dof = int(np.sum(cnt - 1))
+    if not dof:
+        return float("nan"), 0
+    mean = np.bincount(g, yp[idx]) / cnt
+    return float(np.sum((yp[idx] - mean[g]) ** 2) / dof), dof
 
 
 def at_targets(meas: Measurements, rows: np.ndarray, ip: int) -> np.ndarray:

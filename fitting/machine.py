@@ -193,8 +193,7 @@ def _fit_components(sel, comp, pos_all, err, run_id, travel, method, params):
     run_index = {r: i for i, r in enumerate(run_ids)}
     run_num = np.array([run_index[r] for r in run_id], dtype=np.int64)
 
-    fits: dict[str, ComponentFit] = {}
-    warnings: list[str] = []
+    data: dict[str, ComponentData] = {}
     for c in COMPONENTS:
         idx = np.flatnonzero(comp == c)
         if idx.size == 0:
@@ -207,16 +206,55 @@ def _fit_components(sel, comp, pos_all, err, run_id, travel, method, params):
                 j = idx[bad[0]]
                 raise ValueError(f"fit_machine: component {c}: {label} is {float(arr[bad[0]])!r} at row "
                                  f"{int(sel[j])} (run {str(run_id[j])!r}); {bad.size} non-finite points")
-        data = ComponentData(p, e, run_num[idx], travel[idx] == "forward", name=c)
-        f = fit_component(data, method, **params)
+        data[c] = ComponentData(p, e, run_num[idx], travel[idx] == "forward", name=c)
+    fits = {c: fit_component(d, method, **params) for c, d in data.items()}
+    if method == "lsq" and not {"lam", "known_noise_um"} & set(params):
+        sigma, weak = _machine_noise_um(fits)
+        for c in weak if sigma is not None else ():
+            fits[c] = fit_component(data[c], method, **params, known_noise_um=sigma)
+    warnings: list[str] = []
+    for f in fits.values():
         # name runs by run_id in warnings
         w = [s for s in f.stats.get("warnings", [])]
         for k, lab in enumerate(f.run_labels):
             w = [s.replace(f"run {int(lab)} ", f"run {str(run_ids[lab])!r} ") for s in w]
         f.stats["warnings"] = w
         warnings.extend(w)
-        fits[c] = f
     return fits, warnings, run_ids
+
+
+#: Degrees of freedom a component's own readings must give its noise for GCV to set its
+#: smoothing (:func:`_machine_noise_um`): readings of one run at one target beyond the first,
+#: or else the residual's n - tr H of its GCV fit. At 10 the noise's relative sd is
+#: 1 / sqrt(2 * 10) = 22 %.
+MIN_OWN_NOISE_DOF = 10
+
+
+def _machine_noise_um(fits: dict) -> tuple[float | None, list[str]]:
+    """``(sigma um, weak components)``: the components whose own readings give their noise fewer
+    than :data:`MIN_OWN_NOISE_DOF` degrees of freedom, and the noise sd pooled over the others
+    (their replicate scatter where they read a target more than once, else their GCV fit's
+    noise), None where no component has enough.
+
+    A component read once at few targets cannot tell its noise from its form: GCV's residual has
+    only the degrees of freedom the shape leaves, and it smooths the form away. On the random
+    sweep's seed 64 (tests/foreign_fuzz.py: every run one forward pass) XY was read at 5 targets
+    over 170 mm: GCV took its 15.9 um form down to 0.5 um, with 0.17 um of noise that the other
+    components' 35-44 targets per run show, and the diagnosis gave the rest to a 10 um
+    positioning error of Y. Weak components are smoothed by UBRE with the pooled noise
+    (``lsq``'s ``known_noise_um``)."""
+    pooled, dof_sum, weak = 0.0, 0, []
+    for c, f in fits.items():
+        st = f.stats
+        dof_rep = int(st["noise_replicate_dof"])
+        dof = dof_rep if dof_rep else st["n_points"] - 2 * st["n_runs"] - st["edf"]
+        sigma = st["noise_replicate_um"] if dof_rep else f.noise_um
+        if dof >= MIN_OWN_NOISE_DOF and np.isfinite(sigma):
+            pooled += sigma**2 * dof
+            dof_sum += dof
+        else:
+            weak.append(c)
+    return (float(np.sqrt(pooled / dof_sum)) if dof_sum else None), weak
 
 
 def _reading_errors(columns, sel: np.ndarray, run_id: np.ndarray, axis: np.ndarray, err: np.ndarray,

@@ -153,10 +153,22 @@ class _PSplineCore:
             v = self.n * self.rss(lam) / dof**2
         return np.where(dof > 0.5, v, np.inf)
 
-    def choose(self, gamma=1.0) -> float:
+    def ubre(self, log_lam, sigma2: float):
+        """Mallows' C_p / UBRE (Craven & Wahba 1979) at log10 lam with the noise variance sigma2
+        (um^2) known: RSS + 2 sigma2 (tr H + set-up lines), the expected squared error up to a
+        constant."""
+        lam = 10.0 ** np.asarray(log_lam, float)
+        return self.rss(lam) + 2.0 * sigma2 * (self.edf(lam) + self.rank_lines)
+
+    def choose(self, gamma=1.0, known_noise_um: float | None = None) -> float:
+        """The smoothing parameter: GCV's, or with ``known_noise_um`` UBRE's."""
+        if known_noise_um is None:
+            crit = lambda x: self.gcv(x, gamma)  # noqa: E731
+        else:
+            crit = lambda x: self.ubre(x, float(known_noise_um) ** 2)  # noqa: E731
         top = np.log10(max(self.mu.max(), 1e-300))
         grid = np.linspace(top - 12.0, top + 4.0, _GCV_GRID)
-        g = self.gcv(grid, gamma)
+        g = crit(grid)
         i = int(np.argmin(g))
         if not np.isfinite(g[i]):
             return 10.0 ** grid[-1]
@@ -165,7 +177,7 @@ class _PSplineCore:
             # a bracket end where dof <= 0.5 has GCV = inf; Brent's parabola through it is nan and
             # falls back to golden section (its result is checked against the grid's below)
             with np.errstate(invalid="ignore", over="ignore"):
-                r = minimize_scalar(lambda x: float(self.gcv(x, gamma)), bounds=(lo, hi), method="bounded",
+                r = minimize_scalar(lambda x: float(crit(x)), bounds=(lo, hi), method="bounded",
                                     options={"xatol": 1e-3})
             if r.fun <= g[i]:
                 return 10.0 ** r.x
@@ -186,7 +198,7 @@ class _PSplineCore:
 
 @register_method("lsq")
 def fit_lsq(prep: Prepared, *, max_segments: int = LSQ_MAX_SEGMENTS, gcv_gamma: float = 1.0,
-            lam: float | None = None) -> FitterOutput:
+            lam: float | None = None, known_noise_um: float | None = None) -> FitterOutput:
     """Penalised least-squares cubic spline (C2), all runs jointly, smoothing chosen by GCV.
 
     Model: ``e = f(p) + a_r + b_r p + noise`` with f a clamped cubic spline on knots at the
@@ -207,6 +219,11 @@ def fit_lsq(prep: Prepared, *, max_segments: int = LSQ_MAX_SEGMENTS, gcv_gamma: 
         GCV inflation factor; 1 is classical GCV, 1.4 (Kim & Gu 2004) smooths a little more.
     lam : float, optional
         Fixed smoothing parameter (skips GCV), in the internal scaling of the Demmler-Reinsch basis.
+    known_noise_um : float, optional
+        The readings' noise sd (um) where known from elsewhere: smoothing by UBRE (Mallows' C_p)
+        instead of GCV. GCV needs the component's own residual to tell noise from form; read
+        once at a few targets it cannot (:func:`fitting.machine.fit_machine` passes the
+        machine's replicate noise then).
 
     Returns
     -------
@@ -216,7 +233,7 @@ def fit_lsq(prep: Prepared, *, max_segments: int = LSQ_MAX_SEGMENTS, gcv_gamma: 
     """
     prep.require("lsq", 4)
     core = _PSplineCore(prep, max_segments)
-    lam_ = float(lam) if lam is not None else core.choose(gcv_gamma)
+    lam_ = float(lam) if lam is not None else core.choose(gcv_gamma, known_noise_um)
     return FitterOutput(
         shape=core.shape(lam_),
         n_params=float(core.edf(lam_)),

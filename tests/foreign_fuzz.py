@@ -18,8 +18,10 @@ The next found shapes resolved finer than one diagonal run's points (seed 38), p
 standing in for Abbe errors the runs cannot test (3, 35, 38), shapes swinging millimetres between
 targets whose readings were written 1e-4 mm apart (34), a term no fold tests that spoilt another
 run's prediction (16), and lost squareness wherever a component went unmeasured (1, 19, 29, 40).
-Still open: seed 25 (0.05 mm scatter about the targets of a 237 mm axis, above the target
-tolerance: a 1.6 mm table, which the export refuses).
+Then seed 25's 2.1 mm swing between the targets of a 17 um shape (the spline directions that
+vanish at every target, kept by a roundoff eigenvalue; and one run's readings scattered about
+its targets above the target tolerance), and seed 59's thermal change of a component whose runs
+were all at one temperature, taken by the diagonals as identifiable stand-ins.
 """
 import contextlib
 import datetime as dt

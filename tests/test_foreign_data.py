@@ -422,6 +422,62 @@ def test_a_thermal_change_the_straightness_runs_cannot_test_is_named_and_its_sta
         assert e["parameters"]["um_per_c"] == pytest.approx(2.0, rel=0.1)
 
 
+def _weak_component_campaign(seed: int) -> tuple[ForeignMachine, list[dict]]:
+    """The random sweep's seed 64 in kind: every run one forward pass, X (170 mm) read at 5
+    targets in one run per component, Y (3-8 m) and Z (140 mm) at 44 and 35 targets in two runs
+    each, three body diagonals of 40 points; forms up to 25 um, 0.2 um of noise, no effect."""
+    rng = np.random.default_rng([64, seed])
+    tr = {"X": (-170.0, 0.0), "Y": (0.0, float(rng.uniform(3000, 8000))), "Z": (0.0, 140.0)}
+    comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
+    m = ForeignMachine("WK", tr, {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in comps}, noise_um=0.2)
+    n_t = {"X": 5, "Y": 44, "Z": 35}
+    mid = {a: 0.5 * sum(tr[a]) for a in "XYZ"}
+    runs, k = [], 0
+    for c in comps:
+        for j in range(1 if c[0] == "X" else 2):
+            k += 1
+            fixed = {a: mid[a] + 0.2 * j * (tr[a][1] - tr[a][0]) for a in "XYZ" if a != c[0]}
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], np.linspace(*tr[c[0]], n_t[c[0]]), fixed,
+                                         T0 + dt.timedelta(minutes=20 * k), bidirectional=False))
+    lo, hi = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
+    for j, (a, b) in enumerate(BODY_DIAGONALS[:3]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", lo + (hi - lo) * np.array(a), lo + (hi - lo) * np.array(b), 40,
+                                      T0 + dt.timedelta(days=1, minutes=30 * j), "XYZ"))
+    return m, runs
+
+
+def test_a_component_read_once_at_few_targets_is_smoothed_with_the_machines_noise(tmp_path):
+    """A component read in one forward pass at 5 targets cannot tell its noise from its form:
+    GCV's residual has only the degrees of freedom the shape leaves, and it smoothed XY's form
+    away, 5.7-21 um off at the targets on 3 of these 6 machines (the random sweep's seed 64:
+    15.9 um taken down to 0.5 um). The diagnosis gave the rest to a 10 um positioning error of Y
+    there and on one machine here, identifiable and applied. Such a component is now smoothed by
+    UBRE with the noise the machine's other components show (fitting.machine._machine_noise_um,
+    diagnosis.shapes.build_shapes): XY's form at its targets within 2.5x the noise in the fit
+    and 7.5x in the diagnosis' model, whose diagonals pull on it too, and nothing is found."""
+    from diagnosis import diagnose
+    from fitting import fit_machine
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    t = np.linspace(-170.0, 0.0, 5)
+
+    def line_free(v):
+        return v - np.polyval(np.polyfit(t, v, 1), t)
+
+    for seed in range(6):
+        m, runs = _weak_component_campaign(seed)
+        write_csv(concat(runs), tmp_path / f"w{seed}.csv")
+        columns = table_columns(read_v1(tmp_path / f"w{seed}.csv").table)
+        truth = line_free(m.shapes["XY"](t))
+        fit = fit_machine(columns, method="lsq").model.components["XY"]
+        assert np.abs(line_free(fit.shape(t)) - truth).max() < 2.5 * m.noise_um, (seed, line_free(fit.shape(t)), truth)
+        d = diagnose(columns)
+        base = d.base_model().components["XY"]
+        assert np.abs(line_free(base.shape(t)) - truth).max() < 7.5 * m.noise_um, (seed, line_free(base.shape(t)), truth)
+        assert d.to_report("WK", 1)["effects"] == [], seed
+
+
 def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, list[dict]]:
     """An 8 um load bow on XY; two no-load runs per component near 20 °C, two cutting runs of
     each X component at ``cutting_temperature_c``."""
