@@ -169,6 +169,10 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
     where its own readings give the noise fewer than :data:`MIN_OWN_NOISE_DOF` degrees of
     freedom (replicates at a target within a run, else GCV's residual), by UBRE with the noise
     pooled over the others (as fitting's ``lsq``, :func:`fitting.machine._machine_noise_um`).
+    Only on components whose runs take fewer targets than the periodic search needs
+    (:data:`diagnosis.effects.periodic.MIN_TARGETS_PER_PASS`): its smoothing scans are centred on
+    GCV's choice, and a periodic error GCV had interpolated, 2.1 um at 5.7 spacings on 50 targets
+    read once (the random sweep's seed 80), was lost at UBRE's (BIC -10.6 against +22.6).
 
     Returns ``(blocks, X_raw (n, p_s))``: X_raw holds ``u_Q * b_j(p)`` on every row.
     """
@@ -189,12 +193,14 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
         spline, X, Bp = _basis(meas, c, rows, br)
         dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
         parts.append((c, rows, targets, br, n_eff, spline, X, Bp, dr, _replicate_noise(meas, yp, rows, ip)))
+    from .effects.periodic import MIN_TARGETS_PER_PASS  # here: the effects import this module
+
     pooled, dof_sum, weak = 0.0, 0.0, set()
     for c, rows, targets, br, n_eff, spline, X, Bp, dr, (s2_rep, dof_rep) in parts:
         s2, dof = (s2_rep, dof_rep) if dof_rep else dr.own_noise(dr.gcv_choose())
         if dof >= MIN_OWN_NOISE_DOF and np.isfinite(s2):
             pooled, dof_sum = pooled + s2 * dof, dof_sum + dof
-        else:
+        elif targets_of_one_run(meas, rows, AXES.index(c[0])) < MIN_TARGETS_PER_PASS:
             weak.add(c)
     known = pooled / dof_sum if dof_sum else None
     blocks, cols = [], []

@@ -478,6 +478,30 @@ def test_a_component_read_once_at_few_targets_is_smoothed_with_the_machines_nois
         assert d.to_report("WK", 1)["effects"] == [], seed
 
 
+def test_a_periodic_error_on_a_component_read_once_at_many_targets_is_found(tmp_path):
+    """The random sweep's seed 80 (tests/foreign_fuzz.py, float32 Parquet): ZX read once at 50
+    targets over 3.97 m with a 2.08 um periodic error of 463 mm (5.7 spacings), no diagonals.
+    GCV interpolates it (47.5 of 48 degrees of freedom), leaving its own residual too few to be
+    a noise estimate; smoothed instead by UBRE with the machine's noise, the periodic search,
+    whose smoothing scans start from GCV's choice, lost it (BIC -10.6 against +22.6). UBRE now
+    takes over only below the periodic search's 14 targets (diagnosis.shapes.build_shapes): the
+    error is found, its period and amplitude within 5 %."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    machine, runs, _, fmt, _ = foreign_fuzz.campaign(80)
+    assert fmt == "parquet32" and list(machine.periodic) == ["ZX"]
+    period_mm, amplitude_um, _ = machine.periodic["ZX"]
+    write_parquet(concat(runs), tmp_path / "f80.parquet", float32=True)
+    rep = diagnose(table_columns(read_v1(tmp_path / "f80.parquet").table)).to_report("FZ-80", 1)
+    (e,) = rep["effects"]
+    assert (e["effect"], e["component"]) == ("periodic", "ZX") and e["evidence"]["identifiable"]
+    assert e["parameters"]["period_mm"] == pytest.approx(period_mm, rel=0.05)
+    assert e["parameters"]["amplitude_um"] == pytest.approx(amplitude_um, rel=0.05)
+
+
 def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, list[dict]]:
     """An 8 um load bow on XY; two no-load runs per component near 20 °C, two cutting runs of
     each X component at ``cutting_temperature_c``."""
