@@ -35,6 +35,7 @@ import traceback
 from pathlib import Path
 
 sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parents[1])]
+import cli  # noqa: E402,F401  (first: pins BLAS to one thread before numpy loads, as `truerail` does)
 import numpy as np  # noqa: E402
 
 import foreign_tool as ft  # noqa: E402
