@@ -121,6 +121,10 @@ class Diagnosis:
         reference group's and those like it), their RMS residual over sqrt((n - nuisance - edf) / n).
     error_before_um, error_after_um : dict
         ``{"rms", "max"}`` of cross-validated residuals, straightness-only and final model.
+    error_by_run : list[dict]
+        ``{"run_id", "kind", "n_points", "before_rms_um", "after_rms_um", "effects_seen"}`` of every
+        run with cross-validated rows (:func:`_error_by_run`): where the effects make the overall
+        error larger, which runs they make worse.
     unexplained : list[dict]
         Run kinds whose final residual still has structure (see module docstring).
     not_cross_validated : list[str]
@@ -136,8 +140,9 @@ class Diagnosis:
     def __init__(self, columns, meas, base_method, effects, noise_um, before, after, unexplained, selection_log,
                  base_state, final_state, shapes=None, X_shapes=None, lam=None, not_cross_validated=(),
                  validated_rows=None, rejected=(), coverage=None, drift=None, outliers=None, noise=None,
-                 standin_segments=None):
+                 standin_segments=None, error_by_run=()):
         self._columns = columns
+        self.error_by_run = list(error_by_run)
         #: {component: segments} of the unmeasured components' free shapes in the base model
         #: (:func:`_standin_columns`)
         self.standin_segments = dict(standin_segments or {})
@@ -313,7 +318,7 @@ class Diagnosis:
             effects.append(d)
         return {"machine_id": machine_id, "model_version": model_version, "effects": effects,
                 "error_before_um": self.error_before_um, "error_after_um": self.error_after_um,
-                "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
+                "error_by_run": self.error_by_run, "noise_um": self.noise_um, "unexplained": self.unexplained, "strongest_rejected": self.rejected,
                 "measurement_drift": self.drift,
                 "outliers": None if self.outliers is None else {k: v for k, v in self.outliers.items()
                                                                 if k not in ("beyond_straightness", "without_temperature",
@@ -502,7 +507,8 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
 
     def entry(c, d_bic, rho, **more):
         return {"effect": c.effect, **c.place, "delta_bic": float(d_bic), "correlation": float(rho),
-                **({"testable": False} if c.evidence.get("testable") is False else {}), **more}
+                **({"testable": False} if c.evidence.get("testable") is False else {}),
+                **({"targets": c.evidence["targets"]} if "targets" in c.evidence else {}), **more}
 
     def swap(group: list, others: list) -> list:
         """[(c, delta_bic, correlation)] of the candidates ``others`` that explain the data within
@@ -1116,6 +1122,58 @@ def _standin_columns(meas: Measurements, comps) -> tuple[np.ndarray, dict]:
     return X @ (Vt[keep].T / sv[keep]), segs
 
 
+def _between_target_forms(ctx: Context) -> list[Candidate]:
+    """Candidates of the form a measured component's straightness runs did not sample: shapes
+    that vanish at each of its targets, over the positions of the diagonal rows that see it, at
+    every resolution of :data:`diagnosis.effects.base.SHAPE_SEGMENTS` one diagonal run allows
+    (:func:`diagnosis.shapes.targets_of_one_run`) that has such shapes. Never tested or
+    accepted (not an effect: the runs left the form unmeasured), only weighed as another
+    explanation of an accepted effect the diagonals carry (:func:`_aliases`), with evidence
+    ``testable`` False and the component's ``targets``. On the random sweep's seed 137
+    (tests/foreign_fuzz.py: ZX and ZY read at 5 targets over 4.3 m, their forms 15 and 7.6 um
+    off a cubic through them, nine diagonals of 13-42 targets) the diagonals took that form for
+    a positioning error of Y, identifiable and applied. One candidate per component, its other
+    resolutions its ``alternatives`` (the alias swap takes the best), the finest screened."""
+    from scipy.linalg import null_space
+
+    from .basis import LineFreeSpline
+    from .effects.base import SHAPE_SEGMENTS, shape_summary
+    from .terms import BetweenTargetsTerm
+
+    m = ctx.meas
+    out = []
+    for b in ctx.shapes:
+        c = b.comp
+        ip, iq = AXES.index(c[0]), AXES.index(c[1])
+        rows = diagonal_rows(m, c[0], c[1])
+        if not rows.any():
+            continue
+        p = m.pos_mm[:, ip]
+        lo, hi = float(p[rows].min()), float(p[rows].max())
+        targets = distinct_positions(p[b.rows], m.run[b.rows])
+        targets = targets[(targets > lo - TARGET_TOL_MM) & (targets < hi + TARGET_TOL_MM)]
+        n_pos = targets_of_one_run(m, rows, ip)
+        found = []
+        for seg in (k for k in SHAPE_SEGMENTS if k + 1 <= n_pos - 3 and hi - lo > TARGET_TOL_MM):
+            spline = LineFreeSpline.uniform(lo, hi, seg)
+            N = null_space(spline.design(targets)) if targets.size else np.eye(spline.k)
+            if not N.shape[1]:
+                continue
+            X = np.zeros((m.n, N.shape[1]))
+            X[rows] = m.u[rows, iq][:, None] * (spline.design(p[rows]) @ N)
+            term0 = BetweenTargetsTerm(c, spline, N, np.zeros(N.shape[1]))
+            found.append(Candidate(
+                "straightness", {"component": c}, X,
+                term=lambda th, c=c, spline=spline, N=N: BetweenTargetsTerm(c, spline, N, th),
+                summarize=shape_summary(term0, "um"), variant=f"{seg} segments, between its {targets.size} targets",
+                evidence={"testable": False, "targets": int(targets.size)}))
+        if found:
+            finest, rest = found[-1], found[:-1]
+            finest.alternatives = lambda rest=rest: rest
+            out.append(finest)
+    return out
+
+
 def _runs_without_temperature(meas: Measurements) -> np.ndarray:
     """(R,) bool: runs with no ``temperature_c`` reading on a machine where other runs have one,
     each of a kind (:func:`_run_kinds`) that keeps a run with a reading. Such a run is taken at
@@ -1614,7 +1672,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     w_row = meas.row_weight  # fits are in weighted units; errors are reported in um
     ctx = Context(meas, state, shapes, taken, dict(lam), cache)
     untested = [c for name in names if accepted and hasattr(EFFECTS[name], "untested")
-                for c in EFFECTS[name].untested(ctx)]
+                for c in EFFECTS[name].untested(ctx)] + (_between_target_forms(ctx) if accepted else [])
     aliases = _aliases(state, accepted, last_cands + untested, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]
@@ -1693,7 +1751,31 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                      X_shapes=Xs, lam=lam,
                      not_cross_validated=sorted({str(meas.run_ids[i]) for i in np.unique(meas.run[~ok])}),
                      validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers,
-                     noise=noise_report, standin_segments=standin_segments)
+                     noise=noise_report, standin_segments=standin_segments,
+                     error_by_run=_error_by_run(meas, cv_base, cv_final, ok, accepted))
+
+
+def _error_by_run(meas: Measurements, cv_base: np.ndarray, cv_final: np.ndarray, ok: np.ndarray,
+                  accepted: list) -> list[dict]:
+    """Per run with cross-validated rows (``ok`` (n,) bool), the held-out RMS error (um) of the
+    straightness-only model (``cv_base`` (n,), weighted units) and of the final one
+    (``cv_final``), and whether an accepted effect's rows are on it. The overall before / after
+    pools every run: an effect found on some runs may still change what the others predict for a
+    run held out, and that run then gets worse (the random sweep's seed 22, tests/foreign_fuzz.py:
+    a true Abbe error of XY, 1.72 -> 1.68 um on its runs, 2.33 -> 3.65 um overall through the one
+    YX run, which held out is predicted from one diagonal)."""
+    w = meas.row_weight
+    seen = np.zeros(meas.R, dtype=bool)
+    for f in accepted:
+        seen[np.unique(meas.run[f.rows])] = True
+    rows = np.flatnonzero(ok)
+    r = meas.run[rows]
+    cnt = np.bincount(r, minlength=meas.R)
+    b2 = np.bincount(r, (cv_base[rows] / w[rows]) ** 2, meas.R)
+    a2 = np.bincount(r, (cv_final[rows] / w[rows]) ** 2, meas.R)
+    return [{"run_id": str(meas.run_ids[i]), "kind": str(meas.run_kind[i]), "n_points": int(cnt[i]),
+             "before_rms_um": float(np.sqrt(b2[i] / cnt[i])), "after_rms_um": float(np.sqrt(a2[i] / cnt[i])),
+             "effects_seen": bool(seen[i])} for i in np.flatnonzero(cnt)]
 
 
 def _drift_test(meas: Measurements, state: FitState,

@@ -314,6 +314,41 @@ def _headline(effect: dict) -> str:
     return f"{effect['effect']} ({_place(effect)}): {_fmt_params(effect)}{_fmt_angular(effect.get('evidence') or {})}"
 
 
+#: Runs named where the effects make the overall held-out error larger (the JSON has them all).
+WORSE_RUNS_SHOWN = 3
+
+
+def _worse_lines(report: Mapping) -> list[str]:
+    """Where the error with the effects exceeds the error without: the runs they make worse
+    (``error_by_run``), beside what their own runs gain. A held-out run is predicted from the
+    others only, so an effect found on some runs can change the prediction of one that does not
+    show it."""
+    before, after = report.get("error_before_um") or {}, report.get("error_after_um") or {}
+    runs = report.get("error_by_run") or []
+    if before.get("rms") is None or after.get("rms") is None or after["rms"] <= before["rms"] or not runs:
+        return []
+
+    def rms(sel, key):
+        n = sum(r["n_points"] for r in sel)
+        return (sum(r[key] ** 2 * r["n_points"] for r in sel) / n) ** 0.5 if n else None
+
+    def growth(r):  # the run's share of the squared error the effects add, um^2 x points
+        return (r["after_rms_um"] ** 2 - r["before_rms_um"] ** 2) * r["n_points"]
+
+    total = sum(max(growth(r), 0.0) for r in runs)
+    # the runs that carry a tenth of the added squared error or more
+    worse = sorted((r for r in runs if growth(r) > 0.1 * total), key=growth, reverse=True)
+    own = [r for r in runs if r["effects_seen"]]
+    named = "; ".join(f"{r['run_id']} ({r['kind']}) {r['before_rms_um']:.2f} -> {r['after_rms_um']:.2f} um"
+                      for r in worse[:WORSE_RUNS_SHOWN])
+    more = f" and {len(worse) - WORSE_RUNS_SHOWN} more" if len(worse) > WORSE_RUNS_SHOWN else ""
+    gain = (f"; on the runs the effects were found on, {rms(own, 'before_rms_um'):.2f} -> {rms(own, 'after_rms_um'):.2f} um"
+            if own else "")
+    return [f"   larger with the effects: held out, {named}{more} (RMS){gain}. A held-out run is predicted "
+            "from the other runs only, and the effects change that prediction on runs that do not show them; "
+            "check these runs before applying."]
+
+
 def _fmt_err(e: Mapping) -> str:
     if e.get("rms") is None:
         return "not measurable out of sample (no held-out run can be predicted without the others)"
@@ -358,9 +393,19 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
     def at_one(a):  # what an untested place's runs are all at: one offset position, one temperature
         return f"{a['offset_axis']} position" if a.get("offset_axis") else "temperature"
 
-    def untested(a):  # a place whose component's runs are all at one offset position, or temperature
-        return (f", which these runs cannot test: the {a['component']} runs are all at one {at_one(a)}"
-                if a.get("testable") is False else "")
+    def untested(a):  # a place whose component's runs are all at one offset position or temperature,
+        if a.get("testable") is not False:  # or a form between the targets they read
+            return ""
+        if a["effect"] == "straightness":
+            return (f", its form between the {a['targets']} targets its runs read, which the diagonals see and "
+                    "the runs do not")
+        return f", which these runs cannot test: the {a['component']} runs are all at one {at_one(a)}"
+
+    def measure(a):  # what would test an untested place
+        if a["effect"] == "straightness":
+            return f"; measure {a['component']} at more targets"
+        return (f"; measure {a['component']} at two or more {at_one(a).replace('position', 'positions')}"
+                .replace("more temperature", "more temperatures"))
 
     def together(a):  # swapped for several effects at once (core._aliases)
         return (" in place of " + ", ".join(_key_name(k) for k in a["in_place_of"]) + " together"
@@ -373,9 +418,7 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
                          "measure runs that see one and not the other")
     if effect["effect"] == "thermal" and _on_positioning(effect):
         hint += ", at two or more temperatures"
-    hint += "".join(f"; measure {a['component']} at two or more {at_one(a).replace('position', 'positions')}"
-                    .replace("more temperature", "more temperatures")
-                    for a in aliases if a.get("testable") is False)
+    hint += "".join(dict.fromkeys(measure(a) for a in aliases if a.get("testable") is False))
     return [f"   NOT IDENTIFIABLE: these runs explain the data as well{' or better' if min(a['delta_bic'] for a in aliases) < 0 else ''} "
             f"with {alt}. The value is one resolution of their combination, not a finding about this place; it is "
             f"not applied to the model. To separate them, {hint}."]
@@ -494,6 +537,7 @@ def report_text(report: dict) -> str:
     lines += [
         f"Error of the straightness-only model: {_fmt_err(report['error_before_um'])}",
         f"Error with the effects found:        {_fmt_err(report['error_after_um'])}",
+        *_worse_lines(report),
         "",
     ]
     if report.get("effects_in_current_model"):

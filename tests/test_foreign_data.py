@@ -502,6 +502,35 @@ def test_a_periodic_error_on_a_component_read_once_at_many_targets_is_found(tmp_
     assert e["parameters"]["amplitude_um"] == pytest.approx(amplitude_um, rel=0.05)
 
 
+def test_a_form_between_the_few_targets_of_a_component_the_diagonals_see_is_weighed_as_an_alias(tmp_path):
+    """The random sweep's seed 137 (tests/foreign_fuzz.py): ZX and ZY read at 5 targets over
+    4.3 m, their forms 15 and 7.6 um off a cubic through those targets, and nine diagonals of
+    13-42 targets that see Z between them. The diagonals took ZY's form there for a 2.7 um
+    positioning error of Y, identifiable and applied. The form a component's runs did not sample
+    is now weighed as another explanation of the effects the diagonals carry
+    (core._between_target_forms): it explains them 376 BIC units better, so the positioning term
+    is reported as not identifiable and is not applied, the report saying to measure ZY at more
+    targets. The declared reversal of YX (-7.48 um) is found, identifiable, within 2 %."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    machine, runs, _, fmt, _ = foreign_fuzz.campaign(137)
+    write_parquet(concat(runs), tmp_path / "f137.parquet", float32=(fmt == "parquet32"))
+    rep = diagnose(table_columns(read_v1(tmp_path / "f137.parquet").table)).to_report("FZ-137", 1)
+    found = {(e["effect"], e["component"]): e for e in rep["effects"]}
+    rev = found[("reversal", "YX")]
+    assert rev["evidence"]["identifiable"]
+    assert rev["parameters"]["um"] == pytest.approx(machine.reversal_um["YX"], rel=0.02)
+    assert all(not e["evidence"]["identifiable"] for k, e in found.items() if k != ("reversal", "YX")), found
+    pos = found[("positioning", "YY")]
+    assert any(a["effect"] == "straightness" and a["component"] == "ZY" and a.get("testable") is False
+               and a["targets"] == 5 and a["delta_bic"] < 0 for a in pos["evidence"]["aliases"]), pos["evidence"]
+    assert "measure ZY at more targets" in report_text(rep)
+
+
 def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, list[dict]]:
     """An 8 um load bow on XY; two no-load runs per component near 20 °C, two cutting runs of
     each X component at ``cutting_temperature_c``."""
@@ -935,6 +964,19 @@ def test_an_effect_no_fold_tests_that_predicts_the_other_runs_worse_is_dropped(t
     write_parquet(concat(runs), tmp_path / "f22.parquet")
     _, rep, _ = _ingest_fit_diagnose(capsys, tmp_path / "f22", tmp_path / "f22.parquet", machine.machine_id)
     assert [(e["effect"], e["component"], e["offset_axis"]) for e in rep["effects"]] == [("abbe", "XY", "Y")]
+    # the overall error gets larger with it, and the report says through which run (the one YX
+    # run, held out predicted from one diagonal) and what the effect's own runs gain
+    runs = rep["error_by_run"]
+    n = sum(r["n_points"] for r in runs)
+    for key, total in (("before_rms_um", rep["error_before_um"]), ("after_rms_um", rep["error_after_um"])):
+        assert np.sqrt(sum(r[key] ** 2 * r["n_points"] for r in runs) / n) == pytest.approx(total["rms"], rel=1e-9)
+    assert rep["error_after_um"]["rms"] > 1.3 * rep["error_before_um"]["rms"]
+    (yx,) = [r for r in runs if r["kind"] == "straightness Y X"]
+    assert yx["after_rms_um"] > 1.5 * yx["before_rms_um"] and not yx["effects_seen"]
+    from reports.diagnosis import report_text
+    text = report_text(rep)
+    assert (f"larger with the effects: held out, {yx['run_id']} (straightness Y X) {yx['before_rms_um']:.2f} -> "
+            f"{yx['after_rms_um']:.2f} um (RMS); on the runs the effects were found on, ") in text
 
 
 def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honestly(tmp_path):
