@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fitting.component import cluster_positions
+from fitting.machine import MIN_OWN_NOISE_DOF  # the same rule as fitting's lsq
 
 from .basis import LineFreeSpline
 from .data import AXES, COMPONENTS, Measurements, diagonal_rows
@@ -219,11 +220,6 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
     if not blocks:
         raise ValueError("diagnose: no straightness rows; the straightness model needs them")
     return blocks, np.hstack(cols)
-
-
-#: Degrees of freedom a component's own readings must give its noise for GCV to set its
-#: smoothing (:func:`build_shapes`), as :data:`fitting.machine.MIN_OWN_NOISE_DOF`.
-MIN_OWN_NOISE_DOF = 10
 
 
 def _replicate_noise(meas: Measurements, yp: np.ndarray, rows: np.ndarray, ip: int) -> tuple[float, int]:

@@ -90,8 +90,8 @@ def target_tolerance_mm(p_mm: np.ndarray, tol_mm: float = TARGET_TOL_MM, run: np
 #: their scatter is at least this many times smaller than the run's target spacing: merged to
 #: their centre, a reading moves by under 1/20 of a spacing, which on a straightness slope of
 #: 100 um/m and targets 20 mm apart (ISO 230-2: 5 per metre at least) is 0.1 um, while the
-#: scatter it removes put knots 0.01-0.05 mm apart between targets 17 mm apart (the random
-#: sweep's seed 25, tests/foreign_fuzz.py: a 1.6 mm table from 1.1 um of noise).
+#: scatter it removes, readings 0.01-0.06 mm about targets 17 mm apart, made one run's 14
+#: targets 28 (the random sweep's seed 25, tests/foreign_fuzz.py).
 SCATTER_SEPARATION = 20.0
 
 
