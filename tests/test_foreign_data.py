@@ -367,20 +367,7 @@ def _untestable_thermal_campaign(seed: int, advised: bool) -> tuple[str, list[di
             k += 1
             runs.append(straightness_run(m, rng, f"S{k:03d}", c[0], c[1], targets[c[0]], {a: fx[a] for a in others},
                                          T0 + dt.timedelta(minutes=25 * k), temperature_c=temp + rng.normal(0, 0.02)))
-    lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
-    paths = [("XYZ", lo3 + (hi3 - lo3) * np.array(a), lo3 + (hi3 - lo3) * np.array(b)) for a, b in BODY_DIAGONALS]
-    for plane in ("XY", "YZ", "ZX"):
-        i, j = "XYZ".index(plane[0]), "XYZ".index(plane[1])
-        for a, b in (((0, 0), (1, 1)), ((1, 0), (0, 1))):
-            start, end = 0.5 * (lo3 + hi3), 0.5 * (lo3 + hi3)
-            start[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(a)
-            end[[i, j]] = lo3[[i, j]] + (hi3 - lo3)[[i, j]] * np.array(b)
-            paths.append((plane, start, end))
-    for j, (axes, start, end) in enumerate(paths):
-        for kk, temp in enumerate((18.0, 23.0)):
-            runs.append(diagonal_path_run(m, rng, f"D{j}{kk}", start, end, 40,
-                                          T0 + dt.timedelta(days=3 + kk, minutes=30 * j), axes, temperature_c=temp))
-    return comp, runs
+    return comp, _diagonals_at_18_and_23_c(m, rng, n_t, face_diagonals=True, straightness=runs)
 
 
 def test_a_thermal_change_the_straightness_runs_cannot_test_is_named_and_its_stand_ins_are_not_applied(tmp_path):
@@ -1959,12 +1946,14 @@ def test_reading_errors_of_runs_measured_forward_only_are_found_against_their_ne
         assert {w.split("run ")[1].split()[0].strip("'") for w in notes} == {r for r, _ in spikes.values()}
 
 
-def _diagonals_at_18_and_23_c(m: ForeignMachine, rng, n_t: dict, face_diagonals: bool) -> list[dict]:
-    """This tool's straightness runs (:func:`full_plan`, at 16.8-24.5 °C) with its diagonals
-    measured twice, at 18 and at 23 °C: the four body diagonals and, with ``face_diagonals``,
-    both diagonals of each face at mid-travel of the third axis."""
+def _diagonals_at_18_and_23_c(m: ForeignMachine, rng, n_t: dict, face_diagonals: bool,
+                              straightness: list[dict] | None = None) -> list[dict]:
+    """This tool's straightness runs (:func:`full_plan`, at 16.8-24.5 °C, or ``straightness``)
+    with its diagonals measured twice, at 18 and at 23 °C: the four body diagonals and, with
+    ``face_diagonals``, both diagonals of each face at mid-travel of the third axis."""
     tr = m.travel_mm
-    runs = [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"]
+    runs = (list(straightness) if straightness is not None
+            else [r for r in full_plan(m, rng, n_t, T0) if r["test"][0] != "diagonal"])
     lo3, hi3 = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
     paths = [("XYZ", lo3 + (hi3 - lo3) * np.array(a), lo3 + (hi3 - lo3) * np.array(b)) for a, b in BODY_DIAGONALS]
     for plane in ("XY", "YZ", "ZX") if face_diagonals else ():

@@ -43,21 +43,9 @@ class ThermalEffect:
     needs = f"runs of the same component at temperatures at least {MIN_TEMPERATURE_SPREAD_C:g} °C apart (temperature_c)"
 
     def candidates(self, ctx: Context) -> list[Candidate]:
-        m = ctx.meas
-        if m.temperature_c is None:
+        if ctx.meas.temperature_c is None:
             return []
-        out = []
-        for comp in COMPONENTS:
-            sb = ctx.shape_of(comp)
-            if sb is None or not rows_vary(m.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C):
-                continue
-            sloped = (((lambda spline, th, comp=comp: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,),
-                       "with the slope's change"),) if _sloped(ctx, comp, sb.spline) else ()
-            c = shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
-                                lambda spline, th, comp=comp: ThermalTerm(comp, spline, th), "um_per_c",
-                                more_terms=sloped)
-            if c is not None:
-                out.append(c)
+        out = [c for comp, sb in _places(ctx, tested=True) if (c := _component_candidate(ctx, comp, sb, True))]
         for a in AXES:  # the axes' positioning errors changing with temperature (ISO 230-3)
             c = _positioning_candidate(ctx, a + a)
             if c is not None:
@@ -73,23 +61,36 @@ class ThermalEffect:
         the random sweep's seed 59 (tests/foreign_fuzz.py) YZ's shape changed by 2 um/°C, YZ's
         runs were all at one temperature, and the diagonals at five temperatures took the change
         as a thermal term of Z's positioning, reported identifiable. Evidence ``"testable": False``."""
-        m = ctx.meas
-        if m.temperature_c is None:
-            return []
-        out = []
-        for comp in COMPONENTS:
-            sb = ctx.shape_of(comp)
-            if (sb is None or rows_vary(m.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C)
-                    or not rows_vary(m.temperature_c, diagonal_rows(m, comp[0], comp[1]), MIN_TEMPERATURE_SPREAD_C)):
-                continue
-            sloped = (((lambda spline, th, comp=comp: ThermalTerm(comp, spline, th, sloped=True)), 1,
-                       (True, "untested"), "with the slope's change"),) if _sloped(ctx, comp, sb.spline) else ()
-            c = shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
-                                lambda spline, th, comp=comp: ThermalTerm(comp, spline, th), "um_per_c",
-                                variant_key=("untested",), evidence={"testable": False}, more_terms=sloped)
-            if c is not None:
-                out.append(c)
-        return out
+        return [c for comp, sb in _places(ctx, tested=False) if (c := _component_candidate(ctx, comp, sb, False))]
+
+
+def _places(ctx: Context, tested: bool):
+    """``(component, shape block)`` of every straightness component whose runs span
+    :data:`MIN_TEMPERATURE_SPREAD_C` (``tested``), or whose runs do not while the diagonal rows
+    that see it do (not ``tested``); none without temperatures."""
+    m = ctx.meas
+    if m.temperature_c is None:
+        return
+    for comp in COMPONENTS:
+        sb = ctx.shape_of(comp)
+        if sb is None:
+            continue
+        spread = rows_vary(m.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C)
+        if spread if tested else (not spread and rows_vary(m.temperature_c, diagonal_rows(m, comp[0], comp[1]),
+                                                             MIN_TEMPERATURE_SPREAD_C)):
+            yield comp, sb
+
+
+def _component_candidate(ctx: Context, comp: str, sb, tested: bool) -> Candidate | None:
+    """The thermal candidate of straightness component ``comp`` on its shape block ``sb``, with
+    the slope's change beside it where :func:`_sloped`; an untested one (``tested`` False,
+    :meth:`ThermalEffect.untested`) keyed apart and marked ``"testable": False``."""
+    untested = () if tested else ("untested",)
+    sloped = (((lambda spline, th: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,) + untested,
+               "with the slope's change"),) if _sloped(ctx, comp, sb.spline) else ()
+    return shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
+                           lambda spline, th: ThermalTerm(comp, spline, th), "um_per_c", variant_key=untested,
+                           evidence=None if tested else {"testable": False}, more_terms=sloped)
 
 
 def _positioning_candidate(ctx: Context, comp: str) -> Candidate | None:
