@@ -349,11 +349,8 @@ def _untestable_thermal_campaign(seed: int, advised: bool) -> tuple[str, list[di
     runs at 16.8-24.5 °C, and the body and face diagonals each at 18 and at 23 °C. Returns
     (the component, runs)."""
     rng = np.random.default_rng([97, seed])
-    tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
-    n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
-    comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
-    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in comps}
-    comp = str(rng.choice(comps))
+    tr, n_t, shapes, comp = _thermal_machine_draws(rng)
+    comps = tuple(shapes)
     m = ForeignMachine("THU", tr, shapes, noise_um=0.3, thermal={comp: _smooth(rng, *tr[comp[0]], 2.0)})
     targets = {a: uneven_targets(rng, *tr[a], n_t[a]) for a in "XYZ"}
     mid = {a: 0.5 * sum(tr[a]) for a in "XYZ"}
@@ -829,6 +826,24 @@ def test_diagonals_that_each_sample_an_axis_at_their_own_positions_resolve_it_no
     assert all(int(e["evidence"]["variant"].split()[0]) <= 19 for e in pos)
 
 
+def _shapes_within_forms(models, noise_um: float) -> None:
+    """Every component shape of ``models`` within the sweep's largest form (25 um) plus 3 noise
+    sds anywhere on its travel (tests/foreign_fuzz.py draws forms up to 25 um)."""
+    for model in models:
+        for name, c in model.components.items():
+            p = np.linspace(*c.travel_mm, 2001)
+            assert np.abs(c.shape(p)).max() < 25.0 + 3 * noise_um, (name, np.abs(c.shape(p)).max())
+
+
+def _ingest_fit_export(tmp_path, path, machine_id: str) -> None:
+    """``ingest``, ``fit`` and a CSV ``export`` of ``path`` through the command line, each exit 0
+    (the export refuses a table beyond its safe limit)."""
+    home = str(tmp_path / "home")
+    assert main(["--home", home, "ingest", str(path)]) == 0
+    assert main(["--home", home, "fit", "--machine", machine_id]) == 0
+    assert main(["--home", home, "export", "--machine", machine_id, "--format", "csv", "--out", str(tmp_path / "e")]) == 0
+
+
 def test_readings_of_one_target_written_apart_do_not_let_a_shape_swing_between_targets(tmp_path, capsys):
     """The random sweep's seed 34 (tests/foreign_fuzz.py), written as float32 Parquet: ZY has 6
     targets over 2.3 m in two runs, YX 14, and a target's readings come out 1e-4 mm apart. With
@@ -849,15 +864,8 @@ def test_readings_of_one_target_written_apart_do_not_let_a_shape_swing_between_t
     path = tmp_path / "f34.parquet"
     write_parquet(concat(runs), path, float32=True)
     columns = table_columns(read_v1(path).table)
-    for model in (fit_machine(columns, method="lsq").model, diagnose(columns).base_model()):
-        for name, c in model.components.items():
-            p = np.linspace(*c.travel_mm, 2001)
-            assert np.abs(c.shape(p)).max() < 25.0 + 3 * machine.noise_um, (name, np.abs(c.shape(p)).max())
-    home = str(tmp_path / "home")
-    assert main(["--home", home, "ingest", str(path)]) == 0
-    assert main(["--home", home, "fit", "--machine", machine.machine_id]) == 0
-    assert main(["--home", home, "export", "--machine", machine.machine_id, "--format", "csv",
-                 "--out", str(tmp_path / "e")]) == 0
+    _shapes_within_forms((fit_machine(columns, method="lsq").model, diagnose(columns).base_model()), machine.noise_um)
+    _ingest_fit_export(tmp_path, path, machine.machine_id)
 
 
 def test_a_shape_with_a_knot_at_every_target_has_no_part_that_vanishes_at_every_target(tmp_path, capsys):
@@ -882,17 +890,10 @@ def test_a_shape_with_a_knot_at_every_target_has_no_part_that_vanishes_at_every_
     fit = fit_machine(columns, method="lsq").model
     assert fit.components["YX"].stats["n_targets"] == 14
     d = diagnose(columns)
-    for model in (fit, d.base_model()):
-        for name, c in model.components.items():
-            p = np.linspace(*c.travel_mm, 2001)
-            assert np.abs(c.shape(p)).max() < 25.0 + 3 * machine.noise_um, (name, np.abs(c.shape(p)).max())
+    _shapes_within_forms((fit, d.base_model()), machine.noise_um)
     for b in d.shapes:  # no smoothing at the grid's floor, where only a roundoff decides
         assert b.lam > 1e-10 * b.dr.mu.max(), (b.comp, b.lam / b.dr.mu.max())
-    home = str(tmp_path / "home")
-    assert main(["--home", home, "ingest", str(path)]) == 0
-    assert main(["--home", home, "fit", "--machine", machine.machine_id]) == 0
-    assert main(["--home", home, "export", "--machine", machine.machine_id, "--format", "csv",
-                 "--out", str(tmp_path / "e")]) == 0
+    _ingest_fit_export(tmp_path, path, machine.machine_id)
 
 
 def test_an_effect_no_fold_tests_that_predicts_the_other_runs_worse_is_dropped(tmp_path, capsys):
@@ -1946,6 +1947,16 @@ def test_reading_errors_of_runs_measured_forward_only_are_found_against_their_ne
         assert {w.split("run ")[1].split()[0].strip("'") for w in notes} == {r for r, _ in spikes.values()}
 
 
+def _thermal_machine_draws(rng) -> tuple[dict, dict, dict, str]:
+    """``(travels, targets per axis, forms, the thermal component)`` of the thermal campaigns:
+    axes of 400-4000 mm at 12-35 targets, forms of 2-25 um, one component drawn."""
+    tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
+    n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
+    comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
+    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in comps}
+    return tr, n_t, shapes, str(rng.choice(comps))
+
+
 def _diagonals_at_18_and_23_c(m: ForeignMachine, rng, n_t: dict, face_diagonals: bool,
                               straightness: list[dict] | None = None) -> list[dict]:
     """This tool's straightness runs (:func:`full_plan`, at 16.8-24.5 °C, or ``straightness``)
@@ -1976,11 +1987,7 @@ def _diagonals_at_two_temperatures_campaign(seed: int, slope_urad_per_c: float, 
     (max of its line-free shape) whose line changes too, by ``slope_urad_per_c``. Returns
     (machine, component, rows)."""
     rng = np.random.default_rng([91, seed])
-    tr = {a: (0.0, float(rng.uniform(400, 4000))) for a in "XYZ"}
-    n_t = {a: int(rng.integers(12, 36)) for a in "XYZ"}
-    comps = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
-    shapes = {c: _smooth(rng, *tr[c[0]], rng.uniform(2, 25)) for c in comps}
-    comp = str(rng.choice(comps))
+    tr, n_t, shapes, comp = _thermal_machine_draws(rng)
     g0, lo = _smooth(rng, *tr[comp[0]], size_um_per_c), tr[comp[0]][0]
     m = ForeignMachine("THD", tr, shapes, noise_um=0.4,
                        thermal={comp: lambda p: g0(p) + slope_urad_per_c * 1e-3 * (p - lo)})
