@@ -507,7 +507,8 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
 
     def entry(c, d_bic, rho, **more):
         return {"effect": c.effect, **c.place, "delta_bic": float(d_bic), "correlation": float(rho),
-                **({"testable": False} if c.evidence.get("testable") is False else {}), **more}
+                **({"testable": False} if c.evidence.get("testable") is False else {}),
+                **({"targets": c.evidence["targets"]} if "targets" in c.evidence else {}), **more}
 
     def swap(group: list, others: list) -> list:
         """[(c, delta_bic, correlation)] of the candidates ``others`` that explain the data within
@@ -1121,6 +1122,69 @@ def _standin_columns(meas: Measurements, comps) -> tuple[np.ndarray, dict]:
     return X @ (Vt[keep].T / sv[keep]), segs
 
 
+def _between_target_forms(ctx: Context) -> list[Candidate]:
+    """Candidates of the form a measured component's straightness runs did not sample: shapes
+    that vanish at each of its targets, over the positions of the diagonal rows that see it, at
+    every resolution of :data:`diagnosis.effects.base.SHAPE_SEGMENTS` one diagonal run allows
+    (:func:`diagnosis.shapes.targets_of_one_run`) that has such shapes. Never tested or
+    accepted (not an effect: the runs left the form unmeasured), only weighed as another
+    explanation of an accepted effect the diagonals carry (:func:`_aliases`), with evidence
+    ``testable`` False and the component's ``targets``. On the random sweep's seed 137
+    (tests/foreign_fuzz.py: ZX and ZY read at 5 targets over 4.3 m, their forms 15 and 7.6 um
+    off a cubic through them, nine diagonals of 13-42 targets) the diagonals took that form for
+    a positioning error of Y, identifiable and applied. Only the shapes the diagonal rows see
+    count (directions below :data:`STANDIN_RCOND` of the best seen dropped). One candidate per
+    component, its other resolutions its ``alternatives`` (the alias swap takes the best), the
+    finest screened."""
+    from scipy.linalg import null_space
+
+    from .basis import LineFreeSpline
+    from .effects.base import SHAPE_SEGMENTS, shape_summary
+    from .terms import BetweenTargetsTerm
+
+    m = ctx.meas
+    out = []
+    for b in ctx.shapes:
+        c = b.comp
+        ip, iq = AXES.index(c[0]), AXES.index(c[1])
+        rows = diagonal_rows(m, c[0], c[1])
+        if not rows.any():
+            continue
+        p = m.pos_mm[:, ip]
+        lo, hi = float(p[rows].min()), float(p[rows].max())
+        targets = distinct_positions(p[b.rows], m.run[b.rows])
+        targets = targets[(targets > lo - TARGET_TOL_MM) & (targets < hi + TARGET_TOL_MM)]
+        n_pos = targets_of_one_run(m, rows, ip)
+        u = m.u[rows, iq][:, None]
+        found = []
+        for seg in (k for k in SHAPE_SEGMENTS if k + 1 <= n_pos - 3 and hi - lo > TARGET_TOL_MM):
+            spline = LineFreeSpline.uniform(lo, hi, seg)
+            N = null_space(spline.design(targets)) if targets.size else np.eye(spline.k)
+            if not N.shape[1]:
+                continue
+            # only the shapes the diagonal rows see: directions below STANDIN_RCOND of the best
+            # seen one let the swap's fit break down (seed 73 in float32: BIC -644 at correlation
+            # 1.0 against a true 48 urad squareness, with no structure left in the model)
+            _, sv, Vt = np.linalg.svd(u * (spline.design(p[rows]) @ N), full_matrices=False)
+            keep = sv > STANDIN_RCOND * max(float(sv.max(initial=0.0)), 1e-300)
+            if not keep.any():
+                continue
+            N = N @ Vt[keep].T
+            X = np.zeros((m.n, N.shape[1]))
+            X[rows] = u * (spline.design(p[rows]) @ N)
+            term0 = BetweenTargetsTerm(c, spline, N, np.zeros(N.shape[1]))
+            found.append(Candidate(
+                "straightness", {"component": c}, X,
+                term=lambda th, c=c, spline=spline, N=N: BetweenTargetsTerm(c, spline, N, th),
+                summarize=shape_summary(term0, "um"), variant=f"{seg} segments, between its {targets.size} targets",
+                evidence={"testable": False, "targets": int(targets.size)}))
+        if found:
+            finest, rest = found[-1], found[:-1]
+            finest.alternatives = lambda rest=rest: rest
+            out.append(finest)
+    return out
+
+
 def _runs_without_temperature(meas: Measurements) -> np.ndarray:
     """(R,) bool: runs with no ``temperature_c`` reading on a machine where other runs have one,
     each of a kind (:func:`_run_kinds`) that keeps a run with a reading. Such a run is taken at
@@ -1619,7 +1683,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     w_row = meas.row_weight  # fits are in weighted units; errors are reported in um
     ctx = Context(meas, state, shapes, taken, dict(lam), cache)
     untested = [c for name in names if accepted and hasattr(EFFECTS[name], "untested")
-                for c in EFFECTS[name].untested(ctx)]
+                for c in EFFECTS[name].untested(ctx)] + (_between_target_forms(ctx) if accepted else [])
     aliases = _aliases(state, accepted, last_cands + untested, meas, Xsp)
     for f in accepted:
         th = state.theta[f.cols]

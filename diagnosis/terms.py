@@ -305,6 +305,27 @@ class ThermalTerm(_SlopedShapeTerm):
         return cls(d["component"], LineFreeSpline.from_dict(d["spline"]), d["theta"], sloped=bool(d.get("sloped", False)))
 
 
+class BetweenTargetsTerm(_ShapeTerm):
+    """Component PQ's form between its straightness targets: ΔQ += s(p), s the line-free
+    spline's shapes ``null_basis`` (k, j) spans, which vanish at every target, theta (j,).
+
+    Not an effect and never in a model (so not registered): the form a component's runs did not
+    sample, weighed only as another explanation of an effect the diagonals carry
+    (``diagnosis.core._between_target_forms``)."""
+
+    def __init__(self, component: str, spline: LineFreeSpline, null_basis: np.ndarray, theta):
+        self.component = component
+        self.spline = spline
+        self.null_basis = np.asarray(null_basis, dtype=float)
+        self.theta = np.asarray(theta, dtype=float).reshape(self.null_basis.shape[1])
+
+    def design(self, p_mm) -> np.ndarray:
+        return self.spline.design(p_mm) @ self.null_basis
+
+    def factor(self, pos, state):
+        return np.ones(pos.shape[0])
+
+
 @register_term("load")
 class LoadTerm(_ShapeTerm):
     """Component PQ: ΔQ += h(p) when condition = cutting, h line-free (um)."""

@@ -393,11 +393,17 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
     def at_one(a):  # what an untested place's runs are all at: one offset position, one temperature
         return f"{a['offset_axis']} position" if a.get("offset_axis") else "temperature"
 
-    def untested(a):  # a place whose component's runs are all at one offset position, or temperature
-        return (f", which these runs cannot test: the {a['component']} runs are all at one {at_one(a)}"
-                if a.get("testable") is False else "")
+    def untested(a):  # a place whose component's runs are all at one offset position or temperature,
+        if a.get("testable") is not False:  # or a form between the targets they read
+            return ""
+        if a["effect"] == "straightness":
+            return (f", its form between the {a['targets']} targets its runs read, which the diagonals see and "
+                    "the runs do not")
+        return f", which these runs cannot test: the {a['component']} runs are all at one {at_one(a)}"
 
     def measure(a):  # what would test an untested place
+        if a["effect"] == "straightness":
+            return f"; measure {a['component']} at more targets"
         return (f"; measure {a['component']} at two or more {at_one(a).replace('position', 'positions')}"
                 .replace("more temperature", "more temperatures"))
 

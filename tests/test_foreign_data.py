@@ -486,6 +486,48 @@ def test_a_periodic_error_on_a_component_read_once_at_many_targets_is_found(tmp_
     assert e["parameters"]["amplitude_um"] == pytest.approx(amplitude_um, rel=0.05)
 
 
+def test_a_form_between_the_few_targets_of_a_component_the_diagonals_see_is_weighed_as_an_alias(tmp_path):
+    """The random sweep's seed 137 (tests/foreign_fuzz.py): ZX and ZY read at 5 targets over
+    4.3 m, their forms 15 and 7.6 um off a cubic through those targets, and nine diagonals of
+    13-42 targets that see Z between them. The diagonals took ZY's form there for a 2.7 um
+    positioning error of Y, identifiable and applied. The form a component's runs did not sample
+    is now weighed as another explanation of the effects the diagonals carry
+    (core._between_target_forms): it explains them 376 BIC units better, so the positioning term
+    is reported as not identifiable and is not applied, the report saying to measure ZY at more
+    targets. The declared reversal of YX (-7.48 um) is found, identifiable, within 2 %. Seed 73
+    guards the candidate's construction (below)."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    machine, runs, _, fmt, _ = foreign_fuzz.campaign(137)
+    write_parquet(concat(runs), tmp_path / "f137.parquet", float32=(fmt == "parquet32"))
+    rep = diagnose(table_columns(read_v1(tmp_path / "f137.parquet").table)).to_report("FZ-137", 1)
+    found = {(e["effect"], e["component"]): e for e in rep["effects"]}
+    rev = found[("reversal", "YX")]
+    assert rev["evidence"]["identifiable"]
+    assert rev["parameters"]["um"] == pytest.approx(machine.reversal_um["YX"], rel=0.02)
+    assert all(not e["evidence"]["identifiable"] for k, e in found.items() if k != ("reversal", "YX")), found
+    pos = found[("positioning", "YY")]
+    assert any(a["effect"] == "straightness" and a["component"] == "ZY" and a.get("testable") is False
+               and a["targets"] == 5 and a["delta_bic"] < 0 for a in pos["evidence"]["aliases"]), pos["evidence"]
+    assert "measure ZY at more targets" in report_text(rep)
+
+    # seed 73 in float32: ZY's form between its 17 targets, with the directions the diagonals
+    # barely see, took the true 48 urad squareness of YZ's place (BIC -644, correlation 1.0, no
+    # structure left in the model); without those directions all three effects stand
+    machine, runs, _, fmt, _ = foreign_fuzz.campaign(73)
+    assert fmt == "parquet32"
+    write_parquet(concat(runs), tmp_path / "f73.parquet", float32=True)
+    rep = diagnose(table_columns(read_v1(tmp_path / "f73.parquet").table)).to_report("FZ-73", 1)
+    found = {(e["effect"], e.get("component") or e.get("plane")): e for e in rep["effects"]}
+    assert set(found) == {("squareness", "YZ"), ("abbe", "YX"), ("reversal", "YX")}, found
+    assert all(e["evidence"]["identifiable"] for e in found.values())
+    assert found[("squareness", "YZ")]["parameters"]["urad"] == pytest.approx(machine.effective_squareness_urad("YZ"), rel=0.05)
+
+
 def _load_campaign(rng, cutting_temperature_c: float) -> tuple[ForeignMachine, list[dict]]:
     """An 8 um load bow on XY; two no-load runs per component near 20 °C, two cutting runs of
     each X component at ``cutting_temperature_c``."""
