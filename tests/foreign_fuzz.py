@@ -22,10 +22,11 @@ Then seed 25's 2.1 mm swing between the targets of a 17 um shape (the spline dir
 vanish at every target, kept by a roundoff eigenvalue; and one run's readings scattered about
 its targets above the target tolerance), and seed 59's thermal change of a component whose runs
 were all at one temperature, taken by the diagonals as identifiable stand-ins. Seeds 60-179 then
-found a component read once at 5 targets whose form GCV smoothed away (64) and a periodic error
-lost where its component would have taken UBRE's smoothing (80). Still open: 137, the form of ZY
-between its 5 targets taken by the diagonals for a 2.7 um positioning error of Y; 111, an
-untestable Abbe error 4.8 BIC units behind a 198 um positioning term of X, above the alias bound.
+found a component read once at 5 targets whose form GCV smoothed away (64), a periodic error
+lost where its component would have taken UBRE's smoothing (80), and the form of ZY between its
+5 targets taken by the diagonals for a positioning error of Y (137; the first alias for it took
+73's true squareness in float32). Still open: 111, an untestable Abbe error 4.8 BIC units behind
+a 198 um positioning term of X, above the alias bound.
 """
 import contextlib
 import datetime as dt
