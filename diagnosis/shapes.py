@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fitting.component import cluster_positions
-from fitting.machine import MIN_OWN_NOISE_DOF  # the same rule as fitting's lsq
+from fitting.component import within_group_variance
+from fitting.machine import MIN_OWN_NOISE_DOF, pool_own_noise  # the same rule as fitting's lsq
 
 from .basis import LineFreeSpline
 from .data import AXES, COMPONENTS, Measurements, diagonal_rows
@@ -196,14 +197,10 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
         parts.append((c, rows, targets, br, n_eff, spline, X, Bp, dr, _replicate_noise(meas, yp, rows, ip)))
     from .effects.periodic import MIN_TARGETS_PER_PASS  # here: the effects import this module
 
-    pooled, dof_sum, weak = 0.0, 0.0, set()
-    for c, rows, targets, br, n_eff, spline, X, Bp, dr, (s2_rep, dof_rep) in parts:
-        s2, dof = (s2_rep, dof_rep) if dof_rep else dr.own_noise(dr.gcv_choose())
-        if dof >= MIN_OWN_NOISE_DOF and np.isfinite(s2):
-            pooled, dof_sum = pooled + s2 * dof, dof_sum + dof
-        elif targets_of_one_run(meas, rows, AXES.index(c[0])) < MIN_TARGETS_PER_PASS:
-            weak.add(c)
-    known = pooled / dof_sum if dof_sum else None
+    known, weak_noise = pool_own_noise([rep if rep[1] else dr.own_noise(dr.gcv_choose())
+                                        for *_, dr, rep in parts])
+    weak = {c for (c, rows, *_), w in zip(parts, weak_noise)
+            if w and targets_of_one_run(meas, rows, AXES.index(c[0])) < MIN_TARGETS_PER_PASS}
     blocks, cols = [], []
     start = 0
     for c, rows, targets, br, n_eff, spline, X, Bp, dr, _ in parts:
@@ -227,15 +224,8 @@ def _replicate_noise(meas: Measurements, yp: np.ndarray, rows: np.ndarray, ip: i
     over the component's straightness ``rows`` (n,) bool; (nan, 0) where no target is read twice
     in a run."""
     idx = np.flatnonzero(rows)
-    p = at_targets(meas, rows, ip)[idx]
-    _, g = np.unique(np.column_stack([meas.run[idx], p]), axis=0, return_inverse=True)
-    g = g.ravel()
-    cnt = np.bincount(g)
-    dof = int(np.sum(cnt - 1))
-    if not dof:
-        return float("nan"), 0
-    mean = np.bincount(g, yp[idx]) / cnt
-    return float(np.sum((yp[idx] - mean[g]) ** 2) / dof), dof
+    target = np.unique(at_targets(meas, rows, ip)[idx], return_inverse=True)[1].ravel()
+    return within_group_variance(meas.run[idx].astype(np.int64) * (target.max() + 1) + target, yp[idx])
 
 
 def at_targets(meas: Measurements, rows: np.ndarray, ip: int) -> np.ndarray:

@@ -445,14 +445,22 @@ def replicate_noise_um(prep: Prepared) -> tuple[float, int]:
     noise (plus any reversal effect between forward and reverse passes). NaN, 0 if no target is
     repeated within a run.
     """
-    key = prep.rid.astype(np.int64) * (prep.n_targets + 1) + prep.gid
+    s2, dof = within_group_variance(prep.rid.astype(np.int64) * (prep.n_targets + 1) + prep.gid, prep.y)
+    return float(np.sqrt(s2)), dof
+
+
+def within_group_variance(key: np.ndarray, y: np.ndarray) -> tuple[float, int]:
+    """``(variance, degrees of freedom)`` of ``y`` (n,) about the mean of its group, the groups
+    given by ``key`` (n,), pooled: sum of squares over sum(count - 1). (nan, 0) where no group
+    holds two values (the replicate noise of :func:`replicate_noise_um` and of the diagnosis'
+    shapes, ``diagnosis.shapes.build_shapes``)."""
     _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-    mean = np.bincount(inv, weights=prep.y) / cnt
+    inv = inv.ravel()
     dof = int(np.sum(cnt - 1))
     if dof == 0:
         return float("nan"), 0
-    ss = float(np.sum((prep.y - mean[inv]) ** 2))
-    return float(np.sqrt(ss / dof)), dof
+    mean = np.bincount(inv, weights=y) / cnt
+    return float(np.sum((y - mean[inv]) ** 2)) / dof, dof
 
 
 def fit_component(data: ComponentData, method: str = "lsq", **params) -> ComponentFit:

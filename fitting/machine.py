@@ -243,18 +243,26 @@ def _machine_noise_um(fits: dict) -> tuple[float | None, list[str]]:
     components' 35-44 targets per run show, and the diagnosis gave the rest to a 10 um
     positioning error of Y. Weak components are smoothed by UBRE with the pooled noise
     (``lsq``'s ``known_noise_um``)."""
-    pooled, dof_sum, weak = 0.0, 0, []
-    for c, f in fits.items():
+    own = []
+    for f in fits.values():
         st = f.stats
         dof_rep = int(st["noise_replicate_dof"])
-        dof = dof_rep if dof_rep else st["n_points"] - 2 * st["n_runs"] - st["edf"]
-        sigma = st["noise_replicate_um"] if dof_rep else f.noise_um
-        if dof >= MIN_OWN_NOISE_DOF and np.isfinite(sigma):
-            pooled += sigma**2 * dof
-            dof_sum += dof
-        else:
-            weak.append(c)
-    return (float(np.sqrt(pooled / dof_sum)) if dof_sum else None), weak
+        own.append((st["noise_replicate_um"] ** 2, dof_rep) if dof_rep
+                   else (f.noise_um**2, st["n_points"] - 2 * st["n_runs"] - st["edf"]))
+    s2, weak = pool_own_noise(own)
+    return (None if s2 is None else float(np.sqrt(s2))), [c for c, w in zip(fits, weak) if w]
+
+
+def pool_own_noise(own: list[tuple[float, float]]) -> tuple[float | None, list[bool]]:
+    """``(pooled variance or None, weak per entry)`` of components' own noise estimates ``own``
+    [(variance, degrees of freedom)]: weak where fewer than :data:`MIN_OWN_NOISE_DOF` degrees of
+    freedom (or no finite variance), the variance pooled by degrees of freedom over the others,
+    None where none is left. Shared by fitting's lsq (:func:`_machine_noise_um`) and the
+    diagnosis' shapes (``diagnosis.shapes.build_shapes``)."""
+    weak = [not (dof >= MIN_OWN_NOISE_DOF and np.isfinite(s2)) for s2, dof in own]
+    dof_sum = sum(dof for (s2, dof), w in zip(own, weak) if not w)
+    pooled = sum(s2 * dof for (s2, dof), w in zip(own, weak) if not w)
+    return (pooled / dof_sum if dof_sum else None), weak
 
 
 def _reading_errors(columns, sel: np.ndarray, run_id: np.ndarray, axis: np.ndarray, err: np.ndarray,

@@ -222,8 +222,8 @@ def fit_lsq(prep: Prepared, *, max_segments: int = LSQ_MAX_SEGMENTS, gcv_gamma: 
     known_noise_um : float, optional
         The readings' noise sd (um) where known from elsewhere: smoothing by UBRE (Mallows' C_p)
         instead of GCV. GCV needs the component's own residual to tell noise from form; read
-        once at a few targets it cannot (:func:`fitting.machine.fit_machine` passes the
-        machine's replicate noise then).
+        once at a few targets it cannot (:func:`fitting.machine.fit_machine` passes the noise
+        pooled over the machine's other components then, :func:`fitting.machine._machine_noise_um`).
 
     Returns
     -------
