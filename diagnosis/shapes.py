@@ -161,6 +161,11 @@ class ShapeBlock:
     #: the most distinct positions one straightness run takes (:func:`targets_of_one_run`)
     n_run_targets: int
     dr: DemmlerReinsch
+    #: (lo, hi) mm the moving axis' positions on its straightness rows, as written: beyond the
+    #: spline's domain (its targets) by the readings' scatter where positions are written as
+    #: reached. An effect's term held at its end values from the targets on would bend there,
+    #: and a slope or level no straightness run sees (a line along the run) would look seen
+    reach_mm: tuple[float, float]
     #: the noise variance its smoothing takes as known (UBRE), where its own readings give
     #: fewer than :data:`MIN_OWN_NOISE_DOF` degrees of freedom (:func:`build_shapes`); else None
     known_sigma2: float | None = None
@@ -210,8 +215,10 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
         if mids.size:  # the same lam: the curvature penalty is the same integral in any basis
             spline, X, Bp = _basis(meas, c, rows, np.sort(np.concatenate([br, mids])))
             dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
+        p = meas.pos_mm[rows, AXES.index(c[0])]
         blocks.append(ShapeBlock(c, spline, slice(start, start + spline.k), spline.penalty, lam, rows,
-                                 targets.size, targets_of_one_run(meas, rows, AXES.index(c[0])), dr, s2))
+                                 targets.size, targets_of_one_run(meas, rows, AXES.index(c[0])), dr,
+                                 (float(p.min()), float(p.max())), s2))
         cols.append(X)
         start += spline.k
     if not blocks:

@@ -938,6 +938,66 @@ def test_a_shape_with_a_knot_at_every_target_has_no_part_that_vanishes_at_every_
     _ingest_fit_export(tmp_path, path, machine.machine_id)
 
 
+def _abbe_written_as_reached(seed: int, fixed_jitter_mm: float):
+    """A machine with one Abbe error, every component read at 25 targets, the Abbe component at
+    three positions of its offset axis, no diagonals; every straightness run written as reached:
+    the moving axis +-0.05 mm about its targets, the fixed axes +-``fixed_jitter_mm`` about their
+    set-up (the other tool's habit). Returns ``(machine, runs, (component, offset axis), its
+    size: max |eps| in urad, eps line-free over the travel)``."""
+    rng = np.random.default_rng([seed, 231])
+    tr = {a: (0.0, round(float(rng.uniform(150, 7000)), 1)) for a in "XYZ"}
+    comp = str(rng.choice(COMPONENTS))
+    r = str(rng.choice([a for a in "XYZ" if a != comp[0]]))
+    eps = _smooth(rng, *tr[comp[0]], float(rng.uniform(10, 30)))
+    m = ForeignMachine(f"AR-{seed}", tr, {c: _smooth(rng, *tr[c[0]], float(rng.uniform(2, 20))) for c in COMPONENTS},
+                       noise_um=0.5, abbe={(comp, r): eps})
+    runs = []
+    for c in COMPONENTS:
+        for f in ((0.15, 0.5, 0.85) if c == comp else (0.5,)):
+            fixed = {a: 0.5 * sum(tr[a]) for a in "XYZ" if a != c[0]}
+            if c == comp:
+                fixed[r] = tr[r][0] + f * (tr[r][1] - tr[r][0])
+            run = straightness_run(m, rng, f"S{len(runs) + 1:03d}", c[0], c[1], np.linspace(*tr[c[0]], 25), fixed,
+                                   T0 + dt.timedelta(minutes=40 * len(runs)), jitter_mm=0.05)
+            for a in fixed:
+                run[f"{a.lower()}_mm"] = run[f"{a.lower()}_mm"] + rng.uniform(-fixed_jitter_mm, fixed_jitter_mm,
+                                                                              len(run["run_id"]))
+            runs.append(run)
+    p = np.linspace(*tr[comp[0]], 4001)
+    return m, runs, (comp, r), float(np.abs(eps(p)).max())
+
+
+@pytest.mark.parametrize("fixed_jitter_mm", [0.0, 0.005])
+def test_an_abbe_error_measured_on_positions_written_as_reached_carries_no_tilt_the_runs_cannot_see(
+        tmp_path, capsys, fixed_jitter_mm):
+    """The random sweep's seed 231 (tests/foreign_fuzz.py): ZY at two Y positions, no diagonals,
+    positions written as reached. The tilt of the angular error is a line along every
+    straightness run, which its set-up line takes: no run sees it. But the term was held at its
+    end values beyond the end targets, and the readings of those lay up to 0.05 mm beyond them,
+    so the tilt's column kept 2e-5 of itself: it was carried, estimated as -9800 +- 7000 urad/m,
+    and the applied model's Y table reached 5.3 mm (the export refused it). The effects' shapes
+    now reach as far as the readings; and a column the runs see at less than 1e-4 of itself is
+    invisible (diagnosis.effects.base.INVISIBLE_REL): fixed axes written +-5 um about their
+    set-up had left an Abbe level of -2800 +- 19000 urad. On 5 machines, each way: the Abbe error
+    alone is found at its place, within 5 % or 3 of its reported sds (seed 4's ZX: 16.1 +- 2.0
+    against 15.2 urad), with neither tilt nor level, and the applied model exports."""
+    for seed in range(5):
+        m, runs, (comp, r), size_urad = _abbe_written_as_reached(seed, fixed_jitter_mm)
+        d = tmp_path / str(seed)
+        d.mkdir()
+        write_parquet(concat(runs), d / "ar.parquet")
+        home, rep, _ = _ingest_fit_diagnose(capsys, d, d / "ar.parquet", m.machine_id)
+        found = [(e["effect"], e.get("component"), e.get("offset_axis")) for e in rep["effects"]]
+        assert found == [("abbe", comp, r)], (seed, comp, r, found)
+        e = rep["effects"][0]
+        est, sd = e["parameters"]["urad"], e["uncertainty"]["urad"]
+        assert sd < 0.2 * size_urad and abs(est - size_urad) < max(0.05 * size_urad, 3 * sd), (seed, est, sd, size_urad)
+        assert not {"tilt_urad_per_m", "level_urad"} & set(e["evidence"]), (seed, e["evidence"])
+        assert main(["--home", home, "diagnose", "--machine", m.machine_id, "--apply"]) == 0
+        assert main(["--home", home, "export", "--machine", m.machine_id, "--format", "csv",
+                     "--out", str(d / "e")]) == 0
+
+
 def test_an_effect_no_fold_tests_that_predicts_the_other_runs_worse_is_dropped(tmp_path, capsys):
     """The random sweep's seed 16 (tests/foreign_fuzz.py: an Abbe error on XZ with offset Z and
     a load on YX, neither testable by its runs; ZX unmeasured, so the body and ZX face diagonals

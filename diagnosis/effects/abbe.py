@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..basis import LineFreeSpline
 from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import AbbeTerm
 from .base import (Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate,
@@ -87,13 +88,14 @@ def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate |
     straightness runs' mean position; a tested one gated by its shape on those runs
     (:func:`_straightness_gate`), an untested one marked ``"testable": False``."""
     r_ref = float(np.mean(ctx.meas.pos_mm[sb.rows, axis_index(r)]))
-    tilted, levelled = _extras(ctx, comp, r, r_ref, sb.spline)
+    lo, hi = sb.reach_mm
+    tilted, levelled = _extras(ctx, comp, r, r_ref, LineFreeSpline.uniform(lo, hi, 1))
     n_extra = int(tilted) + int(levelled)
     evidence = {"level_is_also": f"positioning:{comp[1]}{comp[1]}"} if levelled else {}
     if not tested:
         evidence["testable"] = False
     c = shape_candidate(
-        "abbe", {"component": comp, "offset_axis": r}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
+        "abbe", {"component": comp, "offset_axis": r}, ctx, lo, hi, sb.n_run_targets,
         lambda spline, th: AbbeTerm(comp, r, r_ref, spline, th, tilted, levelled),
         "urad", n_extra=n_extra, variant_key=(tilted, levelled) + (() if tested else ("untested",)),
         evidence=evidence or None)

@@ -240,9 +240,15 @@ def shape_candidate(effect: str, place: dict, ctx: Context, lo_mm: float, hi_mm:
     return cand
 
 
-#: Projected columns smaller than this fraction of the raw columns are rounding, not signal: the
-#: effect is invisible to the runs (e.g. a line along a straightness run, taken by its set-up line).
-INVISIBLE_REL = 1e-9
+#: Projected columns smaller than this fraction of the raw columns are not signal: the effect is
+#: invisible to the runs (e.g. a line along a straightness run, taken by its set-up line), and
+#: what is left of it is rounding or the scatter of positions written as reached (a straightness
+#: run's fixed axes read +-5 um about their set-up: an Abbe level on them kept 2e-6 of its column,
+#: and was estimated as -2800 +- 19000 urad). A column the runs see at this fraction would carry
+#: the noise amplified 1e4 / sqrt(rows) times at its largest. On the suite's and the random
+#: sweep's campaigns (tests/foreign_fuzz.py, seeds 0-119) every column is either below 1e-15 or
+#: above 1e-3.
+INVISIBLE_REL = 1e-4
 
 
 def visible(meas: Measurements, X: np.ndarray) -> bool:

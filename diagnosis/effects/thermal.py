@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..basis import LineFreeSpline
 from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import ThermalTerm
 from .base import (Candidate, Context, axis_index, rows_vary, shape_candidate,
-                   share_apart_from_squareness)
+                   share_apart_from_squareness, visible)
 from .positioning import diagonal_span
 
 #: Temperature spread (°C) below which a component's runs carry no thermal information: 0.1 °C is
@@ -87,8 +88,8 @@ def _component_candidate(ctx: Context, comp: str, sb, tested: bool) -> Candidate
     :meth:`ThermalEffect.untested`) keyed apart and marked ``"testable": False``."""
     untested = () if tested else ("untested",)
     sloped = (((lambda spline, th: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,) + untested,
-               "with the slope's change"),) if _sloped(ctx, comp, sb.spline) else ()
-    return shape_candidate("thermal", {"component": comp}, ctx, sb.spline.lo, sb.spline.hi, sb.n_run_targets,
+               "with the slope's change"),) if _sloped(ctx, comp, LineFreeSpline.uniform(*sb.reach_mm, 1)) else ()
+    return shape_candidate("thermal", {"component": comp}, ctx, *sb.reach_mm, sb.n_run_targets,
                            lambda spline, th: ThermalTerm(comp, spline, th), "um_per_c", variant_key=untested,
                            evidence=None if tested else {"testable": False}, more_terms=sloped)
 
@@ -124,10 +125,10 @@ def _sloped(ctx: Context, comp: str, spline) -> bool:
     if not rows_vary(m.temperature_c, seen, MIN_TEMPERATURE_SPREAD_C) or f"thermal:{comp[::-1]}" in ctx.accepted:
         return False
 
-    def slope_column():  # the sloped term's last column, without its spline part
+    def slope_column():  # the sloped term's last column, without its spline part; None if unseen
         term = ThermalTerm(comp, spline, np.zeros(spline.k + 1), sloped=True)
-        x = m.u[:, Q] * term.factor(m.pos_mm, ctx.row_state) * term._slope_column(m.pos_mm[:, P])[:, 0]
-        return m.project(x[:, None])
+        x = (m.u[:, Q] * term.factor(m.pos_mm, ctx.row_state) * term._slope_column(m.pos_mm[:, P])[:, 0])[:, None]
+        return m.project(x) if visible(m, x) else None
 
     x = ctx.memo(("thermal-slope", comp), slope_column)
-    return bool(np.any(x)) and share_apart_from_squareness(ctx, x) >= SLOPE_OWN_INFORMATION_FRAC
+    return x is not None and share_apart_from_squareness(ctx, x) >= SLOPE_OWN_INFORMATION_FRAC
