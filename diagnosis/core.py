@@ -52,6 +52,7 @@ from scipy.signal import lfilter
 
 from .data import AXES, COMPONENTS, Measurements, diagonal_rows
 from .effects import EFFECTS, Candidate, Context
+from .effects.base import INVISIBLE_REL
 from .joint import FitState, _solve_spd, evidence_parts, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
 from .shapes import (TARGET_TOL_MM, DemmlerReinsch, at_targets, build_shapes, distinct_positions, penalty_matrix,
@@ -620,7 +621,11 @@ def gcv_lam(state: FitState, effects: list, shapes, comps, fixed=()) -> dict:
 
 
 def _touched_rows(meas: Measurements, Ep: np.ndarray) -> np.ndarray:
-    nz = np.any(np.abs(Ep) > 1e-9 * (np.abs(Ep).max() + 1e-300), axis=1)
+    """(n,) bool rows of the runs that see the projected columns ``Ep`` (n, k): above the
+    visibility floor (:data:`~diagnosis.effects.base.INVISIBLE_REL` of their largest) somewhere.
+    Below it a run holds rounding, or the scatter of positions written as reached: a squareness
+    on a straightness run whose fixed axes were written +-5 um about their set-up."""
+    nz = np.any(np.abs(Ep) > INVISIBLE_REL * (np.abs(Ep).max() + 1e-300), axis=1)
     runs = np.zeros(meas.R, dtype=bool)
     runs[np.unique(meas.run[nz])] = True
     return runs[meas.run]
@@ -1571,7 +1576,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             break
         d_edf = ext.edf - state.edf
         f_stat = p_val = None
-        if d_edf > 0.5 and dof1 > 0:
+        if d_edf > 0.5 and dof1 > 0 and ext.rss > 0.0:
             f_stat = float(((state.rss - ext.rss) / d_edf) / (ext.rss / dof1))
             p_val = float(sst.f.sf(f_stat, d_edf, dof1))
         p0 = state.p

@@ -82,6 +82,27 @@ def _column(columns: Mapping[str, np.ndarray], name: str, n: int | None):
     return a
 
 
+def _fixed_axes_at_set_up(P: np.ndarray, rid: np.ndarray, starts: np.ndarray, counts: np.ndarray,
+                          straight: np.ndarray, run_axis: np.ndarray) -> np.ndarray:
+    """(n, 3) positions ``P`` (n, 3) mm, rows grouped by run (``rid`` (n,), ``starts`` and
+    ``counts`` (R,)), with each straightness run's fixed axes (``straight`` (R,) bool; every axis
+    but ``run_axis`` (R,)) at the run's median: where it was set up. Tools that write the
+    positions as reached scatter them by the servo's following error and the units' rounding
+    (ingest accepts up to schemas.v1.FIXED_AXIS_TOL_MM); a term that no straightness run sees (a
+    line along it, or a constant) would otherwise keep that scatter times its slope across the
+    run, and look seen: on the random sweep (tests/foreign_fuzz.py --fixed-jitter-mm 0.005) a
+    positioning shape of Z kept 1e-3 of itself on X's runs written +-5 um about their Z."""
+    out = P.copy()
+    for k, a in enumerate(AXES):
+        rows = (straight & (run_axis != a))[rid]
+        if not np.any(rows):
+            continue
+        v = P[np.lexsort((P[:, k], rid)), k]  # sorted within each run (rows are grouped by run)
+        med = 0.5 * (v[starts + (counts - 1) // 2] + v[starts + counts // 2])
+        out[rows, k] = med[rid[rows]]
+    return out
+
+
 def _opposite_passes(disp: np.ndarray, present: np.ndarray, t: np.ndarray, first_row: np.ndarray,
                      last_row: np.ndarray, time_known: bool) -> np.ndarray:
     """Each pass's displacement ``disp`` (2R, 3) (pass 2r a run's reverse rows, 2r + 1 its
@@ -250,9 +271,9 @@ class Measurements:
             r = int(few[0])
             raise ValueError(f"diagnose: row {int(first[r])}: run {run_ids[r]!r} has {int(counts[r])} points; "
                              f"a run needs at least {MIN_RUN_POINTS}")
-        P = pos[order]
         tr = travel[order]
         run_test, run_axis, run_dir = test[first], axis[first], direc[first]
+        P = _fixed_axes_at_set_up(pos[order], rid, starts, counts, run_test == "straightness", run_axis)
         run_line = ~((run_test == "diagonal") & (run_dir == "path"))
 
         # motion of each axis per (run, travel) pass: sign of its displacement over time

@@ -116,14 +116,33 @@ def _inv_spd(A: np.ndarray) -> np.ndarray:
     return sla.cho_solve(c, np.eye(A.shape[0]), check_finite=False)
 
 
+#: Least share of its own information (E'E) that a direction of extra columns must keep given
+#: the state for the Schur complement to invert it (:func:`_schur_inverse`). Below it the state
+#: already holds the direction, and what is left of it is the rounding of ``E'E - C' A^-1 C``:
+#: on the random sweep's seed 19 (tests/foreign_fuzz.py) a positioning shape seen by one body
+#: diagonal, along which an unmeasured component's free shape already stood, kept 1e-13 in every
+#: direction, and its inverse fitted the data exactly by rounding (residual 0 from 6e4, a
+#: 5e5 BIC gain). It is the square of the effects' visibility floor
+#: (:data:`diagnosis.effects.base.INVISIBLE_REL`, an amplitude share).
+MIN_INFORMATION_SHARE = 1e-8
+
+
 def _schur_inverse(S: np.ndarray, D: np.ndarray) -> np.ndarray:
     """Inverse of extra columns' Schur complement S (k, k), pseudo-inverse if singular. It is
     equilibrated by the diagonal of their E'E = D before the rank check, so that a combination of
     the columns the state already holds is found whatever the columns' units (a scale in um/mm
-    beside spline coefficients): it gets the pseudo-inverse's zero, not a 1/rounding gain."""
+    beside spline coefficients): it gets the pseudo-inverse's zero, not a 1/rounding gain. So do
+    directions that keep less than :data:`MIN_INFORMATION_SHARE` of their own information, however
+    alike the columns' remnants are among themselves."""
     sc = np.sqrt(np.diag(D))
     sc = np.where(sc > 0.0, sc, 1.0)
-    return _inv_spd(S / np.outer(sc, sc)) / np.outer(sc, sc)
+    Se = S / np.outer(sc, sc)
+    e, V = np.linalg.eigh(0.5 * (Se + Se.T))
+    keep = e > max(MIN_INFORMATION_SHARE, RCOND_SINGULAR * float(e.max(initial=0.0)))
+    if keep.all():
+        return _inv_spd(Se) / np.outer(sc, sc)
+    W = V[:, keep] / np.sqrt(e[keep])
+    return (W @ W.T) / np.outer(sc, sc)
 
 
 def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:

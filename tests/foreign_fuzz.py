@@ -11,6 +11,7 @@ identifiable: reported, never applied), and every command that refused or raised
 
     uv run python tests/foreign_fuzz.py 0 60          # seeds 0-59
     uv run python tests/foreign_fuzz.py 3,15,32 x     # these seeds
+    uv run python tests/foreign_fuzz.py 0 60 --fixed-jitter-mm 0.005   # fixed axes as reached
 
 The 2026-12-15 sweep of seeds 0-59 found the knots of positions written as reached (``fit``
 refused two machines) and effects taking an unmeasured component's form along the diagonals.
@@ -25,8 +26,15 @@ were all at one temperature, taken by the diagonals as identifiable stand-ins. S
 found a component read once at 5 targets whose form GCV smoothed away (64), a periodic error
 lost where its component would have taken UBRE's smoothing (80), and the form of ZY between its
 5 targets taken by the diagonals for a positioning error of Y (137; the first alias for it took
-73's true squareness in float32). Still open: 111, an untestable Abbe error 4.8 BIC units behind
-a 198 um positioning term of X, above the alias bound.
+73's true squareness in float32). Seeds 180-239 found an Abbe term carrying a tilt no run sees
+(231: the term bent at the end targets, beyond which readings written as reached lay; the
+applied model's Y table reached 5.3 mm). Sweeping 0-119 again with every straightness run's
+fixed axes written as reached (``--fixed-jitter-mm``) found the scatter making such columns
+look seen (an Abbe level of -2800 +- 19000 urad on 231, positioning and squareness terms on
+straightness runs at 38, whose untested Abbe alias was then not weighed), and a positioning
+shape already held by a free shape inverted by rounding (19: ZeroDivisionError). Still open:
+111, an untestable Abbe error 4.8 BIC units behind a 198 um positioning term of X, above the
+alias bound.
 """
 import contextlib
 import datetime as dt
@@ -51,9 +59,13 @@ COMPS = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
 EFFECTS = ["squareness", "reversal", "thermal", "periodic", "load", "abbe"]
 
 
-def campaign(seed: int):
-    """``(machine, runs, declared effect names, file format, rng)`` of one seed."""
+def campaign(seed: int, fixed_jitter_mm: float = 0.0):
+    """``(machine, runs, declared effect names, file format, rng)`` of one seed; with
+    ``fixed_jitter_mm``, every straightness run's fixed axes are written that much about their
+    set-up at most (positions as reached on every axis), drawn apart so that the campaign is
+    otherwise the same."""
     rng = np.random.default_rng([seed, 4242])
+    jrng = np.random.default_rng([seed, 99])
     tr = {}
     for a in "XYZ":
         L = float(rng.choice([rng.uniform(100, 600), rng.uniform(600, 3000), rng.uniform(3000, 8000)]))
@@ -106,6 +118,9 @@ def campaign(seed: int):
             runs.append(ft.straightness_run(m, rng, f"S{k:03d}", c[0], c[1], T, fx, t0 + dt.timedelta(minutes=30 * k),
                                             bidirectional=bidir, jitter_mm=jitter, temperature_c=temp, condition=cond,
                                             cycles=cycles))
+            for a in others:
+                runs[-1][f"{a.lower()}_mm"] = runs[-1][f"{a.lower()}_mm"] + jrng.uniform(
+                    -fixed_jitter_mm, fixed_jitter_mm, len(runs[-1]["run_id"]))
     lo, hi = np.array([tr[a][0] for a in "XYZ"]), np.array([tr[a][1] for a in "XYZ"])
     n_diagonals = int(rng.integers(0, 5))
     for j in rng.permutation(4)[:n_diagonals]:
@@ -128,10 +143,11 @@ def campaign(seed: int):
     return m, runs, truth, fmt, rng
 
 
-def run(seed: int, d: str):
-    """Every command on the seed's campaign in the folder ``d``: ``(machine, declared, format,
-    {command: (exit code or traceback, stderr tail, seconds)} plus "effects" found)``."""
-    m, runs, truth, fmt, rng = campaign(seed)
+def run(seed: int, d: str, fixed_jitter_mm: float = 0.0):
+    """Every command on the seed's campaign (:func:`campaign`) in the folder ``d``: ``(machine,
+    declared, format, {command: (exit code or traceback, stderr tail, seconds)} plus "effects"
+    found)``."""
+    m, runs, truth, fmt, rng = campaign(seed, fixed_jitter_mm)
     tab = ft.concat(runs)
     p = f"{d}/c.csv" if fmt == "csv" else f"{d}/c.parquet"
     if fmt == "csv":
@@ -171,11 +187,16 @@ def run(seed: int, d: str):
 
 
 def main_sweep(argv: list[str]) -> None:
+    jitter = 0.0
+    if "--fixed-jitter-mm" in argv:
+        i = argv.index("--fixed-jitter-mm")
+        jitter = float(argv[i + 1])
+        argv = argv[:i] + argv[i + 2:]
     seeds = [int(x) for x in argv[0].split(",")] if "," in argv[0] else range(int(argv[0]), int(argv[1]))
     for seed in seeds:
         d = tempfile.mkdtemp()
         try:
-            _, truth, fmt, out = run(seed, d)
+            _, truth, fmt, out = run(seed, d, jitter)
             bad = {k: v for k, v in out.items() if k != "effects" and v[0] != 0}
             print(seed, fmt, "declared", truth, "found", out.get("effects"), "REFUSED/RAISED" if bad else "ok",
                   bad or "", "diagnose s", out.get("diagnose", (0, 0, 0))[2], flush=True)

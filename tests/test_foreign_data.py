@@ -967,7 +967,7 @@ def _abbe_written_as_reached(seed: int, fixed_jitter_mm: float):
     return m, runs, (comp, r), float(np.abs(eps(p)).max())
 
 
-@pytest.mark.parametrize("fixed_jitter_mm", [0.0, 0.005])
+@pytest.mark.parametrize("fixed_jitter_mm", [0.0, 0.005, 0.05])
 def test_an_abbe_error_measured_on_positions_written_as_reached_carries_no_tilt_the_runs_cannot_see(
         tmp_path, capsys, fixed_jitter_mm):
     """The random sweep's seed 231 (tests/foreign_fuzz.py): ZY at two Y positions, no diagonals,
@@ -976,9 +976,11 @@ def test_an_abbe_error_measured_on_positions_written_as_reached_carries_no_tilt_
     end values beyond the end targets, and the readings of those lay up to 0.05 mm beyond them,
     so the tilt's column kept 2e-5 of itself: it was carried, estimated as -9800 +- 7000 urad/m,
     and the applied model's Y table reached 5.3 mm (the export refused it). The effects' shapes
-    now reach as far as the readings; and a column the runs see at less than 1e-4 of itself is
-    invisible (diagnosis.effects.base.INVISIBLE_REL): fixed axes written +-5 um about their
-    set-up had left an Abbe level of -2800 +- 19000 urad. On 5 machines, each way: the Abbe error
+    now reach as far as the readings, and a column the runs see at less than 1e-4 of itself is
+    invisible (diagnosis.effects.base.INVISIBLE_REL). Fixed axes written +-5 um about their
+    set-up had left an Abbe level of -2800 +- 19000 urad; the diagnosis now takes them where the
+    run was set up (its median; up to 50 um here, servo following error). On 5 machines, each
+    way: the Abbe error
     alone is found at its place, within 5 % or 3 of its reported sds (seed 4's ZX: 16.1 +- 2.0
     against 15.2 urad), with neither tilt nor level, and the applied model exports."""
     for seed in range(5):
@@ -996,6 +998,41 @@ def test_an_abbe_error_measured_on_positions_written_as_reached_carries_no_tilt_
         assert main(["--home", home, "diagnose", "--machine", m.machine_id, "--apply"]) == 0
         assert main(["--home", home, "export", "--machine", m.machine_id, "--format", "csv",
                      "--out", str(d / "e")]) == 0
+
+
+def test_fixed_axes_written_as_reached_change_no_finding():
+    """Seeds 19 and 38 of the random sweep (tests/foreign_fuzz.py) with every straightness run's
+    fixed axes written up to 20 um about their set-up (servo following error; ingest accepts
+    500 um). On 19, a Y positioning shape seen by one body diagonal, along which XZ's free shape
+    already stood, kept 1e-13 of its information in every direction and its inverse fitted the
+    data exactly by rounding: the scattered campaign's diagnosis raised ZeroDivisionError, and the
+    clean one reported positioning aliases 5e5 BIC units better than the squareness. On 38 the
+    scatter made the accepted positioning and squareness terms seen on straightness runs (1e-3 of
+    their columns), so the one untested Abbe place that explains them together (their alias) was
+    not weighed, and all four were applied. Both campaigns now give the clean one's effects, with
+    the same identifiability and parameters within 1 %; no alias is more than 10 BIC units
+    better than the effect it stands beside."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    def report(seed, jitter):
+        _, runs, _, _, _ = foreign_fuzz.campaign(seed, jitter)
+        return diagnose(table_columns(concat(runs))).to_report("M", 1)
+
+    for seed in (19, 38):
+        clean, scattered = report(seed, 0.0), report(seed, 0.02)
+        key = [(e["effect"], e.get("plane") or e.get("component"), e["evidence"].get("identifiable", True))
+               for e in clean["effects"]]
+        assert key == [(e["effect"], e.get("plane") or e.get("component"), e["evidence"].get("identifiable", True))
+                       for e in scattered["effects"]], seed
+        assert any(not k[2] for k in key), (seed, key)  # the aliases named: nothing here is identifiable
+        for a, b in zip(clean["effects"], scattered["effects"]):
+            for name, v in a["parameters"].items():
+                assert b["parameters"][name] == pytest.approx(v, rel=0.01), (seed, a["effect"], name)
+        for rep in (clean, scattered):
+            for e in rep["effects"]:
+                assert min([x["delta_bic"] for x in e["evidence"].get("aliases", [])] + [0.0]) > -10.0, (seed, e)
 
 
 def test_an_effect_no_fold_tests_that_predicts_the_other_runs_worse_is_dropped(tmp_path, capsys):
