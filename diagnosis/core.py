@@ -394,6 +394,15 @@ CLEAN_RUNS_FRAC = 0.5
 #: component is one resolution of their combination, not a finding. 2 units is the edge of
 #: "not worth more than a bare mention" on Kass & Raftery's (1995) scale of BIC differences.
 ALIAS_DELTA_BIC = 2.0
+#: The same for a candidate at a place the runs cannot test (evidence ``testable`` False: an Abbe
+#: error whose component's runs are all at one offset, a thermal change of runs all at one
+#: temperature, a component's form between its targets): its column is seen only through the
+#: runs that also see the effect, which then weigh two function families fitting one
+#: combination, not two hypotheses. An effect is identifiable against it only on "strong"
+#: evidence, 6 units on Kass & Raftery's (1995) scale: on the random sweep's seed 111
+#: (tests/foreign_fuzz.py) a 198 um positioning shape of X beat the true Abbe error of XZ with
+#: offset Z (correlation 1.0 along the four body diagonals) by 4.8, and was applied.
+ALIAS_DELTA_BIC_UNTESTED = 6.0
 #: Swaps are tried only for candidates whose estimate correlates with the effect's at least this
 #: much (given the rest of the model): a swap costs about (1 - rho^2) of the effect's own
 #: chi-square, which is at least its acceptance threshold 2 ln M plus log n (>= ~4.6 on any
@@ -491,7 +500,8 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
     correlation of their joint penalised information, 1.0 when the runs see only their
     combination); where it reaches :data:`ALIAS_SCREEN_CORRELATION`, the BIC of the final model
     with f swapped for c (each of c's resolutions), minus the final model's. Swaps within
-    :data:`ALIAS_DELTA_BIC` make c an alias of f.
+    :data:`ALIAS_DELTA_BIC` (:data:`ALIAS_DELTA_BIC_UNTESTED` for a place the runs cannot test)
+    make c an alias of f.
 
     Then the effects seen on diagonal runs only, together: an untestable place may explain what
     the diagonals show as well as several of them do between them (an Abbe error whose
@@ -541,7 +551,7 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
                 d_bic = r.extend(abl, meas, Xsp).bic + log_n * r.extra_params - bic_f
                 if best is None or d_bic < best[0]:
                     best = (d_bic, r)
-            if best[0] <= ALIAS_DELTA_BIC:
+            if best[0] <= (ALIAS_DELTA_BIC_UNTESTED if c.evidence.get("testable") is False else ALIAS_DELTA_BIC):
                 found.append((c, best[0], correlation(best[1])))
         return found
 

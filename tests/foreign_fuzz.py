@@ -32,9 +32,9 @@ applied model's Y table reached 5.3 mm). Sweeping 0-119 again with every straigh
 fixed axes written as reached (``--fixed-jitter-mm``) found the scatter making such columns
 look seen (an Abbe level of -2800 +- 19000 urad on 231, positioning and squareness terms on
 straightness runs at 38, whose untested Abbe alias was then not weighed), and a positioning
-shape already held by a free shape inverted by rounding (19: ZeroDivisionError). Still open:
-111, an untestable Abbe error 4.8 BIC units behind a 198 um positioning term of X, above the
-alias bound.
+shape already held by a free shape inverted by rounding (19: ZeroDivisionError). Seed 111's
+198 um positioning term of X, 4.8 BIC units better than the untestable Abbe error of XZ behind
+it, is now not identifiable (an untestable place is an alias within 6 units).
 """
 import contextlib
 import datetime as dt

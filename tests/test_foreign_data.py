@@ -1035,6 +1035,34 @@ def test_fixed_axes_written_as_reached_change_no_finding():
                 assert min([x["delta_bic"] for x in e["evidence"].get("aliases", [])] + [0.0]) > -10.0, (seed, e)
 
 
+def test_a_positioning_term_no_better_than_an_untestable_abbe_error_on_strong_evidence_is_not_applied(
+        tmp_path, capsys):
+    """The random sweep's seed 111 (tests/foreign_fuzz.py): an Abbe error of XZ with offset Z, the
+    XZ runs all at one Z, four body diagonals over X 349 mm and Z 6.2 m. The diagonals see the
+    change of XZ with Z only in one combination with X's positioning error (correlation 1.0),
+    and a 198 um positioning shape of X explained them 4.8 BIC units better than the untestable
+    Abbe place: above the alias bound of 2, so it was identifiable, applied, and exported. A place
+    the runs cannot test is now an alias within 6 units (Kass & Raftery's "strong";
+    diagnosis.core.ALIAS_DELTA_BIC_UNTESTED): the term is reported with the Abbe place as its
+    alias, and --apply registers no term."""
+    import foreign_fuzz
+
+    machine, runs, _, _, _ = foreign_fuzz.campaign(111)
+    write_parquet(concat(runs), tmp_path / "f111.parquet")
+    home, rep, _ = _ingest_fit_diagnose(capsys, tmp_path, tmp_path / "f111.parquet", machine.machine_id)
+    (e,) = [e for e in rep["effects"] if e["effect"] == "positioning"]
+    assert e["component"] == "XX" and e["evidence"]["identifiable"] is False
+    abbe = [a for a in e["evidence"]["aliases"] if a["effect"] == "abbe" and a["component"] == "XZ"]
+    assert abbe and abbe[0]["offset_axis"] == "Z" and abbe[0]["testable"] is False
+    assert 2.0 < abbe[0]["delta_bic"] <= 6.0, abbe[0]  # between the two bounds: the case itself
+    assert all(x["evidence"].get("identifiable", True) is False for x in rep["effects"]), rep["effects"]
+    capsys.readouterr()
+    code, out, err = _run(capsys, "--home", home, "diagnose", "--machine", machine.machine_id, "--apply")
+    assert code == 0, err
+    code, out, _ = _run(capsys, "--home", home, "sql", "--json", "select version from model_versions order by version")
+    assert code == 0 and json.loads(out) == [{"version": 1}], out
+
+
 def test_an_effect_no_fold_tests_that_predicts_the_other_runs_worse_is_dropped(tmp_path, capsys):
     """The random sweep's seed 16 (tests/foreign_fuzz.py: an Abbe error on XZ with offset Z and
     a load on YX, neither testable by its runs; ZX unmeasured, so the body and ZX face diagonals
