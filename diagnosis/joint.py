@@ -100,11 +100,12 @@ def _pinv_spd(A: np.ndarray) -> np.ndarray:
     return W @ W.T
 
 
-def whitener(A: np.ndarray) -> np.ndarray:
+def whitener(A: np.ndarray, floor: float = 0.0) -> np.ndarray:
     """(k, r) W with ``W' A W = I_r`` on the range of the symmetric positive semidefinite A
-    (k, k), eigenvalues below RCOND_SINGULAR x the largest treated as zero (r may be 0)."""
+    (k, k), eigenvalues below RCOND_SINGULAR x the largest, or below ``floor``, treated as zero
+    (r may be 0)."""
     e, V = np.linalg.eigh(0.5 * (A + A.T))
-    keep = e > RCOND_SINGULAR * max(float(e.max()), 1e-300)
+    keep = e > max(floor, RCOND_SINGULAR * max(float(e.max(initial=0.0)), 1e-300))
     return V[:, keep] / np.sqrt(e[keep])
 
 
@@ -137,12 +138,8 @@ def _schur_inverse(S: np.ndarray, D: np.ndarray) -> np.ndarray:
     sc = np.sqrt(np.diag(D))
     sc = np.where(sc > 0.0, sc, 1.0)
     Se = S / np.outer(sc, sc)
-    e, V = np.linalg.eigh(0.5 * (Se + Se.T))
-    keep = e > max(MIN_INFORMATION_SHARE, RCOND_SINGULAR * float(e.max(initial=0.0)))
-    if keep.all():
-        return _inv_spd(Se) / np.outer(sc, sc)
-    W = V[:, keep] / np.sqrt(e[keep])
-    return (W @ W.T) / np.outer(sc, sc)
+    W = whitener(Se, MIN_INFORMATION_SHARE)
+    return (_inv_spd(Se) if W.shape[1] == Se.shape[0] else W @ W.T) / np.outer(sc, sc)
 
 
 def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
