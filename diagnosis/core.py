@@ -1180,13 +1180,14 @@ def _between_target_forms(ctx: Context) -> list[Candidate]:
             # only the shapes the diagonal rows see: directions below STANDIN_RCOND of the best
             # seen one let the swap's fit break down (seed 73 in float32: BIC -644 at correlation
             # 1.0 against a true 48 urad squareness, with no structure left in the model)
-            _, sv, Vt = np.linalg.svd(u * (spline.design(p[rows]) @ N), full_matrices=False)
+            seen = u * (spline.design(p[rows]) @ N)  # (diagonal rows, null directions)
+            _, sv, Vt = np.linalg.svd(seen, full_matrices=False)
             keep = sv > STANDIN_RCOND * max(float(sv.max(initial=0.0)), 1e-300)
             if not keep.any():
                 continue
             N = N @ Vt[keep].T
             X = np.zeros((m.n, N.shape[1]))
-            X[rows] = u * (spline.design(p[rows]) @ N)
+            X[rows] = seen @ Vt[keep].T
             term0 = BetweenTargetsTerm(c, spline, N, np.zeros(N.shape[1]))
             found.append(Candidate(
                 "straightness", {"component": c}, X,

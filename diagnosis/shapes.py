@@ -199,16 +199,16 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
         n_eff = int(rows.sum()) - int(np.sum(meas.nuisance_per_run[np.unique(meas.run[rows])]))
         spline, X, Bp = _basis(meas, c, rows, br)
         dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
-        parts.append((c, rows, targets, br, n_eff, spline, X, Bp, dr, _replicate_noise(meas, yp, rows, ip)))
+        parts.append((c, rows, targets, targets_of_one_run(meas, rows, ip), br, n_eff, spline, X, Bp, dr,
+                      _replicate_noise(meas, yp, rows, ip)))
     from .effects.periodic import MIN_TARGETS_PER_PASS  # here: the effects import this module
 
     known, weak_noise = pool_own_noise([rep if rep[1] else dr.own_noise(dr.gcv_choose())
                                         for *_, dr, rep in parts])
-    weak = {c for (c, rows, *_), w in zip(parts, weak_noise)
-            if w and targets_of_one_run(meas, rows, AXES.index(c[0])) < MIN_TARGETS_PER_PASS}
+    weak = {c for (c, _, _, n_run, *_), w in zip(parts, weak_noise) if w and n_run < MIN_TARGETS_PER_PASS}
     blocks, cols = [], []
     start = 0
-    for c, rows, targets, br, n_eff, spline, X, Bp, dr, _ in parts:
+    for c, rows, targets, n_run, br, n_eff, spline, X, Bp, dr, _ in parts:
         s2 = known if c in weak else None
         lam = dr.choose(s2)
         mids = _unresolved_midpoints(meas, c, rows, br, lam)
@@ -217,7 +217,7 @@ def build_shapes(meas: Measurements, yp: np.ndarray):
             dr = DemmlerReinsch(Bp, yp[rows], spline.penalty, n_eff, targets.size)
         p = meas.pos_mm[rows, AXES.index(c[0])]
         blocks.append(ShapeBlock(c, spline, slice(start, start + spline.k), spline.penalty, lam, rows,
-                                 targets.size, targets_of_one_run(meas, rows, AXES.index(c[0])), dr,
+                                 targets.size, n_run, dr,
                                  (float(p.min()), float(p.max())), s2))
         cols.append(X)
         start += spline.k
