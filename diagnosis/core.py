@@ -1151,7 +1151,7 @@ def _between_target_forms(ctx: Context) -> list[Candidate]:
     count (directions below :data:`STANDIN_RCOND` of the best seen dropped). One candidate per
     component, its other resolutions its ``alternatives`` (the alias swap takes the best), the
     finest screened."""
-    from scipy.linalg import null_space
+    from scipy.linalg import null_space, qr
 
     from .basis import LineFreeSpline
     from .effects.base import SHAPE_SEGMENTS, shape_summary
@@ -1174,7 +1174,10 @@ def _between_target_forms(ctx: Context) -> list[Candidate]:
         found = []
         for seg in (k for k in SHAPE_SEGMENTS if k + 1 <= n_pos - 3 and hi - lo > TARGET_TOL_MM):
             spline = LineFreeSpline.uniform(lo, hi, seg)
-            N = null_space(spline.design(targets)) if targets.size else np.eye(spline.k)
+            # the null space of the (targets, k) design is its triangular factor's (the same
+            # singular values): a full SVD of the design forms a (targets, targets) factor, 0.17 s
+            # per resolution at 3 000 targets
+            N = null_space(qr(spline.design(targets), mode="r")[0]) if targets.size else np.eye(spline.k)
             if not N.shape[1]:
                 continue
             # only the shapes the diagonal rows see: directions below STANDIN_RCOND of the best

@@ -543,6 +543,33 @@ class Measurements:
             out = out * self.run_weight[runs][g][:, None]
         return out[:, 0] if one else out
 
+    def nuisance_basis(self, idx: np.ndarray) -> np.ndarray:
+        """(m, q) orthonormal columns spanning every run's nuisance on ``idx`` (m,) sorted row
+        indices covering whole runs (:meth:`runs_of`): per run its mean, its line in s (line
+        runs) and its drift in time (:attr:`_drift`'s kept runs), each column zero outside its
+        run. :meth:`project_rows` is ``w (Y - V V' Y)`` with this ``V`` and ``w`` the rows'
+        weights (:attr:`row_weight`), so a Gram matrix of projected columns can be formed from
+        sums over the raw ones (diagnosis.effects.periodic._design)."""
+        idx = np.asarray(idx)
+        run = self.run[idx]
+        runs, g = np.unique(run, return_inverse=True)
+        cols = [(g, 1.0 / np.sqrt(self.counts[runs][g]))]
+        line = self.run_line[runs]
+        on = line[g]
+        cols.append((np.where(on, g + runs.size, -1), self.s_c[idx] / np.sqrt(np.where(line, self.sss[runs], 1.0))[g]))
+        dr = self._drift
+        if dr is not None:
+            tp, tt, kept = dr
+            k = kept[runs]
+            cols.append((np.where(k[g], g + 2 * runs.size, -1), tp[idx] / np.sqrt(np.where(k, tt[runs], 1.0))[g]))
+        V = np.zeros((idx.size, 3 * runs.size))
+        rows = np.arange(idx.size)
+        for col, val in cols:
+            ok = col >= 0
+            V[rows[ok], col[ok]] = val[ok]
+        used = np.flatnonzero(np.any(V != 0.0, axis=0))
+        return V[:, used]
+
     @property
     def s_c(self) -> np.ndarray:
         """(n,) s minus its run mean (cached)."""

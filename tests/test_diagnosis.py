@@ -458,36 +458,58 @@ def test_periodic_period_sd_is_its_variance_given_every_column_of_the_joint_mode
     assert sd > 3.0 * np.sqrt(st.sigma2 / float(Jp[:, 0] @ Jp[:, 0]))
 
 
-def test_periodic_scan_cross_products_without_the_rows_by_frequencies_array():
-    """The scan's S' y (sin | cos columns at every frequency) by complex products over blocks of
-    an evenly spaced grid equals the direct sums to 1e-9 of their scale, on a 14.3 m axis (phases
-    up to ~4 000 rad) and a grid that is not a square number long; an uneven grid is refused."""
-    from diagnosis.effects.periodic import _cross
+@pytest.mark.parametrize("n_points, n_freqs", [(900, 37), (900, 2000), (40, 300)])
+def test_grid_sums_equal_the_direct_sums(n_points, n_freqs):
+    """GridSums (a non-uniform FFT) equals sum_r c_r exp(2πi p_r f_j) formed directly to 1e-11 of
+    sum_r |c_r| (Greengard & Lee's 12 digits at oversampling 2 and spread 12), on a 14.3 m axis
+    (phases up to ~4 000 rad), for several weight vectors at once, below and above the direct
+    path's frequency count, on a grid longer than the points; an uneven scan grid is refused."""
+    from diagnosis.effects.periodic import _grid
+    from diagnosis.nufft import GridSums
 
     rng = np.random.default_rng(3)
-    p = np.sort(rng.uniform(0.0, 14300.0, 900))
-    y = rng.normal(size=p.size)
-    freqs = 1.0 / 2860.0 + np.arange(37) / (5 * 14300.0)
-    w = 2 * np.pi * np.outer(p, freqs)
-    direct = np.stack([y @ np.sin(w), y @ np.cos(w)], axis=1)
-    assert np.max(np.abs(_cross(p, freqs, y) - direct)) < 1e-9 * np.sqrt(p.size)
+    p = np.sort(rng.uniform(0.0, 14300.0, n_points))
+    c = rng.normal(size=(p.size, 3)) + 1j * rng.normal(size=(p.size, 3))
+    f0, df = 1.0 / 2860.0, 1.0 / (5 * 14300.0)
+    direct = np.exp(2j * np.pi * np.outer(p, f0 + df * np.arange(n_freqs))).T @ c
+    got = GridSums(p, f0, df, n_freqs)(c)
+    assert got.shape == (n_freqs, 3)
+    assert np.max(np.abs(got - direct)) < 1e-11 * np.abs(c).sum(axis=0).max()
+    np.testing.assert_allclose(GridSums(p, f0, df, n_freqs)(c[:, 1]), got[:, 1], rtol=0, atol=1e-12 * np.abs(c).sum())
     with pytest.raises(ValueError, match="evenly spaced"):
-        _cross(p, np.array([1e-3, 2e-3, 4e-3]), y)
+        _grid(np.array([1e-3, 2e-3, 4e-3]))
 
 
-def test_periodic_design_in_frequency_blocks_gives_the_same_diagnosis(monkeypatch):
-    """Building the periodic design a few frequencies at a time (memory bound on dense data)
-    changes nothing: the same effect, period and amplitude to 1e-9 relative."""
-    import diagnosis.effects.periodic as periodic
+def test_periodic_design_from_sums_equals_the_projected_columns():
+    """The periodic scan's Gram blocks, formed from sums over the raw sin/cos columns
+    (weighted runs, each run's mean, line and drift taken off: Measurements.nuisance_basis),
+    equal those of the columns projected row by row (Measurements.project_rows) to 1e-10 of their
+    largest, on every component of a simulated machine."""
+    import types
 
-    spec = _machine(_seed("periodic", 0), GENERATORS["periodic"])
-    cols = _columns(spec, _seed("periodic", 0))
-    whole = diagnose(cols).to_report("M", 1)["effects"]
-    monkeypatch.setattr(periodic, "DESIGN_BLOCK_ELEMENTS", 2_000)  # ~1-3 frequencies per block
-    blocked = diagnose(cols).to_report("M", 1)["effects"]
-    assert [e["effect"] for e in blocked] == [e["effect"] for e in whole] == ["periodic"]
-    for key in ("period_mm", "amplitude_um"):
-        assert blocked[0]["parameters"][key] == pytest.approx(whole[0]["parameters"][key], rel=1e-9)
+    from diagnosis.data import Measurements
+    from diagnosis.effects import periodic
+    from diagnosis.shapes import build_shapes
+
+    cols = _columns(_machine(_seed("periodic", 0), GENERATORS["periodic"]), _seed("periodic", 0))
+    meas = Measurements.from_columns(cols)
+    meas = meas.with_weights(np.random.default_rng(0).uniform(0.5, 2.0, meas.R)).with_drift(np.ones(meas.R, bool))
+    assert meas._drift[2].sum() > meas.R // 2  # most runs carry a drift column
+    blocks, _ = build_shapes(meas, meas.project(meas.y_um))
+    assert len(blocks) == 6
+    for sb in blocks:
+        idx = np.flatnonzero(sb.rows)
+        p = meas.pos_mm[idx, "XYZ".index(sb.comp[0])]
+        freqs = 5.0 / np.ptp(p) + np.arange(300) / (5.0 * np.ptp(p))
+        XtX, C, CC, _ = periodic._design(types.SimpleNamespace(meas=meas), sb, p, freqs)
+        Z = np.exp(2j * np.pi * np.outer(p, freqs))
+        Xp = meas.project_rows(np.hstack([Z.imag, Z.real]), idx)
+        X = np.stack([Xp[:, :freqs.size], Xp[:, freqs.size:]], axis=2)  # (r, F, 2)
+        want = np.einsum("rfi,rfj->fij", X, X)
+        assert np.max(np.abs(XtX - want)) < 1e-10 * np.abs(want).max()
+        want_C = np.einsum("rk,rfi->kfi", sb.dr.Atil, X)
+        assert np.max(np.abs(C - want_C)) < 1e-10 * np.abs(want_C).max()
+        np.testing.assert_allclose(CC, C[..., :, None] * C[..., None, :], rtol=0, atol=0)
 
 
 def test_abbe_term_with_tilt_and_level_predicts_them_and_reads_models_without_them():

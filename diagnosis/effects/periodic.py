@@ -50,6 +50,7 @@ import numpy as np
 
 from ..data import COMPONENTS
 from ..joint import BlockPenaltyPath
+from ..nufft import GridSums
 from ..terms import PeriodicTerm
 from .base import Candidate, Context, axis_index, columns_of
 
@@ -129,63 +130,63 @@ def targets_per_pass(meas, rows: np.ndarray) -> int:
     return int(np.max(np.ceil(points[has] / passes[has])))
 
 
-#: Rows x frequencies of one block of the design's sin/cos columns. The (rows, frequencies) arrays
-#: are built a block of frequencies at a time: on dense data (a 14.3 m axis at 10 mm spacing,
-#: ~10 000 rows of a component x ~2 900 frequencies) a whole array is 0.5 GB complex, several at
-#: once, per component, and they were kept across the selection steps (6.2 GB peak for 53 000
-#: points; 1.4 GB in blocks). Blocks of 3e6 elements keep each array under 50 MB.
-DESIGN_BLOCK_ELEMENTS = 3_000_000
-
-
-def _phasor_step(p_mm: np.ndarray, freqs: np.ndarray, width: int) -> np.ndarray:
-    """(r, width) exp(2πi p k df), k < width, for the rows ``p_mm`` (r,) and the step df of the
-    evenly spaced grid ``freqs`` (the scan's): exp(2πi p f_(j+k)) = exp(2πi p f_j) times this, a
-    complex product per element instead of a sine and a cosine."""
+def _grid(freqs: np.ndarray) -> tuple[float, float]:
+    """``(f0, df)`` of the evenly spaced grid ``freqs`` (F,), 1/mm (the scan's and its
+    refinements'); an uneven grid is refused."""
     df = float(freqs[1] - freqs[0]) if freqs.size > 1 else 0.0
     if freqs.size > 2 and not np.allclose(np.diff(freqs), df, rtol=1e-9, atol=0.0):
         raise ValueError("the periodic scan's frequencies must be evenly spaced")
-    return np.exp(2j * np.pi * np.outer(p_mm, df * np.arange(width)))
+    return float(freqs[0]), df
+
+
+def _sin_cos(z: np.ndarray) -> np.ndarray:
+    """(..., 2) sin | cos parts of sums of exp(2πi p f) ``z`` (...)."""
+    return np.stack([z.imag, z.real], axis=-1)
 
 
 def _design(ctx: Context, sb, p_mm, freqs):
     """State-independent part of the scan: Gram blocks of the projected sin/cos columns of every
     frequency on the component's rows and their products with the shape's Demmler-Reinsch basis.
-    The columns themselves are not kept (see :func:`_cross`).
 
     ``p_mm`` (r,) positions of the component's rows, ``freqs`` (F,) evenly spaced, 1/mm.
-    Returns ``(XtX (F, 2, 2), C (K, F, 2), CC (K, F, 2, 2))``.
+    Returns ``(XtX (F, 2, 2), C (K, F, 2), CC (K, F, 2, 2), sums)``, ``sums`` the
+    :class:`diagnosis.nufft.GridSums` of the rows at ``freqs`` (:func:`_cross` takes it).
+
+    No (rows, frequencies) array is formed: with P = W (I - V V') the rows' projection
+    (:meth:`diagnosis.data.Measurements.nuisance_basis`, W the rows' weights, constant per run)
+    and S the raw sin/cos columns, every block is a sum of exponentials over the rows:
+
+    - ``C = Atil' P S = (W Atil)' S``: Atil already lies in P's range, so ``P' Atil = W Atil``;
+    - ``X'X = S' W^2 S - (V' W S)' (V' W S)``, with ``S' W^2 S`` from the sums of
+      ``w^2 exp(2πi p 2f)`` (sin^2 = (1 - cos 2θ) / 2, sin cos = sin 2θ / 2).
+
+    Each is a non-uniform FFT (:mod:`diagnosis.nufft`), O(r + F log F) per weight vector instead of
+    O(r F): 6 000 rows x 3 000 frequencies took 2.4 s per component formed directly.
     """
     m = ctx.meas
     F = freqs.size
+    f0, df = _grid(freqs)
     idx = np.flatnonzero(sb.rows)  # whole runs (straightness runs of the component)
-    K = sb.dr.Atil.shape[1]
-    XtX = np.empty((F, 2, 2))
-    C = np.empty((K, F, 2))
-    width = max(1, min(F, DESIGN_BLOCK_ELEMENTS // max(idx.size, 1)))
-    step = _phasor_step(p_mm, freqs, width)
-    for a in range(0, F, width):
-        f = min(width, F - a)
-        Z = np.exp(2j * np.pi * p_mm * freqs[a])[:, None] * step[:, :f]  # (r, f) exp(2πi p f)
-        Xp = m.project_rows(np.hstack([Z.imag, Z.real]), idx)  # sin | cos
-        X = np.stack([Xp[:, :f], Xp[:, f:]], axis=2)  # (r, f, 2)
-        XtX[a:a + f] = np.einsum("rfi,rfj->fij", X, X)
-        C[:, a:a + f] = (sb.dr.Atil.T @ Xp).reshape(-1, 2, f).transpose(0, 2, 1)
+    w = m.row_weight[idx]
+    sums = GridSums(p_mm, f0, df, F)
+    C = _sin_cos(sums(w[:, None] * sb.dr.Atil)).transpose(1, 0, 2)  # (K, F, 2)
+    z2 = GridSums(p_mm, 2.0 * f0, 2.0 * df, F)(w**2)  # (F,) sum w^2 exp(2πi p 2f)
+    ww = float(w @ w)
+    XtX = 0.5 * np.stack([np.stack([ww - z2.real, z2.imag], axis=1),
+                          np.stack([z2.imag, ww + z2.real], axis=1)], axis=1)  # (F, 2, 2)
+    Xv = _sin_cos(sums(w[:, None] * m.nuisance_basis(idx)))  # (F, q, 2)
+    XtX -= np.einsum("fqi,fqj->fij", Xv, Xv)
     CC = C[:, :, :, None] * C[:, :, None, :]
-    return XtX, C, CC
+    return XtX, C, CC, sums
 
 
-def _cross(p_mm, freqs, y_c) -> np.ndarray:
-    """(F, 2) products of the projected sin/cos columns with ``y_c`` (r,). ``y_c`` is itself
-    projected (run means and set-up lines removed) and the projection is orthogonal, so
+def _cross(sums, y_c) -> np.ndarray:
+    """(F, 2) products of the projected sin/cos columns with ``y_c`` (r,), at the frequencies
+    of ``sums`` (:class:`diagnosis.nufft.GridSums` of the rows). ``y_c`` is itself projected
+    (run means and set-up lines removed) and the projection is orthogonal, so
     ``(P S)' y_c = S' P y_c = S' y_c``: the raw columns serve (with weighted rows, W P S with W
-    constant per run, pass ``W y_c``: ``(W P S)' y_c = S' W y_c``). Computed as one complex product
-    ``(y_c exp(2πi p f_j))' exp(2πi p k df)`` over ~sqrt(F) blocks j of ~sqrt(F) frequencies k,
-    so no (rows, frequencies) array is formed."""
-    F = freqs.size
-    width = int(np.ceil(np.sqrt(F)))
-    head = np.exp(2j * np.pi * np.outer(p_mm, freqs[::width])) * y_c[:, None]  # (r, blocks)
-    z = (head.T @ _phasor_step(p_mm, freqs, width)).ravel()[:F]  # (F,) sum_r y exp(2πi p f)
-    return np.stack([z.imag, z.real], axis=1)
+    constant per run, pass ``W y_c``: ``(W P S)' y_c = S' W y_c``)."""
+    return _sin_cos(sums(y_c))
 
 
 def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
@@ -193,9 +194,9 @@ def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
     lam of GCV's choice, and the BIC before that screen, for every frequency (vectorised)."""
     dr = sb.dr
     n_eff = dr.n_eff
-    XtX, C, CC = design if design is not None else _design(ctx, sb, p_mm, freqs)
+    XtX, C, CC, sums = design if design is not None else _design(ctx, sb, p_mm, freqs)
     K, F, _ = C.shape
-    Xty = _cross(p_mm, freqs, y_c * ctx.meas.row_weight[sb.rows])
+    Xty = _cross(sums, y_c * ctx.meas.row_weight[sb.rows])
     ay = dr.Atil.T @ y_c
     yy = float(y_c @ y_c)
     lam = lam0 * 10.0 ** LAM_LOG10_OFFSETS
@@ -203,15 +204,24 @@ def _scan(ctx: Context, sb, y_c, p_mm, freqs, lam0, design=None):
     w = dr.mu[None, :] / (dr.mu[None, :] + lam[:, None])  # (L, K)
     w2 = w * (2 - w)
     CCf = CC.reshape(K, F * 4)
-    XQX = XtX[:, None] - (w @ CCf).reshape(L, F, 2, 2).transpose(1, 0, 2, 3)
-    XQ2X = XtX[:, None] - (w2 @ CCf).reshape(L, F, 2, 2).transpose(1, 0, 2, 3)
-    XQy = Xty[:, None] - ((w * ay[None, :]) @ C.reshape(K, F * 2)).reshape(L, F, 2).transpose(1, 0, 2)
+    WCC = (w @ CCf).reshape(L, F, 2, 2).transpose(1, 0, 2, 3)  # (F, L, 2, 2) X' S_lam X
+    W2CC = (w2 @ CCf).reshape(L, F, 2, 2).transpose(1, 0, 2, 3)
+    XQX = XtX[:, None] - WCC
+    XQ2X = XtX[:, None] - W2CC
+    Cf = C.reshape(K, F * 2)
+    XQy = Xty[:, None] - ((w * ay[None, :]) @ Cf).reshape(L, F, 2).transpose(1, 0, 2)
     XQX = XQX + np.eye(2) * 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None, None]
-    beta = np.linalg.solve(XQX, XQy[..., None])[..., 0]  # (F, L, 2)
-    rA = ay[None, None, :] - np.matmul(beta, C.transpose(1, 2, 0))  # (F, L, K)
+    # XQX is symmetric 2 x 2: its inverse in closed form, (F, L, 2, 2)
+    a, b, d = XQX[..., 0, 0], XQX[..., 0, 1], XQX[..., 1, 1]
+    inv = np.stack([np.stack([d, -b], axis=-1), np.stack([-b, a], axis=-1)], axis=-2) / (a * d - b * b)[..., None, None]
+    beta = np.einsum("flij,flj->fli", inv, XQy)  # (F, L, 2)
     rr = yy - 2 * np.einsum("fli,fi->fl", beta, Xty) + np.einsum("fli,fij,flj->fl", beta, XtX, beta)
-    rss = np.maximum(rr - np.sum(w2[None] * rA**2, axis=2), 1e-300)
-    edf = w.sum(axis=1)[None, :] + np.einsum("flij,flji->fl", np.linalg.inv(XQX), XQ2X)
+    # ||w2^(1/2) (ay - C beta)||^2 over the shape's K directions, expanded so that no (F, L, K)
+    # array is formed: sum w2 ay^2 - 2 beta' (C' w2 ay) + beta' (C' w2 C) beta
+    u = ((w2 * ay[None, :]) @ Cf).reshape(L, F, 2).transpose(1, 0, 2)  # (F, L, 2)
+    shape_rss = (w2 @ ay**2)[None, :] - 2 * np.einsum("fli,fli->fl", beta, u) + np.einsum("fli,flij,flj->fl", beta, W2CC, beta)
+    rss = np.maximum(rr - shape_rss, 1e-300)
+    edf = w.sum(axis=1)[None, :] + np.einsum("flij,flji->fl", inv, XQ2X)
     dof = n_eff - edf
     gcv = np.where(dof > 0.5, n_eff * rss / np.maximum(dof, 1e-9) ** 2, np.inf)
     j = np.argmin(gcv, axis=1)  # lam for prediction: GCV
@@ -320,7 +330,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     # the shape's own gain at the sinusoid's frequency with the smoothing chosen with it
     w = sb.dr.mu / (sb.dr.mu + lam_best)
     design = _design(ctx, sb, ctx.meas.pos_mm[sb.rows, axis_index(comp[0])], np.array([1.0 / cand.evidence["period_mm"]]))
-    XtX, C, _ = design
+    XtX, C, _, _ = design
     gain = float(np.sqrt(np.einsum("k,kfi->", w**2, C**2) / np.trace(XtX[0])))
     cand.evidence["shape_gain"] = gain
     cand.evidence["joint_lam_log10_offset"] = float(np.log10(lam_best / ctx.lam[comp]))
