@@ -1087,8 +1087,18 @@ def _unmeasured_rows(meas: Measurements) -> tuple[np.ndarray, list[str]]:
 
 #: Relative singular value below which a direction of the stand-in shapes' projected columns is
 #: no direction the runs see (:func:`_standin_columns`): two unmeasured components seen along
-#: the same two body diagonals hold one shape of the path between them.
-STANDIN_RCOND = 1e-8
+#: the same two body diagonals hold one shape of the path between them. Exactly so only where the
+#: diagonals' positions lie exactly on lines through common corners: written as reached (+-5-50 um
+#: about the path) such combinations are seen at 1e-8-10^-3.5 of themselves, and a free shape the
+#: diagonals see at 1e-5 is a 100 mm form for 1 um of reading. Kept at the rounding floor (1e-8)
+#: they took the true -48 urad YZ squareness of the random sweep's seed 73 (tests/foreign_fuzz.py:
+#: four body diagonals over a 6.5 m Z, four components unmeasured; at +-20 um along the path a
+#: false 430 urad XY one instead). Positions rounded to float32 do the same at 1e-6.4-1e-7.5 (seed
+#: 97, one body diagonal: 11 such directions, which took a line along it that the same campaign in
+#: float64 reports as a squareness of one of the three planes, not identifiable; now both do).
+#: The floor of what a run sees elsewhere, :data:`diagnosis.effects.base.INVISIBLE_REL`: on seed
+#: 73 the weakest direction seen on exact positions is 10^-2.8 of the best, the next 1e-16.
+STANDIN_RCOND = 1e-4
 
 
 def _standin_columns(meas: Measurements, comps) -> tuple[np.ndarray, dict]:

@@ -103,6 +103,62 @@ def _fixed_axes_at_set_up(P: np.ndarray, rid: np.ndarray, starts: np.ndarray, co
     return out
 
 
+#: A diagonal run whose readings all lie within this of their target on its line (mm) keeps its
+#: positions as written: commanded positions written to 1 um on each axis lie up to
+#: sqrt(3) / 2 um off their line (the simulator's, 0.4-0.6 um), and stay as the tool wrote them.
+DIAGONAL_AS_WRITTEN_MM = 2e-3
+
+
+def _diagonals_at_targets(P: np.ndarray, starts: np.ndarray, counts: np.ndarray, diagonal: np.ndarray) -> np.ndarray:
+    """(n, 3) positions ``P`` (n, 3) mm, rows grouped by run (``starts``, ``counts`` (R,)), with
+    each diagonal run's (``diagonal`` (R,) bool) readings at their targets on its line: the
+    run's principal line through its rows (ingest holds a diagonal within
+    schemas.v1.FIXED_AXIS_TOL_MM + DIAGONAL_LINE_TOL_REL x its length of it), at the mean path
+    position of each target's readings.
+
+    A diagonal test (ISO 230-6) reads the displacement along one line at a set of targets; a
+    tool that writes the positions reached scatters each reading about its target by the servo's
+    following error, across the path and along it (a target's forward and reverse readings
+    apart). Every term of the model is evaluated at the rows' positions, so on a body diagonal
+    written as commanded the shapes of the three axes are each a function of the one path
+    coordinate; scattered, their combinations that vanish on the path are seen at the scatter's
+    size over the knot spacing, and free or weakly penalised shapes take them. On the random
+    sweep (tests/foreign_fuzz.py) with the diagonals scattered +-20 um on each axis, seed 3 got
+    an identifiable 421 um positioning shape of Z and a thermal term of Y, applied, and seed 1
+    lost its periodic ZY error; at their targets on the line both give the findings of the
+    positions as commanded (with diagnosis.joint.MIN_INFORMATION_SHARE and
+    diagnosis.core.STANDIN_RCOND: tests/test_foreign_data.py,
+    test_diagonals_written_as_reached_change_no_finding). Targets are grouped as a straightness run's are
+    (:func:`fitting.component.cluster_positions`, the scatter of one run's readings about its
+    targets included). A run whose rows all lie within :data:`DIAGONAL_AS_WRITTEN_MM` of their
+    target on the line keeps its positions as written, and so does one whose targets that
+    grouping cannot tell (a target's readings spread over more than 1/SCATTER_SEPARATION of the
+    closest targets' spacing: readings closer than the tolerance chain into one)."""
+    from fitting.component import MIN_RUN_DISTINCT_POSITIONS, SCATTER_SEPARATION, TARGET_TOL_MM, cluster_positions
+
+    out = P.copy()
+    for r in np.flatnonzero(diagonal):  # one pass per run, not per point
+        rows = slice(int(starts[r]), int(starts[r] + counts[r]))
+        c = P[rows].mean(axis=0)
+        d = P[rows] - c
+        line = np.linalg.svd(d, full_matrices=False)[2][0]  # (3,) the principal direction
+        s = d @ line
+        if not np.ptp(s) > 0.0:
+            continue  # a run that does not move is refused with its row (Measurements.from_columns)
+        gid, centres = cluster_positions(s, TARGET_TOL_MM, np.zeros(s.size, dtype=np.int64))
+        lo = np.full(centres.size, np.inf)
+        np.minimum.at(lo, gid, s)
+        hi = np.full(centres.size, -np.inf)
+        np.maximum.at(hi, gid, s)
+        if centres.size < MIN_RUN_DISTINCT_POSITIONS or np.max(hi - lo) > np.min(np.diff(centres)) / SCATTER_SEPARATION:
+            continue  # no targets to tell (readings closer than the tolerance chained): as written
+        on_line = c + centres[gid][:, None] * line
+        off = np.linalg.norm(P[rows] - on_line, axis=1)
+        if np.max(off) > DIAGONAL_AS_WRITTEN_MM:
+            out[rows] = on_line
+    return out
+
+
 def _opposite_passes(disp: np.ndarray, present: np.ndarray, t: np.ndarray, first_row: np.ndarray,
                      last_row: np.ndarray, time_known: bool) -> np.ndarray:
     """Each pass's displacement ``disp`` (2R, 3) (pass 2r a run's reverse rows, 2r + 1 its
@@ -274,6 +330,7 @@ class Measurements:
         tr = travel[order]
         run_test, run_axis, run_dir = test[first], axis[first], direc[first]
         P = _fixed_axes_at_set_up(pos[order], rid, starts, counts, run_test == "straightness", run_axis)
+        P = _diagonals_at_targets(P, starts, counts, run_test == "diagonal")
         run_line = ~((run_test == "diagonal") & (run_dir == "path"))
 
         # motion of each axis per (run, travel) pass: sign of its displacement over time

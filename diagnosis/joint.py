@@ -123,9 +123,15 @@ def _inv_spd(A: np.ndarray) -> np.ndarray:
 #: on the random sweep's seed 19 (tests/foreign_fuzz.py) a positioning shape seen by one body
 #: diagonal, along which an unmeasured component's free shape already stood, kept 1e-13 in every
 #: direction, and its inverse fitted the data exactly by rounding (residual 0 from 6e4, a
-#: 5e5 BIC gain). It is the square of the effects' visibility floor
-#: (:data:`diagnosis.effects.base.INVISIBLE_REL`, an amplitude share).
-MIN_INFORMATION_SHARE = 1e-8
+#: 5e5 BIC gain). Positions written as reached hold such directions at their scatter over the
+#: shapes' knot spacing: on seed 3 (three body diagonals, scattered +-20 um on each axis about
+#: their targets on the line) a positioning shape of Z, 8 segments of 74 mm, that the diagonals
+#: see only in combination with the straightness shapes kept 1e-8-1e-6 of its information in
+#: a direction, and became an identifiable 421 +- 0.7 um term, applied (clean: 6700 +- 5900 um,
+#: not identifiable). At this share (an amplitude of 1e-3 of itself, the noise amplified 1000x
+#: in its estimate) no direction the runs tell apart is lost: the suite and the random sweep's
+#: findings are those at 1e-8.
+MIN_INFORMATION_SHARE = 1e-6
 
 
 def _schur_inverse(S: np.ndarray, D: np.ndarray) -> np.ndarray:

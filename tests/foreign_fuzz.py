@@ -12,6 +12,7 @@ identifiable: reported, never applied), and every command that refused or raised
     uv run python tests/foreign_fuzz.py 0 60          # seeds 0-59
     uv run python tests/foreign_fuzz.py 3,15,32 x     # these seeds
     uv run python tests/foreign_fuzz.py 0 60 --fixed-jitter-mm 0.005   # fixed axes as reached
+    uv run python tests/foreign_fuzz.py 0 60 --diagonal-jitter-mm 0.02  # diagonals as reached
 
 The 2026-12-15 sweep of seeds 0-59 found the knots of positions written as reached (``fit``
 refused two machines) and effects taking an unmeasured component's form along the diagonals.
@@ -34,7 +35,12 @@ look seen (an Abbe level of -2800 +- 19000 urad on 231, positioning and squarene
 straightness runs at 38, whose untested Abbe alias was then not weighed), and a positioning
 shape already held by a free shape inverted by rounding (19: ZeroDivisionError). Seed 111's
 198 um positioning term of X, 4.8 BIC units better than the untestable Abbe error of XZ behind
-it, is now not identifiable (an untestable place is an alias within 6 units).
+it, is now not identifiable (an untestable place is an alias within 6 units). With the diagonals'
+readings written as reached (``--diagonal-jitter-mm``), directions of the shapes seen at the
+scatter over the knot spacing were taken as seen: the free shapes of unmeasured components took
+73's true squareness, and a positioning shape of Z seen at 1e-4 of itself given the model became
+an identifiable term on 3. Diagonal readings are now taken at their targets on the line, and such
+directions count as unseen.
 """
 import contextlib
 import datetime as dt
@@ -59,13 +65,15 @@ COMPS = ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]
 EFFECTS = ["squareness", "reversal", "thermal", "periodic", "load", "abbe"]
 
 
-def campaign(seed: int, fixed_jitter_mm: float = 0.0):
+def campaign(seed: int, fixed_jitter_mm: float = 0.0, diagonal_jitter_mm: float = 0.0):
     """``(machine, runs, declared effect names, file format, rng)`` of one seed; with
     ``fixed_jitter_mm``, every straightness run's fixed axes are written that much about their
-    set-up at most (positions as reached on every axis), drawn apart so that the campaign is
-    otherwise the same."""
+    set-up at most (positions as reached on every axis), with ``diagonal_jitter_mm`` every
+    diagonal reading's position on each axis that much about its target at most (across the
+    path and along it), each drawn apart so that the campaign is otherwise the same."""
     rng = np.random.default_rng([seed, 4242])
     jrng = np.random.default_rng([seed, 99])
+    drng = np.random.default_rng([seed, 98])
     tr = {}
     for a in "XYZ":
         L = float(rng.choice([rng.uniform(100, 600), rng.uniform(600, 3000), rng.uniform(3000, 8000)]))
@@ -139,15 +147,19 @@ def campaign(seed: int, fixed_jitter_mm: float = 0.0):
                 runs.append(ft.diagonal_path_run(m, rng, f"F{j}{q}", st, en, int(rng.integers(8, 40)),
                                                  t0 + dt.timedelta(days=2, minutes=30 * (2 * j + q)), plane,
                                                  temperature_c=float(20 + rng.normal(0, 1)) if temps else None))
+    for r in runs:
+        if r["test"][0] == "diagonal":
+            for a in "xyz":
+                r[f"{a}_mm"] = r[f"{a}_mm"] + drng.uniform(-diagonal_jitter_mm, diagonal_jitter_mm, len(r["run_id"]))
     fmt = str(rng.choice(["csv", "parquet", "parquet32"]))
     return m, runs, truth, fmt, rng
 
 
-def run(seed: int, d: str, fixed_jitter_mm: float = 0.0):
+def run(seed: int, d: str, fixed_jitter_mm: float = 0.0, diagonal_jitter_mm: float = 0.0):
     """Every command on the seed's campaign (:func:`campaign`) in the folder ``d``: ``(machine,
     declared, format, {command: (exit code or traceback, stderr tail, seconds)} plus "effects"
     found)``."""
-    m, runs, truth, fmt, rng = campaign(seed, fixed_jitter_mm)
+    m, runs, truth, fmt, rng = campaign(seed, fixed_jitter_mm, diagonal_jitter_mm)
     tab = ft.concat(runs)
     p = f"{d}/c.csv" if fmt == "csv" else f"{d}/c.parquet"
     if fmt == "csv":
@@ -187,16 +199,17 @@ def run(seed: int, d: str, fixed_jitter_mm: float = 0.0):
 
 
 def main_sweep(argv: list[str]) -> None:
-    jitter = 0.0
-    if "--fixed-jitter-mm" in argv:
-        i = argv.index("--fixed-jitter-mm")
-        jitter = float(argv[i + 1])
-        argv = argv[:i] + argv[i + 2:]
+    jitter = {"--fixed-jitter-mm": 0.0, "--diagonal-jitter-mm": 0.0}
+    for flag in jitter:
+        if flag in argv:
+            i = argv.index(flag)
+            jitter[flag] = float(argv[i + 1])
+            argv = argv[:i] + argv[i + 2:]
     seeds = [int(x) for x in argv[0].split(",")] if "," in argv[0] else range(int(argv[0]), int(argv[1]))
     for seed in seeds:
         d = tempfile.mkdtemp()
         try:
-            _, truth, fmt, out = run(seed, d, jitter)
+            _, truth, fmt, out = run(seed, d, jitter["--fixed-jitter-mm"], jitter["--diagonal-jitter-mm"])
             bad = {k: v for k, v in out.items() if k != "effects" and v[0] != 0}
             print(seed, fmt, "declared", truth, "found", out.get("effects"), "REFUSED/RAISED" if bad else "ok",
                   bad or "", "diagnose s", out.get("diagnose", (0, 0, 0))[2], flush=True)

@@ -512,6 +512,41 @@ def test_periodic_design_from_sums_equals_the_projected_columns():
         np.testing.assert_allclose(CC, C[..., :, None] * C[..., None, :], rtol=0, atol=0)
 
 
+def test_diagonal_readings_are_taken_at_their_targets_on_the_line():
+    """A diagonal written as reached (+-20 um on each axis about 16 targets, forward and reverse)
+    is read at its targets on its line: a target's two readings at one position, all readings
+    on one line (its second singular value 0 to rounding), each within the scatter of its
+    target; read once per target, each reading keeps its place along the path. Commanded
+    positions written to 1 um, readings 0.008 mm apart (closer than the target tolerance: they
+    chain into one, no targets to tell) and straightness runs keep their positions as written."""
+    from diagnosis.data import _diagonals_at_targets
+
+    rng = np.random.default_rng(5)
+    u = np.array([2.0, -1.0, 0.5]) / np.linalg.norm([2.0, -1.0, 0.5])
+    s_t = np.linspace(0.0, 1500.0, 16)
+    exact = np.array([100.0, 900.0, 20.0]) + np.concatenate([s_t, s_t[::-1]])[:, None] * u
+    scattered = exact + rng.uniform(-0.02, 0.02, exact.shape)
+    rounded = np.round(exact + [0.0, 0.0, 300.0], 3)
+    once = np.array([0.0, 300.0, 0.0]) + (s_t + rng.uniform(-0.02, 0.02, 16))[:, None] * u + rng.uniform(-0.02, 0.02, (16, 3))
+    dense = np.array([0.0, 0.0, 50.0]) + (0.008 * np.arange(40))[:, None] * u + rng.uniform(-0.01, 0.01, (40, 3))
+    straight = np.column_stack([np.linspace(0.0, 900.0, 10), rng.uniform(-0.02, 0.02, (10, 2)) + 400.0])
+    P = np.vstack([scattered, once, rounded, dense, straight])
+    counts = np.array([32, 16, 32, 40, 10])
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    out = _diagonals_at_targets(P, starts, counts, np.array([True, True, True, True, False]))
+    run0 = out[:32]
+    np.testing.assert_array_equal(run0[:16], run0[16:][::-1])  # one position per target
+    sv = np.linalg.svd(run0 - run0.mean(axis=0), compute_uv=False)
+    assert sv[1] < 1e-9 * sv[0]
+    assert np.max(np.linalg.norm(run0 - exact, axis=1)) < np.sqrt(3) * 0.02
+    assert not np.array_equal(run0, scattered)
+    run1 = out[32:48]
+    line = np.linalg.svd(run1 - run1.mean(axis=0), full_matrices=False)[2][0]
+    np.testing.assert_allclose((run1 - run1.mean(axis=0)) @ line, (once - once.mean(axis=0)) @ line, rtol=0, atol=1e-9)
+    assert np.linalg.svd(run1 - run1.mean(axis=0), compute_uv=False)[1] < 1e-9 * 1500.0
+    np.testing.assert_array_equal(out[48:], P[48:])
+
+
 def test_abbe_term_with_tilt_and_level_predicts_them_and_reads_models_without_them():
     """AbbeTerm: ΔQ = (s(p) + tilt (p - p_mid) + level) (r - r_ref) 1e-3 um, the tilt held at
     its end values beyond the travel as s is; a model registered before tilt and level (no such

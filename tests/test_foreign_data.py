@@ -1035,6 +1035,69 @@ def test_fixed_axes_written_as_reached_change_no_finding():
                 assert min([x["delta_bic"] for x in e["evidence"].get("aliases", [])] + [0.0]) > -10.0, (seed, e)
 
 
+def _along_each_diagonal(runs: list[dict], jitter_mm: float, seed: int) -> list[dict]:
+    """``runs`` with every diagonal reading moved along its run's path by up to ``jitter_mm``
+    (uniform): a target's forward and reverse readings apart, as the positions reached."""
+    rng = np.random.default_rng([seed, 97])
+    out = []
+    for r in runs:
+        r = dict(r)
+        if r["test"][0] == "diagonal":
+            P = np.column_stack([np.asarray(r[f"{a}_mm"], float) for a in "xyz"])
+            u = np.linalg.svd(P - P.mean(axis=0), full_matrices=False)[2][0]
+            P = P + rng.uniform(-jitter_mm, jitter_mm, (P.shape[0], 1)) * u
+            for k, a in enumerate("xyz"):
+                r[f"{a}_mm"] = P[:, k]
+        out.append(r)
+    return out
+
+
+def test_diagonals_written_as_reached_change_no_finding():
+    """Seeds 73, 3 and 1 of the random sweep (tests/foreign_fuzz.py) with every diagonal reading
+    written up to 20 um about its target on each axis (``diagonal_jitter_mm``), and 73 also with
+    the readings moved up to 20 um along the path only. Before:
+
+    - 73 (four body diagonals over a 6.5 m Z, four components unmeasured): the free shapes of the
+      unmeasured components took combinations seen at 1e-5 of themselves
+      (diagnosis.core.STANDIN_RCOND), and with them the true -48 urad YZ squareness: lost with
+      the readings moved along the path (with another draw, a false 430 +- 1.6 urad XY one in
+      its place);
+    - 3 (three body diagonals): a positioning shape of Z seen in one direction at 1e-4 of itself
+      given the model (diagnosis.joint.MIN_INFORMATION_SHARE) became 1016 +- 23 um, and the
+      true ZX squareness not identifiable at -30.6 urad (clean: -10.6 +- 0.3); with the
+      readings at their targets on the line (diagnosis.data._diagonals_at_targets) but that share
+      at 1e-8, an identifiable 421 um term, applied;
+    - 1 kept its findings with this draw; with another (+-20 um, its own generator) it lost its
+      periodic ZY error, which the readings at their targets restore.
+
+    Each now gives the clean campaign's effects with the same identifiability, every identifiable
+    parameter within 3 of its reported sds."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    def effects(runs):
+        rep = diagnose(table_columns(concat(runs))).to_report("M", 1)
+        return [((e["effect"], e.get("plane") or e.get("component"), e["evidence"].get("identifiable", True)),
+                 e["parameters"], e["uncertainty"]) for e in rep["effects"]]
+
+    for seed in (73, 3, 1):
+        clean = effects(foreign_fuzz.campaign(seed)[1])
+        cases = {"each axis": foreign_fuzz.campaign(seed, diagonal_jitter_mm=0.02)[1]}
+        if seed == 73:
+            cases["along the path"] = _along_each_diagonal(foreign_fuzz.campaign(seed)[1], 0.02, seed)
+        assert any(k[2] for k, _, _ in clean), (seed, clean)  # something identifiable to keep
+        for case, runs in cases.items():
+            got = effects(runs)
+            assert [k for k, _, _ in got] == [k for k, _, _ in clean], (seed, case, got)
+            for (key, want, sd), (_, have, _) in zip(clean, got):
+                if not key[2]:
+                    continue  # not identifiable: its size is what the runs cannot tell
+                for name, v in want.items():
+                    if np.isfinite(sd.get(name, np.nan)):
+                        assert abs(have[name] - v) <= 3.0 * sd[name], (seed, case, key, name, have[name], v, sd[name])
+
+
 def test_a_positioning_term_no_better_than_an_untestable_abbe_error_on_strong_evidence_is_not_applied(
         tmp_path, capsys):
     """The random sweep's seed 111 (tests/foreign_fuzz.py): an Abbe error of XZ with offset Z, the
