@@ -570,9 +570,13 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
         group = sorted(f.candidate.key for f in diagonal_only)
         for c, d, rho in swap(diagonal_only, untested):
             for f in diagonal_only:
-                if not any(a["effect"] == c.effect and all(a.get(k) == v for k, v in c.place.items())
-                           for a in out[f.candidate.key]):
-                    out[f.candidate.key].append(entry(c, d, rho, in_place_of=group))
+                listed = out[f.candidate.key]
+                same = [i for i, a in enumerate(listed)
+                        if a["effect"] == c.effect and all(a.get(k) == v for k, v in c.place.items())]
+                if not same:
+                    listed.append(entry(c, d, rho, in_place_of=group))
+                elif listed[same[0]]["delta_bic"] > d:  # the place named once, by its better swap
+                    listed[same[0]] = entry(c, d, rho, in_place_of=group)
     for v in out.values():
         v.sort(key=lambda a: a["delta_bic"])
     return out

@@ -1010,8 +1010,9 @@ def test_fixed_axes_written_as_reached_change_no_finding():
     scatter made the accepted positioning and squareness terms seen on straightness runs (1e-3 of
     their columns), so the one untested Abbe place that explains them together (their alias) was
     not weighed, and all four were applied. Both campaigns now give the clean one's effects, with
-    the same identifiability and parameters within 1 %; no alias is more than 10 BIC units
-    better than the effect it stands beside."""
+    the same identifiability and parameters within 1 %; no alias the runs can test is more than
+    10 BIC units better than the effect it stands beside, and on 38 every effect names the
+    campaign's own untestable Abbe error (ZY, offset Y) as its alias."""
     import foreign_fuzz
     from diagnosis import diagnose
     from service.modeling import table_columns
@@ -1032,7 +1033,15 @@ def test_fixed_axes_written_as_reached_change_no_finding():
                 assert b["parameters"][name] == pytest.approx(v, rel=0.01), (seed, a["effect"], name)
         for rep in (clean, scattered):
             for e in rep["effects"]:
-                assert min([x["delta_bic"] for x in e["evidence"].get("aliases", [])] + [0.0]) > -10.0, (seed, e)
+                aliases = e["evidence"].get("aliases", [])
+                assert min([x["delta_bic"] for x in aliases if x.get("testable") is not False] + [0.0]) > -10.0, (seed, e)
+                # a place the runs cannot test is never accepted, so it may explain the diagonals
+                # better than the effect it stands beside: on 38 the campaign's own Abbe error
+                # (ZY, offset Y) by 15 units; the breakdown guarded against here was 5e5
+                assert min([x["delta_bic"] for x in aliases] + [0.0]) > -100.0, (seed, e)
+        if seed == 38:
+            assert all(any((x["effect"], x["component"], x["offset_axis"]) == ("abbe", "ZY", "Y")
+                           for x in e["evidence"]["aliases"]) for e in clean["effects"]), clean["effects"]
 
 
 def _along_each_diagonal(runs: list[dict], jitter_mm: float, seed: int) -> list[dict]:
@@ -1053,7 +1062,7 @@ def _along_each_diagonal(runs: list[dict], jitter_mm: float, seed: int) -> list[
 
 
 def test_diagonals_written_as_reached_change_no_finding():
-    """Seeds 73, 3 and 1 of the random sweep (tests/foreign_fuzz.py) with every diagonal reading
+    """Seeds 73, 3, 1 and 111 of the random sweep (tests/foreign_fuzz.py) with every diagonal reading
     written up to 20 um about its target on each axis (``diagonal_jitter_mm``), and 73 also with
     the readings moved up to 20 um along the path only. Before:
 
@@ -1068,7 +1077,13 @@ def test_diagonals_written_as_reached_change_no_finding():
       readings at their targets on the line (diagnosis.data._diagonals_at_targets) but that share
       at 1e-8, an identifiable 421 um term, applied;
     - 1 kept its findings with this draw; with another (+-20 um, its own generator) it lost its
-      periodic ZY error, which the readings at their targets restore.
+      periodic ZY error, which the readings at their targets restore;
+    - 111 (an Abbe error of XZ the runs cannot test, taken as a positioning shape of X, not
+      identifiable: the Abbe place is 4.8 BIC units from it) got the shape identifiable, applied:
+      its untestable Abbe place carried a tilt, 11.4 units from the shape. Whether a tilt is
+      determined was judged with the shape in the model, where it kept 1e-9 of its information
+      (-3e-16 clean, so not carried); an untestable place now also offers the other choice
+      (diagnosis.effects.abbe._candidate), and the swap takes the better.
 
     Each now gives the clean campaign's effects with the same identifiability, every identifiable
     parameter within 3 of its reported sds."""
@@ -1081,12 +1096,11 @@ def test_diagonals_written_as_reached_change_no_finding():
         return [((e["effect"], e.get("plane") or e.get("component"), e["evidence"].get("identifiable", True)),
                  e["parameters"], e["uncertainty"]) for e in rep["effects"]]
 
-    for seed in (73, 3, 1):
+    for seed in (73, 3, 1, 111):
         clean = effects(foreign_fuzz.campaign(seed)[1])
         cases = {"each axis": foreign_fuzz.campaign(seed, diagonal_jitter_mm=0.02)[1]}
         if seed == 73:
             cases["along the path"] = _along_each_diagonal(foreign_fuzz.campaign(seed)[1], 0.02, seed)
-        assert any(k[2] for k, _, _ in clean), (seed, clean)  # something identifiable to keep
         for case, runs in cases.items():
             got = effects(runs)
             assert [k for k, _, _ in got] == [k for k, _, _ in clean], (seed, case, got)

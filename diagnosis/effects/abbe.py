@@ -89,16 +89,27 @@ def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate |
     (:func:`_straightness_gate`), an untested one marked ``"testable": False``."""
     r_ref = float(np.mean(ctx.meas.pos_mm[sb.rows, axis_index(r)]))
     lo, hi = sb.reach_mm
-    tilted, levelled = _extras(ctx, comp, r, r_ref, LineFreeSpline.uniform(lo, hi, 1))
+    tilted, levelled, tilt_open = _extras(ctx, comp, r, r_ref, LineFreeSpline.uniform(lo, hi, 1))
     n_extra = int(tilted) + int(levelled)
     evidence = {"level_is_also": f"positioning:{comp[1]}{comp[1]}"} if levelled else {}
+    more = ()
     if not tested:
         evidence["testable"] = False
+        # an untested place is only weighed in place of an accepted effect (core._aliases), in a
+        # model without it, while whether the tilt is determined apart from the squareness was
+        # judged with that effect in the model: there the tilt of an Abbe place behind a
+        # positioning shape holds nothing but rounding, or the scatter of diagonals written as
+        # reached (1e-9 of its information at +-5 um, the random sweep's seed 111), and its
+        # share is a ratio of those. The swap takes the better of both, by BIC.
+        if tilt_open:
+            more = ((lambda spline, th: AbbeTerm(comp, r, r_ref, spline, th, not tilted, levelled),
+                     n_extra + (-1 if tilted else 1), (not tilted, levelled, "untested"),
+                     "without the tilt" if tilted else "with the tilt"),)
     c = shape_candidate(
         "abbe", {"component": comp, "offset_axis": r}, ctx, lo, hi, sb.n_run_targets,
         lambda spline, th: AbbeTerm(comp, r, r_ref, spline, th, tilted, levelled),
         "urad", n_extra=n_extra, variant_key=(tilted, levelled) + (() if tested else ("untested",)),
-        evidence=evidence or None)
+        evidence=evidence or None, more_terms=more)
     if c is not None and tested and c.gate is None:
         c.gate = _straightness_gate(c, sb.rows, n_extra)
     return c
@@ -117,9 +128,10 @@ def _straightness_gate(c: Candidate, rows: np.ndarray, n_extra: int) -> Candidat
     return Candidate(c.effect, dict(c.place), X, term=c.term, summarize=c.summarize, variant=c.variant + ", straightness runs only")
 
 
-def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool, bool]:
-    """``(tilted, levelled)``: whether the candidate at (comp, offset r) carries the tilt of ε
-    and, for an offset along Q, its level (:class:`diagnosis.terms.AbbeTerm`). Each is carried
+def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool, bool, bool]:
+    """``(tilted, levelled, tilt_open)``: whether the candidate at (comp, offset r) carries the
+    tilt of ε and, for an offset along Q, its level (:class:`diagnosis.terms.AbbeTerm`), and
+    whether it could carry the tilt at all (seen, its twin not accepted). Each is carried
     where its column survives the runs' nuisance projection (some diagonal sees it) and the twin
     place, whose column is the same term of ΔQ, has not been accepted (it carries it then; the
     twins' visibility is the same): for the tilt, component RQ with offset P (the p r term);
@@ -139,8 +151,9 @@ def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool
     # model it carries it
     levelled = (r == Q and bool(level_seen) and twins["level"] not in ctx.accepted
                 and f"positioning:{Q}{Q}" not in ctx.accepted)
+    tilt_open = tilted
     tilted = tilted and _tilt_determined(ctx, comp, r, r_ref, spline, levelled)
-    return tilted, levelled
+    return tilted, levelled, tilt_open
 
 
 def _tilt_determined(ctx: Context, comp: str, r: str, r_ref: float, spline, levelled: bool) -> bool:
