@@ -608,22 +608,17 @@ class Measurements:
         weights (:attr:`row_weight`), so a Gram matrix of projected columns can be formed from
         sums over the raw ones (diagnosis.effects.periodic._design)."""
         idx = np.asarray(idx)
-        run = self.run[idx]
-        runs, g = np.unique(run, return_inverse=True)
-        cols = [(g, 1.0 / np.sqrt(self.counts[runs][g]))]
-        line = self.run_line[runs]
-        on = line[g]
-        cols.append((np.where(on, g + runs.size, -1), self.s_c[idx] / np.sqrt(np.where(line, self.sss[runs], 1.0))[g]))
-        dr = self._drift
-        if dr is not None:
-            tp, tt, kept = dr
-            k = kept[runs]
-            cols.append((np.where(k[g], g + 2 * runs.size, -1), tp[idx] / np.sqrt(np.where(k, tt[runs], 1.0))[g]))
-        V = np.zeros((idx.size, 3 * runs.size))
-        rows = np.arange(idx.size)
-        for col, val in cols:
-            ok = col >= 0
-            V[rows[ok], col[ok]] = val[ok]
+        runs, g = np.unique(self.run[idx], return_inverse=True)
+        R = runs.size
+        V = np.zeros((idx.size, 3 * R))  # per run: mean | line | drift, then the unused dropped
+        i = np.arange(idx.size)
+        V[i, g] = 1.0 / np.sqrt(self.counts[runs][g])
+        line = self.run_line[runs][g]
+        V[i[line], R + g[line]] = self.s_c[idx][line] / np.sqrt(self.sss[runs][g][line])
+        if self._drift is not None:
+            tp, tt, kept = self._drift
+            k = kept[runs][g]
+            V[i[k], 2 * R + g[k]] = tp[idx][k] / np.sqrt(tt[runs][g][k])
         used = np.flatnonzero(np.any(V != 0.0, axis=0))
         return V[:, used]
 
