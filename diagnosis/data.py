@@ -112,7 +112,8 @@ DIAGONAL_AS_WRITTEN_MM = 2e-3
 def _diagonals_at_targets(P: np.ndarray, starts: np.ndarray, counts: np.ndarray, diagonal: np.ndarray) -> np.ndarray:
     """(n, 3) positions ``P`` (n, 3) mm, rows grouped by run (``starts``, ``counts`` (R,)), with
     each diagonal run's (``diagonal`` (R,) bool) readings at their targets on its line: the
-    run's principal line through its rows (ingest holds a diagonal within
+    run's principal line through its rows (:func:`schemas.rules.principal_line`, which ingest
+    holds a diagonal within
     schemas.v1.FIXED_AXIS_TOL_MM + DIAGONAL_LINE_TOL_REL x its length of it), at the mean path
     position of each target's readings.
 
@@ -135,14 +136,16 @@ def _diagonals_at_targets(P: np.ndarray, starts: np.ndarray, counts: np.ndarray,
     grouping cannot tell (a target's readings spread over more than 1/SCATTER_SEPARATION of the
     closest targets' spacing: readings closer than the tolerance chain into one)."""
     from fitting.component import MIN_RUN_DISTINCT_POSITIONS, SCATTER_SEPARATION, TARGET_TOL_MM, cluster_positions
+    from schemas.rules import principal_line
 
     out = P.copy()
+    if not np.any(diagonal):
+        return out
+    rid = np.repeat(np.arange(counts.size), counts)
+    s_all, u = principal_line(P, rid, counts, starts)[3:]
     for r in np.flatnonzero(diagonal):  # one pass per run, not per point
         rows = slice(int(starts[r]), int(starts[r] + counts[r]))
-        c = P[rows].mean(axis=0)
-        d = P[rows] - c
-        line = np.linalg.svd(d, full_matrices=False)[2][0]  # (3,) the principal direction
-        s = d @ line
+        s = s_all[rows]
         if not np.ptp(s) > 0.0:
             continue  # a run that does not move is refused with its row (Measurements.from_columns)
         gid, centres = cluster_positions(s, TARGET_TOL_MM, np.zeros(s.size, dtype=np.int64))
@@ -152,9 +155,8 @@ def _diagonals_at_targets(P: np.ndarray, starts: np.ndarray, counts: np.ndarray,
         np.maximum.at(hi, gid, s)
         if centres.size < MIN_RUN_DISTINCT_POSITIONS or np.max(hi - lo) > np.min(np.diff(centres)) / SCATTER_SEPARATION:
             continue  # no targets to tell (readings closer than the tolerance chained): as written
-        on_line = c + centres[gid][:, None] * line
-        off = np.linalg.norm(P[rows] - on_line, axis=1)
-        if np.max(off) > DIAGONAL_AS_WRITTEN_MM:
+        on_line = P[rows].mean(axis=0) + centres[gid][:, None] * u[r]  # the centroid: s's origin
+        if np.max(np.linalg.norm(P[rows] - on_line, axis=1)) > DIAGONAL_AS_WRITTEN_MM:
             out[rows] = on_line
     return out
 

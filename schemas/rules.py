@@ -292,14 +292,16 @@ def _group_stats(values: np.ndarray, inv: np.ndarray, counts: np.ndarray, starts
     return lo, hi, med
 
 
-def _line_fit(P: np.ndarray, inv: np.ndarray, counts: np.ndarray, starts: np.ndarray):
-    """Distance of each point from its run's principal (least-squares) line.
+def principal_line(P: np.ndarray, inv: np.ndarray, counts: np.ndarray, starts: np.ndarray):
+    """Distance of each point from its run's principal (least-squares) line: ingest's check of a
+    diagonal run, and the line diagnose takes its readings on (diagnosis.data._diagonals_at_targets).
 
     Parameters
     ----------
     P : (n, 3) float, mm
         Positions.
-    inv, counts, starts : from :func:`_run_index`.
+    inv, counts, starts : from :func:`_run_index` (or any run index of the rows with the same
+        meaning: ``starts`` the offsets of each run in a run-sorted order).
 
     Returns
     -------
@@ -312,6 +314,8 @@ def _line_fit(P: np.ndarray, inv: np.ndarray, counts: np.ndarray, starts: np.nda
         Each run's extent along ``u``.
     s : (n,) float, mm
         Each point's coordinate along ``u`` from the centroid.
+    u : (n_runs, 3) float
+        Each run's unit direction.
     """
     n_runs = counts.size
     c = np.stack([np.bincount(inv, weights=P[:, a], minlength=n_runs) for a in range(3)], 1)
@@ -327,7 +331,7 @@ def _line_fit(P: np.ndarray, inv: np.ndarray, counts: np.ndarray, starts: np.nda
     perp = Q - s[:, None] * u[inv]
     d = np.sqrt(np.einsum("ij,ij->i", perp, perp))
     lo, hi, _ = _group_stats(s, inv, counts, starts)
-    return d, perp, hi - lo, s
+    return d, perp, hi - lo, s, u
 
 
 def _check_runs(
@@ -564,7 +568,7 @@ def _reading_error_warnings(path, P, e, inv, counts, starts, trav, t_us, is_path
     pooled apart from path diagonals): ``fit`` and ``diagnose`` leave such readings out."""
     from fitting.outliers import screen_outliers
 
-    s = _line_fit(P, inv, counts, starts)[3]
+    s = principal_line(P, inv, counts, starts)[3]
     order = np.lexsort((np.arange(inv.size), t_us, inv))
     forward = trav[order] == v1.TRAVELS.index("forward")
     sc = screen_outliers(inv[order], s[order], e[order], forward, group=is_path[order].astype(np.int64))
@@ -589,7 +593,7 @@ def _check_collinear(path, P, inv, counts, starts, first_idx, run_diag, label) -
     Perpendicular distance of point p: ``|(p - c) - ((p - c).u) u|``, mm. Tolerance:
     ``FIXED_AXIS_TOL_MM + DIAGONAL_LINE_TOL_REL * L`` with L the run's extent along u.
     """
-    d, perp, length, _ = _line_fit(P, inv, counts, starts)
+    d, perp, length, _, _ = principal_line(P, inv, counts, starts)
     allowed = v1.FIXED_AXIS_TOL_MM + v1.DIAGONAL_LINE_TOL_REL * length
     bad = run_diag[inv] & (d > allowed[inv])
     hit = _first(bad)
@@ -686,7 +690,7 @@ def run_summary(table: pa.Table) -> pa.Table:
     ratio = np.zeros(n_runs)
     diag_run = c_test[first_idx] == v1.TESTS.index("diagonal")
     if diag_run.any() and np.isfinite(P).all():
-        d, _, length, _ = _line_fit(P, inv, counts, starts)
+        d, _, length, _, _ = principal_line(P, inv, counts, starts)
         allowed = v1.FIXED_AXIS_TOL_MM + v1.DIAGONAL_LINE_TOL_REL * length
         r = np.zeros(n_runs)
         np.maximum.at(r, inv, d / allowed[inv])
