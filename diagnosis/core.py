@@ -532,6 +532,16 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
         keep = np.setdiff1d(np.arange(state.p), cols_f)  # abl's columns
         C_f, D_f = state.G[np.ix_(keep, cols_f)], state.G[np.ix_(cols_f, cols_f)]
         bic_f = state.bic + log_n * sum(f.candidate.extra_params for f in group)
+        memo = {}
+
+        def apart_from_squareness():
+            """(state, state without the group): both with the squareness columns of every plane
+            not in the model (the last step's candidates) added."""
+            if not memo:
+                sq = [c.projected_full(meas) for c in cands if c.effect == "squareness" and c.key not in keys]
+                st = state.add(np.hstack(sq)) if sq else state
+                memo["st"] = (st, st.drop(cols_f))
+            return memo["st"]
 
         def correlation(c):
             # joint information of (group, c) given abl's columns, from cross products: c's with
@@ -544,11 +554,19 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
 
         found = []
         for c in others:
-            if correlation(c) < ALIAS_SCREEN_CORRELATION:
+            apart = len(group) == 1 and group[0].candidate.key in c.evidence.get("confounded_with", ())
+            if not apart and correlation(c) < ALIAS_SCREEN_CORRELATION:
                 continue
+            # a place the runs tell from f nowhere (mark_confounded) differs from it only along the
+            # diagonals: weighed there apart from the squareness of the planes not in the model,
+            # which the diagonals may not tell from either (one body diagonal sees all three in one
+            # slope)
+            st, st_abl, st_bic = (*apart_from_squareness(), None) if apart else (state, abl, bic_f)
+            if apart:
+                st_bic = st.bic + log_n * sum(f.candidate.extra_params for f in group)
             best = None
             for r in [c] + (list(c.alternatives()) if c.alternatives is not None else []):
-                d_bic = r.extend(abl, meas, Xsp).bic + log_n * r.extra_params - bic_f
+                d_bic = r.extend(st_abl, meas, Xsp).bic + log_n * r.extra_params - st_bic
                 if best is None or d_bic < best[0]:
                     best = (d_bic, r)
             if best[0] <= (ALIAS_DELTA_BIC_UNTESTED if c.evidence.get("testable") is False else ALIAS_DELTA_BIC):
@@ -1545,6 +1563,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         step_gains = []
         gated = []
         for c in cands:
+            if c.evidence.get("confounded_with"):  # only ever another explanation of those terms
+                continue
             if c.gate is not None:
                 g_bic = state.bic - c.gate.extend(state, meas, Xsp).bic
                 if g_bic <= thr:  # the evidence its definition needs is not there (reported as the gate's)

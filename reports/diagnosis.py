@@ -358,7 +358,8 @@ def _fmt_err(e: Mapping) -> str:
 #: What separates aliased effects, per effect: the runs that see one and not the other.
 _SEPARATE = {
     "squareness": "measure the face diagonals of each plane, or all four body diagonals (ISO 230-6)",
-    "abbe": "measure the component at two or more positions of each offset axis",
+    "abbe": ("measure the component at two or more positions of each offset axis, changing one at a time "
+             "(the other offsets and the temperature held)"),
     "thermal": "repeat runs at another temperature with the other conditions unchanged",
     "load": "measure cutting and no-load runs at the same temperature",
     "positioning": "measure the axis' positioning along itself (ISO 230-2), or the face diagonals of each plane",

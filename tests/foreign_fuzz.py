@@ -40,7 +40,9 @@ readings written as reached (``--diagonal-jitter-mm``), directions of the shapes
 scatter over the knot spacing were taken as seen: the free shapes of unmeasured components took
 73's true squareness, and a positioning shape of Z seen at 1e-4 of itself given the model became
 an identifiable term on 3. Diagonal readings are now taken at their targets on the line, and such
-directions count as unseen.
+directions count as unseen. Seeds 240-359 found two runs of YX whose X and Z positions (and
+temperatures) changed together carrying two terms that cancelled on them (316: Abbe errors with
+offsets X and Z of 216 and 4970 urad, refused at export), now one term, not identifiable.
 """
 import contextlib
 import datetime as dt

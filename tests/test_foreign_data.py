@@ -1404,6 +1404,31 @@ N_FOREIGN_PERIODIC = 20
 FOREIGN_PERIODIC_MISSES_MAX = 1
 
 
+def test_shape_changes_whose_run_states_vary_together_are_one_finding_not_two_that_cancel():
+    """Seed 316 of the random sweep (tests/foreign_fuzz.py): YX measured by two runs 2073 mm
+    apart in X, 88 mm in Z and 1.2 °C apart, one body diagonal, ZY unmeasured, an untestable
+    -18 urad squareness of ZX; the machine's Abbe error of YX has offset X (19.7 urad peak to
+    peak over a 5.3 m X axis). The two runs see one change of shape between them,
+    ε_X ΔX + ε_Z ΔZ + g ΔT. An Abbe term with offset Z of 4970 urad had been accepted beside
+    one with offset X of 216 urad, the two cancelling on the runs and free along the diagonal
+    (applied, the X table reached 1117 um and export refused it); with that pair barred, a
+    thermal change of 274 um/°C stood in for the second. Now YX carries one such term, not
+    identifiable: swapped for another state change of YX, weighed apart from the squareness the
+    one diagonal cannot place, it explains the data within 2 BIC units."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    _, runs, _, _, _ = foreign_fuzz.campaign(316)
+    rep = diagnose(table_columns(concat(runs))).to_report("FZ-316", 1)
+    on_yx = [e for e in rep["effects"] if e.get("component") == "YX" and e["effect"] in ("abbe", "thermal", "load")]
+    assert len(on_yx) == 1, rep["effects"]
+    (e,) = on_yx
+    assert not e["evidence"]["identifiable"]
+    assert any(a["effect"] in ("abbe", "thermal") and a["component"] == "YX" and a["delta_bic"] <= 2.0
+               for a in e["evidence"]["aliases"]), e["evidence"]["aliases"]
+
+
 def test_foreign_campaign_periodic_error_of_under_six_cycles(tmp_path):
     """This tool's campaign, 22 uneven targets on Y, a periodic error of 2-4 um at 3-4 target
     spacings on YZ (5.2-7 cycles over the travel), form errors of 3-30 um: found with its period

@@ -27,7 +27,7 @@ import numpy as np
 from ..basis import LineFreeSpline
 from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import AbbeTerm
-from .base import (Candidate, Context, axis_index, columns_of, rows_vary, shape_candidate,
+from .base import (Candidate, Context, axis_index, columns_of, mark_confounded, rows_vary, shape_candidate,
                    share_apart_from_squareness, visible)
 
 #: Offset spread (mm) below which a component's runs carry no Abbe information: 1 mm times a
@@ -110,8 +110,10 @@ def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate |
         lambda spline, th: AbbeTerm(comp, r, r_ref, spline, th, tilted, levelled),
         "urad", n_extra=n_extra, variant_key=(tilted, levelled) + (() if tested else ("untested",)),
         evidence=evidence or None, more_terms=more)
-    if c is not None and tested and c.gate is None:
-        c.gate = _straightness_gate(c, sb.rows, n_extra)
+    if c is not None and tested:
+        if c.gate is None:
+            c.gate = _straightness_gate(c, sb.rows, n_extra)
+        mark_confounded(ctx, c, comp, ctx.meas.pos_mm[:, axis_index(r)], sb.rows, MIN_OFFSET_SPREAD_MM)
     return c
 
 

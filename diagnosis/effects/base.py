@@ -270,6 +270,53 @@ def axis_index(a: str) -> int:
     return AXES.index(a)
 
 
+def mark_confounded(ctx: Context, c: Candidate, comp: str, values: np.ndarray, rows: np.ndarray,
+                    tol: float) -> None:
+    """Mark the candidate ``c``, a change of component ``comp``'s shape with a run state
+    ``values`` (n,) (an Abbe term's offset position, a thermal term's temperature), as
+    confounded where the model's other such terms of ``comp`` leave that state no spread beyond
+    ``tol`` over the component's straightness ``rows`` (n,) bool: the state less its
+    least-squares fit on theirs (an Abbe term's offset position, ``temperature_c``, the
+    ``cutting`` condition), over the rows where all are known. Runs whose states lie on one line
+    (any two runs' do) see the change of shape between them as one function, ε_a Δa + ε_b Δb:
+    the runs tell the two terms apart nowhere, and the second is free only where diagonals see
+    the component (the random sweep's seed 316: two runs of YX 2073 mm apart in X, 88 mm in Z
+    and 1.2 °C, one body diagonal; an Abbe term with offset Z of 4970 urad beside one with
+    offset X of 216 urad, or beside a thermal change of 274 um/°C, cancelling on the runs).
+    Sets ``evidence["confounded_with"]`` (the terms' keys; cleared where not, as the candidate
+    is built once per diagnosis and the model changes): such a candidate stays a place the runs
+    test, weighed as another explanation of those terms (``core._aliases``), and is never
+    added beside them."""
+    m = ctx.meas
+    keys, cols = [], []
+    for key in sorted(ctx.accepted):
+        kind, _, place = key.partition(":")
+        where = place.split(":")
+        if where[0] != comp or key == c.key:
+            continue
+        if kind == "abbe":
+            cols.append(m.pos_mm[:, axis_index(where[1])])
+        elif kind == "thermal" and m.temperature_c is not None:
+            cols.append(m.temperature_c)
+        elif kind == "load":
+            cols.append(m.cutting.astype(float))
+        else:
+            continue
+        keys.append(key)
+    c.evidence.pop("confounded_with", None)  # the candidate is built once, the model changes
+    if not keys or values is None:
+        return
+    S = np.column_stack([values] + cols)
+    ok = rows & np.all(np.isfinite(S), axis=1)
+    if not np.any(ok):
+        return
+    S = S[ok] - S[ok].mean(axis=0)
+    v, A = S[:, 0], S[:, 1:]
+    resid = v - A @ np.linalg.lstsq(A, v, rcond=None)[0]
+    if float(resid.max() - resid.min()) <= tol:
+        c.evidence["confounded_with"] = keys
+
+
 def share_apart_from_squareness(ctx: Context, X: np.ndarray) -> float:
     """How much of the information about column 0 of ``X`` (n, k), projected, the diagonals keep
     once the squareness of every plane not yet in the model is given too: its information given

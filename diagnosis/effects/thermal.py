@@ -25,7 +25,7 @@ import numpy as np
 from ..basis import LineFreeSpline
 from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import ThermalTerm
-from .base import (Candidate, Context, axis_index, rows_vary, shape_candidate,
+from .base import (Candidate, Context, axis_index, mark_confounded, rows_vary, shape_candidate,
                    share_apart_from_squareness, visible)
 from .positioning import diagonal_span
 
@@ -89,9 +89,12 @@ def _component_candidate(ctx: Context, comp: str, sb, tested: bool) -> Candidate
     untested = () if tested else ("untested",)
     sloped = (((lambda spline, th: ThermalTerm(comp, spline, th, sloped=True)), 1, (True,) + untested,
                "with the slope's change"),) if _sloped(ctx, comp, LineFreeSpline.uniform(*sb.reach_mm, 1)) else ()
-    return shape_candidate("thermal", {"component": comp}, ctx, *sb.reach_mm, sb.n_run_targets,
-                           lambda spline, th: ThermalTerm(comp, spline, th), "um_per_c", variant_key=untested,
-                           evidence=None if tested else {"testable": False}, more_terms=sloped)
+    c = shape_candidate("thermal", {"component": comp}, ctx, *sb.reach_mm, sb.n_run_targets,
+                        lambda spline, th: ThermalTerm(comp, spline, th), "um_per_c", variant_key=untested,
+                        evidence=None if tested else {"testable": False}, more_terms=sloped)
+    if c is not None and tested:
+        mark_confounded(ctx, c, comp, ctx.meas.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C)
+    return c
 
 
 def _positioning_candidate(ctx: Context, comp: str) -> Candidate | None:
