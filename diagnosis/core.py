@@ -555,8 +555,12 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
         found = []
         for c in others:
             apart = len(group) == 1 and group[0].candidate.key in c.evidence.get("confounded_with", ())
+            untested = c.evidence.get("testable") is False
+            loose = False  # an untested place below the screen: weighed by whether f is still needed beside it
             if not apart and correlation(c) < ALIAS_SCREEN_CORRELATION:
-                continue
+                if not untested:
+                    continue
+                loose = True
             # a place the runs tell from f nowhere (mark_confounded) differs from it only along the
             # diagonals: weighed there apart from the squareness of the planes not in the model,
             # which the diagonals may not tell from either (one body diagonal sees all three in one
@@ -569,7 +573,17 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
                 d_bic = r.extend(st_abl, meas, Xsp).bic + log_n * r.extra_params - st_bic
                 if best is None or d_bic < best[0]:
                     best = (d_bic, r)
-            if best[0] <= (ALIAS_DELTA_BIC_UNTESTED if c.evidence.get("testable") is False else ALIAS_DELTA_BIC):
+            window = ALIAS_DELTA_BIC_UNTESTED if untested else ALIAS_DELTA_BIC
+            if loose and best[0] <= window:
+                # the swap explains the data as well, but the estimates are not correlated: the
+                # place may explain other structure instead (an effect the runs cannot test). It is
+                # an alias where f is not needed beside it either: dropping f from the model with
+                # c in it costs no more than the window
+                r = best[1]
+                with_c = r.extend(state, meas, Xsp).bic + log_n * (r.extra_params + sum(f.candidate.extra_params for f in group))
+                if best[0] + bic_f - with_c > window:
+                    continue
+            if best[0] <= window:
                 found.append((c, best[0], correlation(best[1])))
         return found
 

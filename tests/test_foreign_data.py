@@ -1429,6 +1429,28 @@ def test_shape_changes_whose_run_states_vary_together_are_one_finding_not_two_th
                for a in e["evidence"]["aliases"]), e["evidence"]["aliases"]
 
 
+def test_an_untested_place_that_explains_more_is_an_alias_where_the_effect_is_not_needed_beside_it():
+    """Seed 59 of the random sweep: YZ's shape changes by 3.7 um/°C peak to peak, YZ's runs are
+    all at one temperature and nine diagonals at several see it (untestable thermal YZ). XZ's
+    two runs are 1737 mm apart in Z and 1.6 °C apart. Once a second term of XZ was no longer
+    added beside the first (confounded run states), a 0.5 um/°C thermal change of XZ was
+    reported identifiable and applied: thermal YZ, 821 BIC units better swapped in, had been
+    screened out by the correlation of the two estimates (0.61, below 0.7). Such a place is now
+    an alias wherever the effect is not needed beside it: every effect is not identifiable and
+    names thermal YZ."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    _, runs, _, _, _ = foreign_fuzz.campaign(59)
+    rep = diagnose(table_columns(concat(runs))).to_report("FZ-59", 1)
+    assert rep["effects"]
+    for e in rep["effects"]:
+        assert not e["evidence"]["identifiable"], e
+        assert any((a["effect"], a["component"]) == ("thermal", "YZ") and a.get("testable") is False
+                   for a in e["evidence"]["aliases"]), e
+
+
 def test_foreign_campaign_periodic_error_of_under_six_cycles(tmp_path):
     """This tool's campaign, 22 uneven targets on Y, a periodic error of 2-4 um at 3-4 target
     spacings on YZ (5.2-7 cycles over the travel), form errors of 3-30 um: found with its period
