@@ -83,7 +83,7 @@ def _column(columns: Mapping[str, np.ndarray], name: str, n: int | None):
 
 
 def _fixed_axes_at_set_up(P: np.ndarray, rid: np.ndarray, starts: np.ndarray, counts: np.ndarray,
-                          straight: np.ndarray, run_axis: np.ndarray) -> np.ndarray:
+                          straight: np.ndarray, run_axis: np.ndarray, diagonal: np.ndarray | None = None) -> np.ndarray:
     """(n, 3) positions ``P`` (n, 3) mm, rows grouped by run (``rid`` (n,), ``starts`` and
     ``counts`` (R,)), with each straightness run's fixed axes (``straight`` (R,) bool; every axis
     but ``run_axis`` (R,)) at the run's median: where it was set up. Tools that write the
@@ -91,10 +91,20 @@ def _fixed_axes_at_set_up(P: np.ndarray, rid: np.ndarray, starts: np.ndarray, co
     (ingest accepts up to schemas.v1.FIXED_AXIS_TOL_MM); a term that no straightness run sees (a
     line along it, or a constant) would otherwise keep that scatter times its slope across the
     run, and look seen: on the random sweep (tests/foreign_fuzz.py --fixed-jitter-mm 0.005) a
-    positioning shape of Z kept 1e-3 of itself on X's runs written +-5 um about their Z."""
+    positioning shape of Z kept 1e-3 of itself on X's runs written +-5 um about their Z.
+
+    The same for the axis a face diagonal (``diagonal`` (R,) bool, ``run_axis`` e.g. ``"XY"``)
+    does not move: scattered +-20 um, an XY face diagonal's line tilted 1e-5 out of its face
+    and its Z moved 0.04 mm over a pass, so it "moved" Z and saw YZ and XZ; the free shape of
+    an unmeasured YZ then took 32 segments from its 38 targets, and with them a 59 urad YZ
+    squareness (the random sweep's seed 253, --diagonal-jitter-mm 0.02), and an Abbe error of
+    ZX seen through its path came out as a 28 urad XY squareness (seed 91)."""
     out = P.copy()
     for k, a in enumerate(AXES):
-        rows = (straight & (run_axis != a))[rid]
+        rows = straight & (run_axis != a)
+        if diagonal is not None:
+            rows = rows | (diagonal & (np.char.find(run_axis.astype(str), a) < 0))
+        rows = rows[rid]
         if not np.any(rows):
             continue
         v = P[np.lexsort((P[:, k], rid)), k]  # sorted within each run (rows are grouped by run)
@@ -331,7 +341,8 @@ class Measurements:
                              f"a run needs at least {MIN_RUN_POINTS}")
         tr = travel[order]
         run_test, run_axis, run_dir = test[first], axis[first], direc[first]
-        P = _fixed_axes_at_set_up(pos[order], rid, starts, counts, run_test == "straightness", run_axis)
+        P = _fixed_axes_at_set_up(pos[order], rid, starts, counts, run_test == "straightness", run_axis,
+                                  run_test == "diagonal")
         P = _diagonals_at_targets(P, starts, counts, run_test == "diagonal")
         run_line = ~((run_test == "diagonal") & (run_dir == "path"))
 

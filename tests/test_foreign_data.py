@@ -1062,7 +1062,7 @@ def _along_each_diagonal(runs: list[dict], jitter_mm: float, seed: int) -> list[
 
 
 def test_diagonals_written_as_reached_change_no_finding():
-    """Seeds 73, 3, 1 and 111 of the random sweep (tests/foreign_fuzz.py) with every diagonal reading
+    """Seeds 73, 3, 1, 111 and 253 of the random sweep (tests/foreign_fuzz.py) with every diagonal reading
     written up to 20 um about its target on each axis (``diagonal_jitter_mm``), and 73 also with
     the readings moved up to 20 um along the path only. Before:
 
@@ -1083,7 +1083,12 @@ def test_diagonals_written_as_reached_change_no_finding():
       its untestable Abbe place carried a tilt, 11.4 units from the shape. Whether a tilt is
       determined was judged with the shape in the model, where it kept 1e-9 of its information
       (-3e-16 clean, so not carried); an untestable place now also offers the other choice
-      (diagnosis.effects.abbe._candidate), and the swap takes the better.
+      (diagnosis.effects.abbe._candidate), and the swap takes the better;
+    - 253 (YZ and ZY unmeasured, two body and four face diagonals) lost its 59 urad YZ
+      squareness: the XY face diagonals' lines tilted 1e-5 out of the face with the scatter, so
+      they "saw" YZ, whose free shape then took 32 segments from their 38 targets (8 clean). A
+      face diagonal's fixed axis is now taken at its set-up, as a straightness run's
+      (diagnosis.data._fixed_axes_at_set_up).
 
     Each now gives the clean campaign's effects with the same identifiability, every identifiable
     parameter within 3 of its reported sds."""
@@ -1096,7 +1101,7 @@ def test_diagonals_written_as_reached_change_no_finding():
         return [((e["effect"], e.get("plane") or e.get("component"), e["evidence"].get("identifiable", True)),
                  e["parameters"], e["uncertainty"]) for e in rep["effects"]]
 
-    for seed in (73, 3, 1, 111):
+    for seed in (73, 3, 1, 111, 253):
         clean = effects(foreign_fuzz.campaign(seed)[1])
         cases = {"each axis": foreign_fuzz.campaign(seed, diagonal_jitter_mm=0.02)[1]}
         if seed == 73:
