@@ -531,7 +531,8 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
         Ef = state.Xp[:, cols_f]
         keep = np.setdiff1d(np.arange(state.p), cols_f)  # abl's columns
         C_f, D_f = state.G[np.ix_(keep, cols_f)], state.G[np.ix_(cols_f, cols_f)]
-        bic_f = state.bic + log_n * sum(f.candidate.extra_params for f in group)
+        extra_f = log_n * sum(f.candidate.extra_params for f in group)
+        bic_f = state.bic + extra_f
         memo = {}
 
         def apart_from_squareness():
@@ -565,9 +566,11 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
             # diagonals: weighed there apart from the squareness of the planes not in the model,
             # which the diagonals may not tell from either (one body diagonal sees all three in one
             # slope)
-            st, st_abl, st_bic = (*apart_from_squareness(), None) if apart else (state, abl, bic_f)
             if apart:
-                st_bic = st.bic + log_n * sum(f.candidate.extra_params for f in group)
+                st, st_abl = apart_from_squareness()
+                st_bic = st.bic + extra_f
+            else:
+                st_abl, st_bic = abl, bic_f
             best = None
             for r in [c] + (list(c.alternatives()) if c.alternatives is not None else []):
                 d_bic = r.extend(st_abl, meas, Xsp).bic + log_n * r.extra_params - st_bic
@@ -580,7 +583,7 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
                 # an alias where f is not needed beside it either: dropping f from the model with
                 # c in it costs no more than the window
                 r = best[1]
-                with_c = r.extend(state, meas, Xsp).bic + log_n * (r.extra_params + sum(f.candidate.extra_params for f in group))
+                with_c = r.extend(state, meas, Xsp).bic + log_n * r.extra_params + extra_f
                 if best[0] + bic_f - with_c > window:
                     continue
             if best[0] <= window:

@@ -83,7 +83,7 @@ def _column(columns: Mapping[str, np.ndarray], name: str, n: int | None):
 
 
 def _fixed_axes_at_set_up(P: np.ndarray, rid: np.ndarray, starts: np.ndarray, counts: np.ndarray,
-                          straight: np.ndarray, run_axis: np.ndarray, diagonal: np.ndarray | None = None) -> np.ndarray:
+                          straight: np.ndarray, run_axis: np.ndarray, diagonal: np.ndarray) -> np.ndarray:
     """(n, 3) positions ``P`` (n, 3) mm, rows grouped by run (``rid`` (n,), ``starts`` and
     ``counts`` (R,)), with each straightness run's fixed axes (``straight`` (R,) bool; every axis
     but ``run_axis`` (R,)) at the run's median: where it was set up. Tools that write the
@@ -101,10 +101,7 @@ def _fixed_axes_at_set_up(P: np.ndarray, rid: np.ndarray, starts: np.ndarray, co
     ZX seen through its path came out as a 28 urad XY squareness (seed 91)."""
     out = P.copy()
     for k, a in enumerate(AXES):
-        rows = straight & (run_axis != a)
-        if diagonal is not None:
-            rows = rows | (diagonal & (np.char.find(run_axis.astype(str), a) < 0))
-        rows = rows[rid]
+        rows = ((straight & (run_axis != a)) | (diagonal & (np.char.find(run_axis.astype(str), a) < 0)))[rid]
         if not np.any(rows):
             continue
         v = P[np.lexsort((P[:, k], rid)), k]  # sorted within each run (rows are grouped by run)
