@@ -573,9 +573,10 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
                 st_abl, st_bic = abl, bic_f
             best = None
             for r in [c] + (list(c.alternatives()) if c.alternatives is not None else []):
-                d_bic = r.extend(st_abl, meas, Xsp).bic + log_n * r.extra_params - st_bic
+                ext = r.extend(st_abl, meas, Xsp)
+                d_bic = ext.bic + log_n * r.extra_params - st_bic
                 if best is None or d_bic < best[0]:
-                    best = (d_bic, r)
+                    best = (d_bic, r, ext)
             window = ALIAS_DELTA_BIC_UNTESTED if untested else ALIAS_DELTA_BIC
             if loose and best[0] <= window:
                 # the swap explains the data as well, but the estimates are not correlated: the
@@ -587,7 +588,7 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
                 if best[0] + bic_f - with_c > window:
                     continue
             if best[0] <= window:
-                found.append((c, best[0], correlation(best[1])))
+                found.append((c, best[0], correlation(best[1]), _alias_parameters(best[1], best[2], st_abl)))
         return found
 
     def seen_by(c, runs):
@@ -597,24 +598,38 @@ def _aliases(state: FitState, accepted: list, cands: list, meas: Measurements, X
     for f in accepted:
         f_runs = np.unique(meas.run[f.rows])
         others = [c for c in cands if c.key not in keys and seen_by(c, f_runs)]
-        out[f.candidate.key] = [entry(c, d, rho) for c, d, rho in swap([f], others)]
+        out[f.candidate.key] = [entry(c, d, rho, **pars) for c, d, rho, pars in swap([f], others)]
     diagonal_only = [f for f in accepted if np.all(meas.run_test[meas.run[f.rows]] == "diagonal")]
     if len(diagonal_only) >= 2:
         runs = np.unique(meas.run[np.any([f.rows for f in diagonal_only], axis=0)])
         untested = [c for c in cands if c.evidence.get("testable") is False and seen_by(c, runs)]
         group = sorted(f.candidate.key for f in diagonal_only)
-        for c, d, rho in swap(diagonal_only, untested):
+        for c, d, rho, pars in swap(diagonal_only, untested):
             for f in diagonal_only:
                 listed = out[f.candidate.key]
                 same = [i for i, a in enumerate(listed)
                         if a["effect"] == c.effect and all(a.get(k) == v for k, v in c.place.items())]
                 if not same:
-                    listed.append(entry(c, d, rho, in_place_of=group))
+                    listed.append(entry(c, d, rho, in_place_of=group, **pars))
                 elif listed[same[0]]["delta_bic"] > d:  # the place named once, by its better swap
-                    listed[same[0]] = entry(c, d, rho, in_place_of=group)
+                    listed[same[0]] = entry(c, d, rho, in_place_of=group, **pars)
     for v in out.values():
         v.sort(key=lambda a: a["delta_bic"])
     return out
+
+
+def _alias_parameters(c, ext, state: FitState) -> dict:
+    """``{"parameters": ...}`` of the alias ``c`` swapped into ``state`` (``ext`` its extension
+    there): what the runs would report of it in the effect's place. Runs that see only a
+    combination give each place its own size for the one signal: a forward-minus-reverse
+    difference along one body diagonal is 9.8 um of reversal on ZX, whose path component is
+    0.89, or 250 um on XY, 0.032 (the random sweep's seed 399), so the engineer sees which
+    resolution is plausible. Empty for a candidate with nonlinear parameters (periodic: its
+    period was searched with the effect out of the model, not here)."""
+    if c.nonlinear is not None:
+        return {}
+    params = c.summarize(ext.theta, ext.cov_unscaled * state.sigma2)[0]
+    return {"parameters": {k: float(v) for k, v in params.items() if isinstance(v, (int, float))}}
 
 
 def _periodic_comps(effects) -> set:

@@ -412,8 +412,13 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
         return (" in place of " + ", ".join(_key_name(k) for k in a["in_place_of"]) + " together"
                 if a.get("in_place_of") else "")
 
+    def size(a):  # what the alias would be in the effect's place (core._alias_parameters)
+        name, v = next(iter((a.get("parameters") or {"": None}).items()))
+        return f", {name} = {v:.3g}" if v is not None else ""
+
     alt = "; ".join(f"{a['effect']} {_short_place(a)}{together(a)}"
-                    + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f}{untested(a)})"
+                    + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f}"
+                    + f"{size(a)}{untested(a)})"
                     for a in aliases)
     hint = _SEPARATE.get("positioning" if _on_positioning(effect) else effect["effect"],
                          "measure runs that see one and not the other")

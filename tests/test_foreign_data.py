@@ -1456,6 +1456,34 @@ def test_an_untested_place_that_explains_more_is_an_alias_where_the_effect_is_no
                    for a in e["evidence"]["aliases"]), e
 
 
+def test_each_alias_reports_the_size_it_would_have_in_the_effects_place():
+    """Seed 399 of the random sweep: every straightness run forward only, one body diagonal
+    measured both ways (5.9 m x 0.2 m x 2.9 m), the machine's -9.8 um reversal on ZX. The
+    diagonal sees one forward-minus-reverse difference, which any component's reversal explains
+    (exact aliases, correlation 1): divided by the path's component along that component's
+    deviation, 0.89 on X, 0.44 on Z, 0.03 on Y. The accepted resolution had been reported as
+    -250 um on XY with its aliases named but not sized. Each alias now carries its own estimate:
+    the one signal, so size times that path component is the same for all, and ZX's is the
+    truth within 15 % (one diagonal of 44 readings at 1.3 um noise)."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    m, runs, _, _, _ = foreign_fuzz.campaign(399)
+    rep = diagnose(table_columns(concat(runs))).to_report("FZ-399", 1)
+    (e,) = [x for x in rep["effects"] if x["effect"] == "reversal"]
+    assert not e["evidence"]["identifiable"]
+    lo, hi = (np.array([m.travel_mm[a][k] for a in "XYZ"]) for k in (0, 1))
+    u = np.abs(hi - lo) / np.linalg.norm(hi - lo)
+    sized = {e["component"]: e["parameters"]["um"]}
+    sized.update({a["component"]: a["parameters"]["um"] for a in e["evidence"]["aliases"] if a["effect"] == "reversal"})
+    assert len(sized) == 8, sized  # the five measured components' and the three axes' (no YX run)
+    signal = {c: v * u["XYZ".index(c[1])] for c, v in sized.items()}
+    ref = signal[e["component"]]
+    assert all(abs(v - ref) <= 1e-6 * abs(ref) for v in signal.values()), signal
+    assert sized["ZX"] == pytest.approx(m.reversal_um["ZX"], rel=0.15)
+
+
 def test_foreign_campaign_periodic_error_of_under_six_cycles(tmp_path):
     """This tool's campaign, 22 uneven targets on Y, a periodic error of 2-4 um at 3-4 target
     spacings on YZ (5.2-7 cycles over the travel), form errors of 3-30 um: found with its period
