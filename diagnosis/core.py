@@ -624,8 +624,8 @@ def _alias_parameters(c, ext, state: FitState) -> dict:
     combination give each place its own size for the one signal: a forward-minus-reverse
     difference along one body diagonal is 8.8 um of reversal on ZX, whose path component is
     0.89, or 250 um on XY, 0.032 (the random sweep's seed 399, the machine's 9.8 um on ZX), so
-    the engineer sees which resolution is plausible. Empty for a candidate with nonlinear parameters (periodic: its
-    period was searched with the effect out of the model, not here)."""
+    the engineer sees which resolution is plausible. Empty for a candidate with nonlinear
+    parameters (periodic: its period was searched with the effect out of the model, not here)."""
     if c.nonlinear is not None:
         return {}
     params = c.summarize(ext.theta, ext.cov_unscaled * state.sigma2)[0]

@@ -413,8 +413,10 @@ def _alias_lines(effect: dict, aliases: list) -> list[str]:
                 if a.get("in_place_of") else "")
 
     def size(a):  # what the alias would be in the effect's place (core._alias_parameters)
-        name, v = next(iter((a.get("parameters") or {"": None}).items()))
-        return f", {name} = {v:.3g}" if v is not None else ""
+        if not a.get("parameters"):
+            return ""
+        name, v = next(iter(a["parameters"].items()))
+        return f", {name} = {v:.3g}"
 
     alt = "; ".join(f"{a['effect']} {_short_place(a)}{together(a)}"
                     + f" (BIC {a['delta_bic']:+.1f} if swapped, correlation {a['correlation']:.2f}"
