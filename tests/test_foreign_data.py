@@ -1187,6 +1187,36 @@ def test_an_effect_no_fold_tests_that_predicts_the_other_runs_worse_is_dropped(t
             f"{yx['after_rms_um']:.2f} um (RMS); on the runs the effects were found on, ") in text
 
 
+def test_face_diagonals_at_one_position_of_an_axis_see_its_abbe_error_as_a_scale():
+    """Seed 16 of the random sweep again, its diagonal readings written up to 20 um about their
+    targets. The Abbe error of XZ with offset Z adds eps(x) z to Z, and the YZ face diagonals,
+    at one X (808 mm), see it as a Z scale of eps(808) = -1.7 urad: the positioning term of Z
+    (scale -1.67 um/m). Under this scatter the one ZY run's held-out prediction is no longer
+    estimable with that term in the model, so the check above had nothing to judge it on, and
+    the term was identifiable: no Abbe place was weighed, since only diagonals moving X counted
+    as seeing one (the body and ZX face diagonals are left out here). Diagonals along which the
+    offset axis moves see it too (diagnosis.effects.abbe._diagonal_rows_seeing): the term is now
+    not identifiable, naming that untestable place, and nothing is applied. That place carries
+    no tilt, which only diagonals moving X see: at one X, unpenalised, it took the scale at any
+    size (1.2e7 urad on offset Y, X's runs 0.01 mm from the middle of its travel, an alias
+    within 0.2 BIC units)."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    machine, runs, _, _, _ = foreign_fuzz.campaign(16, diagonal_jitter_mm=0.02)
+    d = diagnose(table_columns(concat(runs)))
+    rep = d.to_report(machine.machine_id, 1)
+    (e,) = rep["effects"]
+    assert (e["effect"], e["component"], e["evidence"]["identifiable"]) == ("positioning", "ZZ", False), e
+    # eps(808) urad times z gives the scale in um/m (1e-3 um per urad mm, 1e3 mm per m)
+    eps_urad = float(machine.abbe[("XZ", "Z")](np.array([808.0]))[0])
+    assert e["evidence"]["scale_um_per_m"] == pytest.approx(eps_urad, abs=3 * e["evidence"]["scale_um_per_m_sd"])
+    aliases = [(a["effect"], a["component"], a.get("offset_axis"), a.get("testable")) for a in e["evidence"]["aliases"]]
+    assert aliases == [("abbe", "XZ", "Z", False)], e["evidence"]["aliases"]
+    assert d.not_identifiable() == ["positioning:ZZ"]  # service.diagnose applies none of these
+
+
 def test_abbe_seen_through_one_run_at_another_offset_is_kept_and_reported_honestly(tmp_path):
     """δz(x) changes with the Z position (an Abbe error, 20 urad), but only one run of XZ was
     taken away from mid-Z. Holding that run out leaves the training runs at one offset, where

@@ -66,20 +66,32 @@ class AbbeEffect:
 def _places(ctx: Context, tested: bool):
     """``(component, offset axis, shape block)`` of every Abbe place: with ``tested``, where the
     component's straightness runs spread over the offset axis by :data:`MIN_OFFSET_SPREAD_MM`;
-    without, where they do not and the diagonal rows that see the component do."""
+    without, where they do not and the diagonal rows that see the term do
+    (:func:`_diagonal_rows_seeing`)."""
     m = ctx.meas
     for comp in COMPONENTS:
         sb = ctx.shape_of(comp)
         if sb is None:
             continue
-        diag = None if tested else diagonal_rows(m, comp[0], comp[1])
         for r in AXES:
             if r == comp[0]:
                 continue
             rpos = m.pos_mm[:, axis_index(r)]
             spread = rows_vary(rpos, sb.rows, MIN_OFFSET_SPREAD_MM)
-            if spread if tested else not spread and rows_vary(rpos, diag, MIN_OFFSET_SPREAD_MM):
+            if spread if tested else not spread and rows_vary(rpos, _diagonal_rows_seeing(m, comp, r),
+                                                                MIN_OFFSET_SPREAD_MM):
                 yield comp, r, sb
+
+
+def _diagonal_rows_seeing(m, comp: str, r: str) -> np.ndarray:
+    """(n,) bool: the diagonal rows that see the Abbe term of ``comp`` = PQ with offset ``r``
+    beyond what its straightness runs see: those with a Q part in their direction along which
+    P moves (ε(p) r along the path) or R moves. On the latter at one position p0, ε(p0) (r -
+    r_ref) is a line in r that a path run's constant nuisance leaves: the YZ face diagonals at
+    one X see an Abbe error of XZ with offset Z as a scale of Z (the random sweep's seed 16,
+    tests/foreign_fuzz.py, where they gave a false 6.5 um positioning term of Z with no other
+    explanation weighed)."""
+    return diagonal_rows(m, comp[0], comp[1]) | diagonal_rows(m, r, comp[1])
 
 
 def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate | None:
@@ -137,7 +149,11 @@ def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool
     where its column survives the runs' nuisance projection (some diagonal sees it) and the twin
     place, whose column is the same term of ΔQ, has not been accepted (it carries it then; the
     twins' visibility is the same): for the tilt, component RQ with offset P (the p r term);
-    for the level, the third axis' component onto Q with offset Q (the q term)."""
+    for the level, the third axis' component onto Q with offset Q (the q term). The tilt counts
+    as seen on the diagonal rows along which P moves only: where P stands at one p0 (a face
+    diagonal of the other plane), tilt (p0 - p_mid) r is one number times r, which ε's shape at
+    p0 carries too, and the unpenalised tilt took it at any size (1.2e7 urad for p0 0.01 mm
+    from p_mid, the random sweep's seed 16 with positions written as reached)."""
     P, Q = comp
     third = next(a for a in AXES if a not in comp)
     twins = {"tilt": f"abbe:{r}{Q}:{P}", "level": f"abbe:{third}{Q}:{Q}"}
@@ -145,7 +161,8 @@ def _extras(ctx: Context, comp: str, r: str, r_ref: float, spline) -> tuple[bool
     def build():
         term = AbbeTerm(comp, r, r_ref, spline, np.zeros(spline.k + 2), tilted=True, levelled=True)
         X = columns_of(term, ctx)
-        return visible(ctx.meas, X[:, -2:-1]), visible(ctx.meas, X[:, -1:])
+        along_p = diagonal_rows(ctx.meas, P, Q)[:, None]
+        return visible(ctx.meas, X[:, -2:-1] * along_p), visible(ctx.meas, X[:, -1:])
 
     tilt_seen, level_seen = ctx.memo(("abbe-extras", comp, r), build)
     tilted = bool(tilt_seen) and twins["tilt"] not in ctx.accepted
