@@ -1527,6 +1527,42 @@ def _scaled_evidence(gain: float, evidence: float, info: float) -> float:
     return float(gain - (1.0 - info) * evidence)
 
 
+#: Relative difference of two candidates' ranked gains below which they are one fit: columns the
+#: runs see only in one combination (one forward-minus-reverse difference along one body
+#: diagonal, which the reversal of any component explains) give the same residual, their gains
+#: equal to rounding (within 1e-13 relative on the random sweep's seeds 399 and 660); distinct
+#: fits differ by far more (0.04 relative between the next two squareness planes there).
+EXACT_TIE_REL = 1e-9
+
+
+def _smallest_of_exact_ties(best: tuple, ranked: list, state: FitState) -> tuple:
+    """``best`` (rank, candidate, state, extension) of a selection step, or the candidate of the
+    same effect whose gain equals it (:data:`EXACT_TIE_REL`) at the smallest size (its first
+    parameter, in the same unit): the runs cannot tell such places apart at all, and the smallest
+    resolution asks least of the machine. On the random sweep's seed 660 (straightness runs
+    forward only, four body diagonals), the one reversal the diagonals see had been reported as
+    -49.6 um on YZ, the first of the ties, whose path component is 0.09, instead of the machine's
+    -4.3 um on ZY (0.99). It stays not identifiable, the others its aliases."""
+    rank, c0 = best[0], best[1]
+    tol = EXACT_TIE_REL * max(abs(rank), 1.0)
+    ties = [(c, ext) for r, c, ext in ranked if c.effect == c0.effect and rank - r <= tol and c.nonlinear is None]
+    if len(ties) < 2:
+        return best
+
+    def size(c, ext):
+        params = c.summarize(ext.theta, ext.cov_unscaled * state.sigma2)[0]
+        unit, v = next(iter(params.items()))
+        return unit, abs(float(v))
+
+    sized = [(size(c, ext), c, ext) for c, ext in ties]
+    unit0 = next(u for (u, _), c, _ in sized if c is c0)
+    same = [(v, c, ext) for (u, v), c, ext in sized if u == unit0]
+    v_min = min(v for v, _, _ in same)
+    # equal sizes (two places seen through one path component) keep the candidates' order
+    c, ext = next((c, ext) for v, c, ext in same if v <= v_min * (1.0 + EXACT_TIE_REL))
+    return best if c is c0 else (rank, c, state, ext)
+
+
 def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measurements,
                  row_info: np.ndarray | None) -> float:
     """The gain a selection step ranks candidate ``c`` by: its BIC gain ``d_bic``, or, with rows of
@@ -1594,6 +1630,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         best = None
         step_gains = []
         gated = []
+        ranked = []  # (rank, candidate, extension) of those fitted jointly, for ties
         for c in cands:
             if c.evidence.get("confounded_with"):  # only ever another explanation of those terms
                 continue
@@ -1617,6 +1654,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                     c, ext, d_bic = o, ext_o, d_o
             step_gains.append((d_bic, c))
             d_rank = _ranked_gain(c, d_bic, ext, state, meas, row_info)
+            ranked.append((d_rank, c, ext))
             if best is None or d_rank > best[0]:
                 best = (d_rank, c, state, ext)
         last_step = (step_gains + gated, thr)
@@ -1624,6 +1662,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
             log.append({"best": None, "gated": [c.key for _, c in gated], "threshold": float(thr),
                         "n_candidates": len(cands), "hypotheses": M})
             break
+        if best[2] is not None:
+            best = _smallest_of_exact_ties(best, ranked, state)
         family = None
         if best[1].alternatives is not None:
             family = [best[1]] + list(best[1].alternatives())

@@ -1514,6 +1514,31 @@ def test_each_alias_reports_the_size_it_would_have_in_the_effects_place():
     assert sized["ZX"] == pytest.approx(m.reversal_um["ZX"], rel=0.15)
 
 
+def test_of_places_the_runs_cannot_tell_apart_at_all_the_smallest_is_reported():
+    """Seed 660 of the random sweep: every straightness run forward only, four body diagonals
+    (1.1 m x 6.2 m x 0.56 m) both ways; the machine's reversals -4.3 um on ZY and -1.5 um on YZ.
+    The diagonals see one forward-minus-reverse combination that each component's reversal
+    explains exactly (correlation 1, BIC difference 0). The report had led with the first of
+    those ties, -49.6 um on YZ (path component along Z 0.09); it now leads with the smallest,
+    ZY's (0.99 along Y), which the truth dominates: -4.3 um plus YZ's -1.5 um times 0.09 / 0.99.
+    It stays not identifiable, every tie an alias at least as large."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    m, runs, _, _, _ = foreign_fuzz.campaign(660)
+    rep = diagnose(table_columns(concat(runs))).to_report("FZ-660", 1)
+    (e,) = rep["effects"]
+    assert (e["effect"], e["component"], e["evidence"]["identifiable"]) == ("reversal", "ZY", False), e
+    lo, hi = (np.array([m.travel_mm[a][k] for a in "XYZ"]) for k in (0, 1))
+    u = np.abs(hi - lo) / np.linalg.norm(hi - lo)
+    want = m.reversal_um["ZY"] + m.reversal_um["YZ"] * u[2] / u[1]
+    assert e["parameters"]["um"] == pytest.approx(want, abs=3 * e["uncertainty"]["um"] + 0.05 * abs(want))
+    ties = [a for a in e["evidence"]["aliases"] if a["effect"] == "reversal" and abs(a["delta_bic"]) < 1e-6]
+    assert "YZ" in {a["component"] for a in ties}, e["evidence"]["aliases"]
+    assert all(abs(a["parameters"]["um"]) >= abs(e["parameters"]["um"]) * (1 - 1e-9) for a in ties), ties
+
+
 def test_foreign_campaign_periodic_error_of_under_six_cycles(tmp_path):
     """This tool's campaign, 22 uneven targets on Y, a periodic error of 2-4 um at 3-4 target
     spacings on YZ (5.2-7 cycles over the travel), form errors of 3-30 um: found with its period
