@@ -1549,10 +1549,9 @@ def _smallest_of_exact_ties(best: tuple, ranked: list, state: FitState) -> tuple
     if len(ties) < 2:
         return best
 
-    def size(c, ext):
-        params = c.summarize(ext.theta, ext.cov_unscaled * state.sigma2)[0]
-        unit, v = next(iter(params.items()))
-        return unit, abs(float(v))
+    def size(c, ext):  # the first parameter, as an alias reports it
+        unit, v = next(iter(_alias_parameters(c, ext, state)["parameters"].items()))
+        return unit, abs(v)
 
     sized = [(size(c, ext), c, ext) for c, ext in ties]
     unit0 = next(u for (u, _), c, _ in sized if c is c0)
