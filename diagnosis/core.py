@@ -47,13 +47,14 @@ from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 import numpy as np
+from scipy import sparse
 from scipy import stats as sst
 from scipy.signal import lfilter
 
 from .data import AXES, COMPONENTS, Measurements, diagonal_rows
 from .effects import EFFECTS, Candidate, Context
 from .effects.base import INVISIBLE_REL
-from .joint import FitState, _solve_spd, evidence_parts, make_folds, small_sample_gain, whitener
+from .joint import FitState, _solve_spd, cross_rows, evidence_parts, make_folds, small_sample_gain, whitener
 from .noise import MIN_NOISE_RATIO, one_pass_groups, one_pass_weights, residual_by_run
 from .shapes import (TARGET_TOL_MM, DemmlerReinsch, at_targets, build_shapes, distinct_positions, penalty_matrix,
                      targets_of_one_run)
@@ -700,6 +701,10 @@ def _run_kinds(meas: Measurements) -> np.ndarray:
     return meas.run_kind
 
 
+#: Pass pairs :func:`_pass_pairs` takes at a time: 4 096 rows of a 366-column design are 12 MB.
+PAIR_BLOCK = 4096
+
+
 @dataclass(frozen=True)
 class PassPairs:
     """Rows of the runs' forward and reverse passes paired at the same targets, and the residual
@@ -737,17 +742,26 @@ def _pass_pairs(meas: Measurements, state: FitState) -> PassPairs:
         e = np.zeros(0)
         return PassPairs(f, rv, run, cyc, e, e, e)
     B = 2.0 * state.Ainv - state.Ainv @ state.G @ state.Ainv
-    XfB, XrB = state.Xp[f] @ B, state.Xp[rv] @ B
     s_c, line = meas.s_c, meas.run_line[run]
     sss = meas.sss[run]
 
     def proj(a, b):  # the nuisance projector's element (a line per line run, else a constant)
         return 1.0 / meas.counts[run] + np.where(line, s_c[a] * s_c[b] / np.where(line, sss, 1.0), 0.0)
 
-    c_fr = -proj(f, rv) - np.einsum("ij,ij->i", XfB, state.Xp[rv])
-    c_ff = 1.0 - proj(f, f) - np.einsum("ij,ij->i", XfB, state.Xp[f])
-    c_rr = 1.0 - proj(rv, rv) - np.einsum("ij,ij->i", XrB, state.Xp[rv])
+    # x_a' B x_b of each pair, PAIR_BLOCK pairs at a time (their design rows and products with B
+    # are (pairs, p) each: four of them at once for every pair were the diagnosis' largest transient)
+    h_fr, h_ff, h_rr = (np.empty(f.size) for _ in range(3))
+    for j in range(0, f.size, PAIR_BLOCK):
+        b = slice(j, j + PAIR_BLOCK)
+        Xf, Xr = state.Xp[f[b]], state.Xp[rv[b]]
+        XfB = Xf @ B
+        h_fr[b], h_ff[b] = np.einsum("ij,ij->i", XfB, Xr), np.einsum("ij,ij->i", XfB, Xf)
+        h_rr[b] = np.einsum("ij,ij->i", Xr @ B, Xr)
+    c_fr = -proj(f, rv) - h_fr
+    c_ff = 1.0 - proj(f, f) - h_ff
+    c_rr = 1.0 - proj(rv, rv) - h_rr
     return PassPairs(f, rv, run, cyc, c_ff, c_rr, c_fr)
+
 
 
 def _cycle_key(meas: Measurements) -> tuple[np.ndarray, int]:
@@ -1606,6 +1620,8 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     lam = {b.comp: b.lam for b in shapes}
     fold_of_run = make_folds(meas, min(folds, meas.R))
     Xsp = meas.project(Xs)
+    # kept for the model's predictions at the rows (_prediction): B-splines, a few nonzeros per row
+    Xs = sparse.csr_array(Xs)
     state0 = FitState(meas, Xsp, yp, penalty_matrix(shapes, Xsp.shape[1], lam), fold_of_run)
     state = state0
     accepted: list[FoundEffect] = []
@@ -1989,11 +2005,11 @@ def _drift_summary(meas: Measurements, runs: np.ndarray, rate: np.ndarray, sd: n
                      for r, k, v, e in zip(runs, kind, rate, sd)]}
 
 
-def _prediction(state: FitState, Xs: np.ndarray, effects: list) -> np.ndarray:
-    """(n,) the joint model's prediction at the rows, unprojected: the shapes (Xs, the base
-    columns) and ``effects`` [(FoundEffect, its columns in the state)]."""
+def _prediction(state: FitState, Xs, effects: list) -> np.ndarray:
+    """(n,) the joint model's prediction at the rows, unprojected: the shapes (Xs (n, n_base),
+    the base columns, an array or a scipy.sparse array) and ``effects`` [(FoundEffect, its columns in the state)]."""
     th = state.theta
-    pred = Xs @ th[: state.n_base]
+    pred = np.asarray(Xs @ th[: state.n_base])
     for f, cols in effects:
         pred = pred + f.candidate.columns @ th[cols]
     return pred
@@ -2037,7 +2053,7 @@ def _covariance(state: FitState, f: FoundEffect, cov: np.ndarray, shapes=None, l
     J = np.asarray(f.candidate.nonlinear(theta), dtype=float).reshape(meas.n, -1)  # (n, e)
     idx = meas.runs_of(np.any(J != 0.0, axis=1))
     Jp = meas.project_rows(J[idx], idx)
-    C = state.Xp[idx].T @ Jp
+    C = cross_rows(state.Xp, idx, Jp)
     S_inv = np.linalg.pinv(state.schur(C, Jp.T @ Jp))
     Z = (state.Ainv @ C)[f.cols]
     return np.block([[lin + Z @ S_inv @ Z.T * s2, -Z @ S_inv * s2], [-(Z @ S_inv).T * s2, S_inv * s2]])

@@ -199,6 +199,13 @@ def _opposite_passes(disp: np.ndarray, present: np.ndarray, t: np.ndarray, first
     return out
 
 
+#: Columns :meth:`Measurements.project` takes at a time. The projection's temporaries (run means,
+#: slopes, weights) are each as large as its input; the straightness design of a dense campaign
+#: (105 000 rows x 366 columns, 0.3 GB) held four of them at once. 64 columns keep them to a
+#: few percent of that, with as few Python steps as the design has blocks of 64.
+PROJECT_COLUMNS = 64
+
+
 @dataclass(eq=False)
 class Measurements:
     """All rows of one machine, sorted by run (then by the caller's row order).
@@ -553,7 +560,18 @@ class Measurements:
         mean (path runs); then weight the rows (:meth:`with_weights`)."""
         Y = np.asarray(Y, dtype=float)
         one = Y.ndim == 1
-        out = self._without_line(Y[:, None] if one else Y)
+        Y2 = Y[:, None] if one else Y
+        if Y2.shape[1] <= PROJECT_COLUMNS:
+            out = self._project_block(Y2)
+        else:  # a block of columns at a time: each step's temporaries are (n, block), not (n, k)
+            out = np.empty(Y2.shape)
+            for j in range(0, Y2.shape[1], PROJECT_COLUMNS):
+                out[:, j:j + PROJECT_COLUMNS] = self._project_block(Y2[:, j:j + PROJECT_COLUMNS])
+        return out[:, 0] if one else out
+
+    def _project_block(self, Y2: np.ndarray) -> np.ndarray:
+        """(n, k) :meth:`project` of Y2 (n, k)."""
+        out = self._without_line(Y2)
         dr = self._drift
         if dr is not None:
             tp, tt, kept = dr
@@ -561,7 +579,7 @@ class Measurements:
             out = out - rate[self.run] * tp[:, None]
         if self.run_weight is not None:
             out = out * self.run_weight[self.run][:, None]
-        return out[:, 0] if one else out
+        return out
 
     def _without_line(self, Y2: np.ndarray) -> np.ndarray:
         """(n, k) Y2 less each run's LS line in s (line runs) or its mean (path runs): the

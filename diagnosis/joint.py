@@ -26,7 +26,7 @@ import scipy.linalg as sla
 
 from .data import Measurements
 
-__all__ = ["FitState", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "evidence_parts", "small_sample_gain",
+__all__ = ["FitState", "Columns", "cross_rows", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "evidence_parts", "small_sample_gain",
            "make_folds", "whitener"]
 
 
@@ -195,13 +195,127 @@ class Extension:
     bic: float
 
 
+class Columns:
+    """The projected design ``Xp`` (n, p) of a :class:`FitState`: its base block (n, n_base), the
+    straightness shapes, held once and shared by every state of one diagnosis, beside the state's
+    own effect columns (n, p - n_base).
+
+    A diagnosis builds a state per accepted effect, per ablation and per alias swap; each differs
+    from the first only in a few effect columns. Copying the whole design into each (as
+    ``np.hstack`` and ``np.take`` do) held 7 copies of it at the peak: 2.25 GiB at 105 000 points
+    and 366 base columns (``benchmarks.diagnosis --targets 1000``), linear in the points.
+
+    Supports what the states and effects use: ``X.shape``, ``X[rows]`` and ``X[rows, cols]``
+    (``rows`` an index, bool mask or slice; ``cols`` a slice or an index, not both arrays; a copy,
+    as numpy's fancy indexing makes), ``X @ v``, ``X.T @ E`` and ``np.asarray(X)``.
+    """
+
+    def __init__(self, base: np.ndarray, extra: np.ndarray | None = None):
+        self.base = base
+        self.extra = np.zeros((base.shape[0], 0)) if extra is None else extra
+        self.n_base = base.shape[1]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.base.shape[0], self.n_base + self.extra.shape[1]
+
+    @property
+    def T(self) -> "_ColumnsT":
+        return _ColumnsT(self)
+
+    def _rows(self, rows) -> np.ndarray:
+        if not self.extra.shape[1]:
+            return self.base[rows]
+        if isinstance(rows, slice):
+            return np.hstack([self.base[rows], self.extra[rows]])
+        idx = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows)
+        out = np.empty((idx.size, self.shape[1]))
+        # no (m, n_base) temporary (mode 'raise' would buffer the output; the indices are the caller's rows)
+        np.take(self.base, idx, axis=0, out=out[:, : self.n_base], mode="wrap")
+        out[:, self.n_base:] = self.extra[idx]
+        return out
+
+    def __getitem__(self, key) -> np.ndarray:
+        rows, cols = key if isinstance(key, tuple) else (key, slice(None))
+        if isinstance(cols, slice) and cols == slice(None):
+            return self._rows(rows)
+        if not isinstance(rows, slice) and not isinstance(cols, slice):
+            raise TypeError("Columns: index rows or columns by a slice (numpy would pair two index arrays)")
+        idx = np.arange(self.shape[1])[cols]
+        nb = self.n_base
+        if not idx.size or idx.min() >= nb:  # effect columns only
+            return self.extra[rows][:, idx - nb]
+        if idx.max() < nb:
+            return self.base[rows, cols]
+        return self._rows(rows)[:, idx]
+
+    def gram(self) -> np.ndarray:
+        """(p, p) ``X' X``."""
+        if not self.extra.shape[1]:
+            return self.base.T @ self.base
+        C = self.base.T @ self.extra
+        return np.block([[self.base.T @ self.base, C], [C.T, self.extra.T @ self.extra]])
+
+    def __matmul__(self, v: np.ndarray) -> np.ndarray:
+        nb = self.n_base
+        out = self.base @ v[:nb]
+        return out + self.extra @ v[nb:] if self.extra.shape[1] else out
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        out = self._rows(slice(None))
+        return out if dtype is None else out.astype(dtype)
+
+    def append(self, Ep: np.ndarray) -> "Columns":
+        """The same columns with effect columns ``Ep`` (n, k) after them."""
+        return Columns(self.base, np.hstack([self.extra, Ep]))
+
+    def keep(self, cols: np.ndarray) -> "Columns":
+        """Only the columns ``cols`` (increasing indices, every base column among them)."""
+        cols = np.asarray(cols)
+        nb = self.n_base
+        if not np.array_equal(cols[:nb], np.arange(nb)):
+            raise ValueError("Columns.keep: the base columns are kept, in order")
+        return Columns(self.base, np.take(self.extra, cols[nb:] - nb, axis=1))
+
+
+class _ColumnsT:
+    """``Columns.T``: only ``X.T @ E`` (E (n,) or (n, k)), the base block's products stacked on
+    the effect columns'."""
+
+    def __init__(self, X: Columns):
+        self.X = X
+
+    def __matmul__(self, E: np.ndarray) -> np.ndarray:
+        X = self.X
+        top = X.base.T @ E
+        if not X.extra.shape[1]:
+            return top
+        return np.concatenate([top, X.extra.T @ E], axis=0)
+
+
+def cross_rows(X, rows: np.ndarray, E: np.ndarray) -> np.ndarray:
+    """(p, k) ``X[rows]' E``: X (n, p) an array or :class:`Columns`, ``rows`` (m,) int, ``E``
+    (m, k) the columns there. Where the rows are many, E is spread over all n rows (zeros
+    elsewhere) instead of gathering X's rows: the gather's (m, p) copy is the larger whenever
+    m p > n k (a drift column or a body diagonal's term touches most rows; at 105 000 points it
+    was 0.3 GB, the diagnosis' peak)."""
+    n, p = X.shape
+    rows = np.asarray(rows)
+    if rows.size * p <= n * E.shape[1]:
+        return X[rows].T @ E
+    full = np.zeros((n, E.shape[1]))
+    full[rows] = E
+    return X.T @ full
+
+
 class FitState:
     """The current joint model: design columns, penalty, solution and fold Gram matrices.
 
     Parameters
     ----------
     meas : Measurements
-    Xp : (n, p) projected design; yp : (n,) projected data.
+    Xp : (n, p) projected design (:class:`Columns`, or an array: its base block); yp : (n,)
+        projected data.
     pen : (p, p) penalty matrix (already scaled by the smoothing parameters).
     folds : (R,) fold of each run, or None (no cross-validation).
     """
@@ -209,14 +323,17 @@ class FitState:
     def __init__(self, meas: Measurements, Xp: np.ndarray, yp: np.ndarray, pen: np.ndarray, folds=None,
                  G=None, Gf=None, n_base: int | None = None):
         self.meas = meas
-        self.Xp = Xp
+        self.Xp = Xp if isinstance(Xp, Columns) else Columns(np.asarray(Xp))
         self.yp = yp
         self.pen = pen
         #: leading columns that are never dropped (the straightness shapes); candidates cache
         #: their cross products with these (:meth:`extend` ``C0``)
-        self.n_base = Xp.shape[1] if n_base is None else int(n_base)
+        self.n_base = self.Xp.shape[1] if n_base is None else int(n_base)
+        if self.n_base != self.Xp.n_base:
+            raise ValueError(f"FitState: n_base {self.n_base} is not the design's base block ({self.Xp.n_base})")
+        Xp = self.Xp
         self.n_eff = meas.n - meas.n_nuisance
-        self.G = Xp.T @ Xp if G is None else G
+        self.G = Xp.gram() if G is None else G
         self.b = Xp.T @ yp
         self.yy = float(yp @ yp)
         self.folds = folds
@@ -225,10 +342,9 @@ class FitState:
             self.K = int(folds.max()) + 1
             onehot = self.row_fold[:, None] == np.arange(self.K)[None, :]  # (n, K)
             if Gf is None:
-                perm = np.argsort(self.row_fold, kind="stable")
-                Xs = Xp[perm]
-                cut = np.searchsorted(self.row_fold[perm], np.arange(self.K + 1))
-                Gf = np.stack([Xs[cut[f]:cut[f + 1]].T @ Xs[cut[f]:cut[f + 1]] for f in range(self.K)])
+                # one fold's rows at a time: a copy of the whole design, sorted by fold, was the
+                # largest transient of the first state
+                Gf = np.stack([(lambda Xf: Xf.T @ Xf)(Xp[np.flatnonzero(self.row_fold == f)]) for f in range(self.K)])
             self.Gf = Gf
             self.bf = (Xp.T @ (onehot * yp[:, None])).T  # (K, p)
         self._solve()
@@ -269,7 +385,7 @@ class FitState:
         else:
             E = Ep
         if C is None and C0 is None:
-            C = self.Xp[rows].T @ E  # (p, k)
+            C = cross_rows(self.Xp, rows, E)  # (p, k)
         elif C is None:  # cached cross products with the base columns, only the effect columns here
             C = np.vstack([C0, self.Xp[rows, self.n_base:].T @ E])
         D = E.T @ E
@@ -317,7 +433,7 @@ class FitState:
             Gf[:, : self.p, self.p:] = Cf
             Gf[:, self.p:, : self.p] = Cf.transpose(0, 2, 1)
             Gf[:, self.p:, self.p:] = Df
-        return FitState(self.meas, np.hstack([self.Xp, Ep]), self.yp, pen, self.folds, G=G, Gf=Gf,
+        return FitState(self.meas, self.Xp.append(Ep), self.yp, pen, self.folds, G=G, Gf=Gf,
                         n_base=self.n_base)
 
     def with_penalty(self, pen: np.ndarray) -> "FitState":
@@ -340,9 +456,8 @@ class FitState:
         if cols.size and cols.min() < self.n_base:
             raise ValueError("drop: only effect columns (index >= n_base) can be dropped")
         keep = np.setdiff1d(np.arange(self.p), cols)
-        # one gather each (np.take along columns is ~2x faster than fancy column indexing)
         Gf = self.Gf[:, keep[:, None], keep[None, :]] if self.folds is not None else None
-        return FitState(self.meas, np.take(self.Xp, keep, axis=1), self.yp, self.pen[np.ix_(keep, keep)], self.folds,
+        return FitState(self.meas, self.Xp.keep(keep), self.yp, self.pen[np.ix_(keep, keep)], self.folds,
                         G=self.G[np.ix_(keep, keep)], Gf=Gf, n_base=self.n_base)
 
     # ---------------------------------------------------------------- cross-validation

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..basis import LineFreeSpline
 from ..data import AXES, PLANES, Measurements
+from ..joint import cross_rows
 from ..terms import SquarenessTerm, prepare_state
 
 __all__ = ["Candidate", "Context", "Effect", "columns_of", "shape_summary", "SHAPE_SEGMENTS"]
@@ -87,7 +88,7 @@ class Candidate:
         (the base columns, the straightness shapes, never change during a diagnosis)."""
         if self._cross is None:
             idx, E = self.projected(meas)
-            self._cross = Xbase[idx].T @ E
+            self._cross = cross_rows(Xbase, idx, E)
         return self._cross
 
     def extend(self, state, meas: Measurements, Xbase: np.ndarray):
@@ -333,7 +334,7 @@ def share_apart_from_squareness(ctx: Context, X: np.ndarray) -> float:
     E = np.hstack([X] + [sq[p] for p in PLANES if f"squareness:{p}" not in ctx.accepted])
     # rows that see any of the columns (projected, a line along a straightness run is rounding)
     idx = np.flatnonzero(np.any(np.abs(E) > INVISIBLE_REL * np.abs(E).max(axis=0), axis=1))
-    S = st.schur(st.Xp[idx].T @ E[idx], E[idx].T @ E[idx])
+    S = st.schur(cross_rows(st.Xp, idx, E[idx]), E[idx].T @ E[idx])
     own = _conditional_information(S, 0, list(range(1, X.shape[1])))
     alone = _conditional_information(S, 0, list(range(1, E.shape[1])))
     return alone / own if own > 0.0 else 0.0

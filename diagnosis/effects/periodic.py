@@ -49,7 +49,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..data import COMPONENTS
-from ..joint import BlockPenaltyPath
+from ..joint import BlockPenaltyPath, cross_rows
 from ..nufft import GridSums
 from ..terms import PeriodicTerm
 from .base import Candidate, Context, axis_index, columns_of
@@ -302,7 +302,7 @@ def _joint_test(ctx: Context, cand: Candidate) -> None:
     ml0 = ml1 = np.inf
     lam_best = None
     O3 = _third_difference_penalty(sb)
-    C_e = st.Xp[idx].T @ E  # (p, k): the same at every penalty
+    C_e = cross_rows(st.Xp, idx, E)  # (p, k): the same at every penalty
     path = BlockPenaltyPath(st, sb.cols, E, idx, C_e)
     for kappa in ROUGHNESS_KAPPAS:
         O = sb.omega + kappa * O3
