@@ -186,7 +186,7 @@ class Diagnosis:
         contrib = np.zeros(m.n)
         for f in self.effects:
             if f.candidate.key not in without:
-                contrib += f.candidate.columns @ f.term.theta
+                contrib += np.asarray(f.candidate.columns @ f.term.theta)
         out = dict(self._columns)
         e = np.asarray(self._columns["error_um"], dtype=float).copy()
         e[m.order] -= contrib
@@ -2011,7 +2011,7 @@ def _prediction(state: FitState, Xs, effects: list) -> np.ndarray:
     th = state.theta
     pred = np.asarray(Xs @ th[: state.n_base])
     for f, cols in effects:
-        pred = pred + f.candidate.columns @ th[cols]
+        pred = pred + np.asarray(f.candidate.columns @ th[cols])
     return pred
 
 

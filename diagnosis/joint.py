@@ -293,15 +293,20 @@ class _ColumnsT:
         return np.concatenate([top, X.extra.T @ E], axis=0)
 
 
+#: Size of a gather of design rows below which :func:`cross_rows` gathers (bytes): 32 MiB.
+CROSS_GATHER_BYTES = 32 * 2**20
+
+
 def cross_rows(X, rows: np.ndarray, E: np.ndarray) -> np.ndarray:
     """(p, k) ``X[rows]' E``: X (n, p) an array or :class:`Columns`, ``rows`` (m,) int, ``E``
-    (m, k) the columns there. Where the rows are many, E is spread over all n rows (zeros
-    elsewhere) instead of gathering X's rows: the gather's (m, p) copy is the larger whenever
-    m p > n k (a drift column or a body diagonal's term touches most rows; at 105 000 points it
-    was 0.3 GB, the diagnosis' peak)."""
+    (m, k) the columns there. Where the gathered rows would be large (over
+    :data:`CROSS_GATHER_BYTES`, and more than E spread over every row, m p > n k), E is spread
+    over all n rows (zeros elsewhere) instead: a drift column or a body diagonal's term touches
+    most rows, and at 105 000 points their gather (0.3 GB) was the diagnosis' peak. Smaller
+    gathers stay: they take fewer operations (m of the n rows)."""
     n, p = X.shape
     rows = np.asarray(rows)
-    if rows.size * p <= n * E.shape[1]:
+    if rows.size * p * 8 <= CROSS_GATHER_BYTES or rows.size * p <= n * E.shape[1]:
         return X[rows].T @ E
     full = np.zeros((n, E.shape[1]))
     full[rows] = E

@@ -50,9 +50,13 @@ def test_columns_index_multiply_and_transpose_as_the_array_they_hold():
 
 
 @pytest.mark.parametrize("m", [4, 55])
-def test_cross_rows_gathers_few_rows_and_spreads_the_columns_over_many(m):
-    """4 of 60 rows x 3 columns: the gather (4 x 10 < 60 x 3); 55: the spread (550 > 180). Either
-    way ``X[rows]' E`` to rounding, for a Columns and for a plain array."""
+def test_cross_rows_gathers_few_rows_and_spreads_the_columns_over_many(m, monkeypatch):
+    """With no size below which it always gathers: 4 of 60 rows x 3 columns, the gather (4 x 10 <
+    60 x 3); 55, the spread (550 > 180). Either way ``X[rows]' E`` to rounding, for a Columns and
+    for a plain array."""
+    import diagnosis.joint as joint
+
+    monkeypatch.setattr(joint, "CROSS_GATHER_BYTES", 0)
     X, A, rng = _design(1)
     rows = np.sort(rng.choice(60, m, replace=False))
     E = rng.normal(size=(m, 3))
@@ -78,6 +82,16 @@ def test_every_state_of_a_diagnosis_shares_one_base_design():
     assert f.base is b.base
     assert b.extra.shape[1] == 0 and f.extra.shape[1] == 2
     assert d.final_state.n_base == b.n_base == b.base.shape[1]
+    # each effect's raw columns are kept sparse, and its projected columns are the dense ones'
+    from scipy import sparse
+
+    for f in d.effects:
+        X = f.candidate.columns
+        assert sparse.issparse(X) and X.nnz < 0.5 * X.shape[0] * X.shape[1]
+        idx, E = f.candidate.projected(d.meas)
+        dense = X.toarray()
+        assert not np.any(dense[np.setdiff1d(np.arange(d.meas.n), idx)])
+        np.testing.assert_array_equal(E, d.meas.project_rows(dense[idx], idx))
 
 
 def test_projection_by_blocks_of_columns_is_the_projection_of_each_column():

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import numpy as np
+from scipy import sparse
 
 from ..basis import LineFreeSpline
 from ..data import AXES, PLANES, Measurements
@@ -41,7 +42,9 @@ class Candidate:
 
     effect: str
     place: dict  # {"plane": ..} or {"component": ..} (+ "offset_axis")
-    columns: np.ndarray  # (n, k) u · dΔ/dθ on the Measurements' rows (not projected)
+    #: (n, k) u · dΔ/dθ on the Measurements' rows (not projected), held as a scipy.sparse CSR
+    #: array (:meth:`__post_init__`)
+    columns: np.ndarray
     term: Callable[[np.ndarray], object]  # theta (k,) -> model term
     summarize: Callable[[np.ndarray, np.ndarray], tuple[dict, dict, dict]]  # (theta, cov) -> params, uncertainty, evidence
     variant: str = ""
@@ -75,12 +78,21 @@ class Candidate:
     _projected: tuple | None = field(default=None, repr=False, compare=False)
     _cross: np.ndarray | None = field(default=None, repr=False, compare=False)
 
+    def __post_init__(self):
+        # A term's columns are nonzero only on the rows that see its component (its runs and the
+        # diagonals through it) and, for a spline, in the few basis functions over each point;
+        # a diagnosis keeps every candidate it builds (Context.memo), and dense they were a
+        # third of what it held (0.4 of 1.1 GiB at 105 000 points).
+        if not sparse.issparse(self.columns):
+            self.columns = sparse.csr_array(np.asarray(self.columns, dtype=float))
+
     def projected(self, meas: Measurements) -> tuple[np.ndarray, np.ndarray]:
         """``(idx (m,), E (m, k))``: the rows of the runs the columns touch and the columns there
         with each run's nuisance projected out (zero on every other row). Computed once."""
         if self._projected is None:
-            idx = meas.runs_of(np.any(self.columns != 0.0, axis=1))
-            self._projected = (idx, meas.project_rows(self.columns[idx], idx))
+            X = self.columns.tocsr()
+            idx = meas.runs_of(np.diff(X.indptr) > 0)
+            self._projected = (idx, meas.project_rows(X[idx].toarray(), idx))
         return self._projected
 
     def cross_base(self, meas: Measurements, Xbase: np.ndarray) -> np.ndarray:
