@@ -186,7 +186,7 @@ class Diagnosis:
         contrib = np.zeros(m.n)
         for f in self.effects:
             if f.candidate.key not in without:
-                contrib += np.asarray(f.candidate.columns @ f.term.theta)
+                contrib += f.candidate.columns @ f.term.theta
         out = dict(self._columns)
         e = np.asarray(self._columns["error_um"], dtype=float).copy()
         e[m.order] -= contrib
@@ -761,7 +761,6 @@ def _pass_pairs(meas: Measurements, state: FitState) -> PassPairs:
     c_ff = 1.0 - proj(f, f) - h_ff
     c_rr = 1.0 - proj(rv, rv) - h_rr
     return PassPairs(f, rv, run, cyc, c_ff, c_rr, c_fr)
-
 
 
 def _cycle_key(meas: Measurements) -> tuple[np.ndarray, int]:
@@ -1616,11 +1615,13 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
     Xu, standin_segments = _standin_columns(meas, _unmeasured_rows(meas)[1])
-    Xs = np.hstack([Xs, Xu])  # the stand-ins are base columns, unpenalised (penalty_matrix: zeros)
+    if Xu.shape[1]:  # the stand-ins are base columns, unpenalised (penalty_matrix: zeros)
+        Xs = np.hstack([Xs, Xu])
     lam = {b.comp: b.lam for b in shapes}
     fold_of_run = make_folds(meas, min(folds, meas.R))
     Xsp = meas.project(Xs)
-    # kept for the model's predictions at the rows (_prediction): B-splines, a few nonzeros per row
+    # kept for the model's predictions at the rows (_prediction), sparse: a straightness row is
+    # nonzero only in its component's block (at 105 000 rows a third of the dense array's entries)
     Xs = sparse.csr_array(Xs)
     state0 = FitState(meas, Xsp, yp, penalty_matrix(shapes, Xsp.shape[1], lam), fold_of_run)
     state = state0
@@ -2007,11 +2008,12 @@ def _drift_summary(meas: Measurements, runs: np.ndarray, rate: np.ndarray, sd: n
 
 def _prediction(state: FitState, Xs, effects: list) -> np.ndarray:
     """(n,) the joint model's prediction at the rows, unprojected: the shapes (Xs (n, n_base),
-    the base columns, an array or a scipy.sparse array) and ``effects`` [(FoundEffect, its columns in the state)]."""
+    the base columns, an array or a scipy.sparse array) and ``effects`` [(FoundEffect, its
+    columns in the state)]."""
     th = state.theta
     pred = np.asarray(Xs @ th[: state.n_base])
     for f, cols in effects:
-        pred = pred + np.asarray(f.candidate.columns @ th[cols])
+        pred = pred + f.candidate.columns @ th[cols]
     return pred
 
 

@@ -576,7 +576,7 @@ class Measurements:
         if dr is not None:
             tp, tt, kept = dr
             rate = np.add.reduceat(tp[:, None] * out, self.starts, axis=0) / np.where(kept, tt, 1.0)[:, None]
-            out = out - rate[self.run] * tp[:, None]
+            out = out - np.repeat(rate, self.counts, axis=0) * tp[:, None]
         if self.run_weight is not None:
             out = out * self.run_weight[self.run][:, None]
         return out
@@ -584,12 +584,18 @@ class Measurements:
     def _without_line(self, Y2: np.ndarray) -> np.ndarray:
         """(n, k) Y2 less each run's LS line in s (line runs) or its mean (path runs): the
         nuisance without a drift."""
+        # rows are sorted by run (``starts``, ``counts``): a run's value repeated over its rows is
+        # np.repeat, 4-5x faster than the gather ``mean[self.run]`` on (n, k) and the same numbers
         mean = np.add.reduceat(Y2, self.starts, axis=0) / self.counts[:, None]
-        out = Y2 - mean[self.run]
+        out = np.repeat(mean, self.counts, axis=0)
+        np.subtract(Y2, out, out=out)
         sc = self.s_c[:, None]
         slope = np.add.reduceat(sc * out, self.starts, axis=0) / self.sss[:, None]
         slope[~self.run_line] = 0.0
-        return out - slope[self.run] * sc
+        line = np.repeat(slope, self.counts, axis=0)
+        line *= sc
+        out -= line
+        return out
 
     def runs_of(self, rows: np.ndarray) -> np.ndarray:
         """(m,) int row indices of every run that has a row where ``rows`` (n,) is nonzero."""
@@ -612,20 +618,20 @@ class Measurements:
         st = np.flatnonzero(new)
         runs = run[st]
         mean = np.add.reduceat(Y2, st, axis=0) / self.counts[runs][:, None]
-        g = np.cumsum(new) - 1
-        out = Y2 - mean[g]
+        cnt = np.diff(np.r_[st, idx.size])  # each run's rows, in order (as in _without_line)
+        out = Y2 - np.repeat(mean, cnt, axis=0)
         sc = self.s_c[idx][:, None]
         slope = np.add.reduceat(sc * out, st, axis=0) / self.sss[runs][:, None]
         slope[~self.run_line[runs]] = 0.0
-        out = out - slope[g] * sc
+        out = out - np.repeat(slope, cnt, axis=0) * sc
         dr = self._drift
         if dr is not None:
             tp_all, tt, kept = dr
             tp = tp_all[idx][:, None]
             rate = np.add.reduceat(tp * out, st, axis=0) / np.where(kept[runs], tt[runs], 1.0)[:, None]
-            out = out - rate[g] * tp
+            out = out - np.repeat(rate, cnt, axis=0) * tp
         if self.run_weight is not None:
-            out = out * self.run_weight[runs][g][:, None]
+            out = out * np.repeat(self.run_weight[runs], cnt)[:, None]
         return out[:, 0] if one else out
 
     def nuisance_basis(self, idx: np.ndarray) -> np.ndarray:

@@ -26,8 +26,8 @@ import scipy.linalg as sla
 
 from .data import Measurements
 
-__all__ = ["FitState", "Columns", "cross_rows", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "evidence_parts", "small_sample_gain",
-           "make_folds", "whitener"]
+__all__ = ["FitState", "Columns", "cross_rows", "Extension", "BlockPenaltyPath", "PathPoint", "bic", "evidence_parts",
+           "small_sample_gain", "make_folds", "whitener"]
 
 
 def bic(rss: float, edf: float, n_eff: int) -> float:

@@ -82,16 +82,22 @@ def test_every_state_of_a_diagnosis_shares_one_base_design():
     assert f.base is b.base
     assert b.extra.shape[1] == 0 and f.extra.shape[1] == 2
     assert d.final_state.n_base == b.n_base == b.base.shape[1]
-    # each effect's raw columns are kept sparse, and its projected columns are the dense ones'
-    from scipy import sparse
+    # each effect's raw columns are kept on the rows that see them, and its projected columns are
+    # the dense ones'
+    from diagnosis.effects.base import RowColumns
 
     for f in d.effects:
         X = f.candidate.columns
-        assert sparse.issparse(X) and X.nnz < 0.5 * X.shape[0] * X.shape[1]
+        assert isinstance(X, RowColumns) and X.rows.size < 0.5 * X.shape[0]
         idx, E = f.candidate.projected(d.meas)
         dense = X.toarray()
-        assert not np.any(dense[np.setdiff1d(np.arange(d.meas.n), idx)])
+        assert not np.any(dense[np.setdiff1d(np.arange(d.meas.n), X.rows)])
+        assert np.all(np.any(dense[X.rows] != 0.0, axis=1))
         np.testing.assert_array_equal(E, d.meas.project_rows(dense[idx], idx))
+        theta = np.arange(1.0, X.shape[1] + 1.0)
+        np.testing.assert_array_equal(X @ theta, dense @ theta)
+        with pytest.raises(ValueError, match="missing from idx"):
+            X.at(idx[1:] if idx[0] == X.rows[0] else idx[idx != X.rows[0]])
 
 
 def test_projection_by_blocks_of_columns_is_the_projection_of_each_column():

@@ -138,7 +138,7 @@ def _straightness_gate(c: Candidate, rows: np.ndarray, n_extra: int) -> Candidat
     and Z and no Abbe error, the four body diagonals took Abbe terms of 2-150 urad (tilt and
     level, or a shape seen on the diagonals only). It is never accepted itself: only its BIC gain
     counts, and it stands in ``strongest_rejected`` for a candidate it stopped."""
-    X = c.columns[:, : c.columns.shape[1] - n_extra].toarray() * rows[:, None]
+    X = c.columns.toarray()[:, : c.columns.shape[1] - n_extra] * rows[:, None]
     return Candidate(c.effect, dict(c.place), X, term=c.term, summarize=c.summarize, variant=c.variant + ", straightness runs only")
 
 

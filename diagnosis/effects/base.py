@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import numpy as np
-from scipy import sparse
 
 from ..basis import LineFreeSpline
 from ..data import AXES, PLANES, Measurements
@@ -36,14 +35,47 @@ SCREEN_SEGMENTS = 8
 SHAPE_GRID_POINTS = 401
 
 
+class RowColumns:
+    """Columns (n, k) held on the rows where any of them is nonzero: ``rows`` (m,) increasing row
+    indices and ``values`` (m, k) there (a NaN counts as nonzero). A candidate's columns are
+    nonzero only on the rows that see its component; :attr:`Candidate.columns` keeps them so.
+
+    ``X @ theta`` (k,) gives the (n,) product, ``X.toarray()`` the dense columns, ``X.at(idx)``
+    the dense columns at rows ``idx`` (sorted, every one of ``rows`` among them)."""
+
+    def __init__(self, X: np.ndarray):
+        X = np.asarray(X, dtype=float)
+        self.shape = X.shape
+        self.rows = np.flatnonzero(np.any(X != 0.0, axis=1))
+        self.values = X[self.rows]
+
+    def __matmul__(self, theta: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.shape[0])
+        out[self.rows] = self.values @ theta
+        return out
+
+    def toarray(self) -> np.ndarray:
+        out = np.zeros(self.shape)
+        out[self.rows] = self.values
+        return out
+
+    def at(self, idx: np.ndarray) -> np.ndarray:
+        pos = np.searchsorted(idx, self.rows)
+        if self.rows.size and (pos.max() >= idx.size or np.any(idx[np.minimum(pos, idx.size - 1)] != self.rows)):
+            raise ValueError("RowColumns.at: rows where the columns are nonzero are missing from idx")
+        out = np.zeros((idx.size, self.shape[1]))
+        out[pos] = self.values
+        return out
+
+
 @dataclass
 class Candidate:
     """One effect at one place, ready for the joint model."""
 
     effect: str
     place: dict  # {"plane": ..} or {"component": ..} (+ "offset_axis")
-    #: (n, k) u · dΔ/dθ on the Measurements' rows (not projected), held as a scipy.sparse CSR
-    #: array (:meth:`__post_init__`)
+    #: (n, k) u · dΔ/dθ on the Measurements' rows (not projected), held on the rows where it is
+    #: nonzero (:class:`RowColumns`, :meth:`__post_init__`)
     columns: np.ndarray
     term: Callable[[np.ndarray], object]  # theta (k,) -> model term
     summarize: Callable[[np.ndarray, np.ndarray], tuple[dict, dict, dict]]  # (theta, cov) -> params, uncertainty, evidence
@@ -83,16 +115,18 @@ class Candidate:
         # diagonals through it) and, for a spline, in the few basis functions over each point;
         # a diagnosis keeps every candidate it builds (Context.memo), and dense they were a
         # third of what it held (0.4 of 1.1 GiB at 105 000 points).
-        if not sparse.issparse(self.columns):
-            self.columns = sparse.csr_array(np.asarray(self.columns, dtype=float))
+        if not isinstance(self.columns, RowColumns):
+            self.columns = RowColumns(self.columns)
 
     def projected(self, meas: Measurements) -> tuple[np.ndarray, np.ndarray]:
         """``(idx (m,), E (m, k))``: the rows of the runs the columns touch and the columns there
         with each run's nuisance projected out (zero on every other row). Computed once."""
         if self._projected is None:
-            X = self.columns.tocsr()
-            idx = meas.runs_of(np.diff(X.indptr) > 0)
-            self._projected = (idx, meas.project_rows(X[idx].toarray(), idx))
+            X = self.columns
+            touched = np.zeros(X.shape[0], dtype=bool)
+            touched[X.rows] = True
+            idx = meas.runs_of(touched)
+            self._projected = (idx, meas.project_rows(X.at(idx), idx))
         return self._projected
 
     def cross_base(self, meas: Measurements, Xbase: np.ndarray) -> np.ndarray:
