@@ -349,7 +349,10 @@ class FitState:
             if Gf is None:
                 # one fold's rows at a time: a copy of the whole design, sorted by fold, was the
                 # largest transient of the first state
-                Gf = np.stack([(lambda Xf: Xf.T @ Xf)(Xp[np.flatnonzero(self.row_fold == f)]) for f in range(self.K)])
+                Gf = np.empty((self.K, self.p, self.p))
+                for f in range(self.K):
+                    Xf = Xp[np.flatnonzero(self.row_fold == f)]
+                    Gf[f] = Xf.T @ Xf
             self.Gf = Gf
             self.bf = (Xp.T @ (onehot * yp[:, None])).T  # (K, p)
         self._solve()
