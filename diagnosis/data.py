@@ -571,30 +571,44 @@ class Measurements:
 
     def _project_block(self, Y2: np.ndarray) -> np.ndarray:
         """(n, k) :meth:`project` of Y2 (n, k)."""
-        out = self._without_line(Y2)
-        dr = self._drift
-        if dr is not None:
-            tp, tt, kept = dr
-            rate = np.add.reduceat(tp[:, None] * out, self.starts, axis=0) / np.where(kept, tt, 1.0)[:, None]
-            out = out - np.repeat(rate, self.counts, axis=0) * tp[:, None]
-        if self.run_weight is not None:
-            out = out * self.run_weight[self.run][:, None]
-        return out
+        return self._project_runs(Y2, slice(None), self.starts, np.arange(self.R))
 
     def _without_line(self, Y2: np.ndarray) -> np.ndarray:
         """(n, k) Y2 less each run's LS line in s (line runs) or its mean (path runs): the
         nuisance without a drift."""
-        # rows are sorted by run (``starts``, ``counts``): a run's value repeated over its rows is
-        # np.repeat, 4-5x faster than the gather ``mean[self.run]`` on (n, k) and the same numbers
-        mean = np.add.reduceat(Y2, self.starts, axis=0) / self.counts[:, None]
-        out = np.repeat(mean, self.counts, axis=0)
+        return self._line_free(Y2, slice(None), self.starts, np.arange(self.R))
+
+    def _line_free(self, Y2: np.ndarray, rows, st: np.ndarray, runs: np.ndarray) -> np.ndarray:
+        """(m, k) Y2 (m, k), the values at ``rows`` (a slice or (m,) sorted indices covering whole
+        runs), less each run's LS line in s (line runs) or its mean (path runs). ``runs`` (r,)
+        the runs there, each starting at row ``st`` (r,) of Y2."""
+        # rows are sorted by run: a run's value repeated over its rows is np.repeat, 4-5x faster
+        # than a gather by row index on (m, k), and the same numbers
+        cnt = np.diff(np.r_[st, Y2.shape[0]])
+        mean = np.add.reduceat(Y2, st, axis=0) / self.counts[runs][:, None]
+        out = np.repeat(mean, cnt, axis=0)
         np.subtract(Y2, out, out=out)
-        sc = self.s_c[:, None]
-        slope = np.add.reduceat(sc * out, self.starts, axis=0) / self.sss[:, None]
-        slope[~self.run_line] = 0.0
-        line = np.repeat(slope, self.counts, axis=0)
+        sc = self.s_c[rows][:, None]
+        slope = np.add.reduceat(sc * out, st, axis=0) / self.sss[runs][:, None]
+        slope[~self.run_line[runs]] = 0.0
+        line = np.repeat(slope, cnt, axis=0)
         line *= sc
         out -= line
+        return out
+
+    def _project_runs(self, Y2: np.ndarray, rows, st: np.ndarray, runs: np.ndarray) -> np.ndarray:
+        """:meth:`_line_free` of Y2 (m, k) at ``rows``, less each drift run's drift and weighted:
+        the projection there (:meth:`project`)."""
+        out = self._line_free(Y2, rows, st, runs)
+        cnt = np.diff(np.r_[st, Y2.shape[0]])
+        dr = self._drift
+        if dr is not None:
+            tp_all, tt, kept = dr
+            tp = tp_all[rows][:, None]
+            rate = np.add.reduceat(tp * out, st, axis=0) / np.where(kept[runs], tt[runs], 1.0)[:, None]
+            out = out - np.repeat(rate, cnt, axis=0) * tp
+        if self.run_weight is not None:
+            out = out * np.repeat(self.run_weight[runs], cnt)[:, None]
         return out
 
     def runs_of(self, rows: np.ndarray) -> np.ndarray:
@@ -614,24 +628,8 @@ class Measurements:
         one = Y.ndim == 1
         Y2 = Y[:, None] if one else Y
         run = self.run[idx]
-        new = np.concatenate([[True], run[1:] != run[:-1]])
-        st = np.flatnonzero(new)
-        runs = run[st]
-        mean = np.add.reduceat(Y2, st, axis=0) / self.counts[runs][:, None]
-        cnt = np.diff(np.r_[st, idx.size])  # each run's rows, in order (as in _without_line)
-        out = Y2 - np.repeat(mean, cnt, axis=0)
-        sc = self.s_c[idx][:, None]
-        slope = np.add.reduceat(sc * out, st, axis=0) / self.sss[runs][:, None]
-        slope[~self.run_line[runs]] = 0.0
-        out = out - np.repeat(slope, cnt, axis=0) * sc
-        dr = self._drift
-        if dr is not None:
-            tp_all, tt, kept = dr
-            tp = tp_all[idx][:, None]
-            rate = np.add.reduceat(tp * out, st, axis=0) / np.where(kept[runs], tt[runs], 1.0)[:, None]
-            out = out - np.repeat(rate, cnt, axis=0) * tp
-        if self.run_weight is not None:
-            out = out * np.repeat(self.run_weight[runs], cnt)[:, None]
+        st = np.flatnonzero(np.concatenate([[True], run[1:] != run[:-1]]))
+        out = self._project_runs(Y2, idx, st, run[st])
         return out[:, 0] if one else out
 
     def nuisance_basis(self, idx: np.ndarray) -> np.ndarray:
