@@ -1010,3 +1010,39 @@ def test_targets_per_pass_counts_one_cycle_of_a_run_on_negative_coordinates():
     for runs, want in ((["A"], 11), (["B"], 11), (["A", "B"], 11), (["A", "B", "C"], 17)):
         rows = np.isin(meas.run_ids[meas.run], runs)
         assert targets_per_pass(meas, rows) == want, runs
+
+
+@pytest.mark.parametrize("kind", ["thermal", "abbe"])
+def test_a_load_and_a_thermal_or_abbe_term_are_confounded_whichever_came_first(kind):
+    """effects.base.mark_confounded on four runs of XY: two no-load runs and two cutting runs
+    whose temperature (thermal) or Z position (abbe) sits apart from the no-load runs', which
+    scatter by 0.04 °C (0.4 mm) about theirs. The runs see a load and the other term as one
+    change of shape, whichever of the two the model holds. A load's condition is a label that
+    the scattered state never fits exactly: judged only on it, a load joined an accepted
+    thermal or Abbe term while the reverse was refused. With a third no-load state 1 °C (20 mm)
+    away the states lie on no line, and neither is confounded with the other."""
+    from types import SimpleNamespace
+
+    from diagnosis.effects.base import mark_confounded
+
+    n = 10
+    run = np.repeat(np.arange(5), n)
+    cutting = np.isin(run, [2, 3])
+    spread = {"thermal": (20.0, 20.04, 23.5, 23.5, 21.0), "abbe": (400.0, 400.4, 100.0, 100.0, 380.0)}[kind]
+    state = np.asarray(spread)[run]
+    pos = np.zeros((run.size, 3))
+    pos[:, 2] = state if kind == "abbe" else 400.0
+    meas = SimpleNamespace(pos_mm=pos, temperature_c=state if kind == "thermal" else np.full(run.size, 20.0),
+                           cutting=cutting)
+    other = "thermal:XY" if kind == "thermal" else "abbe:XY:Z"
+    values = {"load": cutting.astype(float), kind: state}
+
+    def confounded(cand, accepted, runs):
+        c = SimpleNamespace(key=f"{cand}:XY" if cand != "abbe" else "abbe:XY:Z", effect=cand, evidence={})
+        mark_confounded(SimpleNamespace(meas=meas, accepted={accepted}), c, "XY", values[cand], np.isin(run, runs))
+        return c.evidence.get("confounded_with")
+
+    assert confounded("load", other, [0, 1, 2, 3]) == [other]
+    assert confounded(kind, "load:XY", [0, 1, 2, 3]) == ["load:XY"]
+    assert confounded("load", other, [0, 1, 2, 3, 4]) is None
+    assert confounded(kind, "load:XY", [0, 1, 2, 3, 4]) is None

@@ -27,12 +27,9 @@ import numpy as np
 from ..basis import LineFreeSpline
 from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import AbbeTerm
-from .base import (Candidate, Context, axis_index, columns_of, mark_confounded, rows_vary, shape_candidate,
-                   share_apart_from_squareness, visible)
+from .base import (MIN_OFFSET_SPREAD_MM, Candidate, Context, axis_index, columns_of, mark_confounded, rows_vary,
+                   shape_candidate, share_apart_from_squareness, visible)
 
-#: Offset spread (mm) below which a component's runs carry no Abbe information: 1 mm times a
-#: 10 urad angular error is 0.01 um, far below any straightness noise.
-MIN_OFFSET_SPREAD_MM = 1.0
 #: Least share of the tilt's information (given the current model) that must remain once the
 #: squareness of every plane not yet in the model is given too. Along a body diagonal every
 #: tilt (ΔQ ∝ p r, whatever P, Q, R) is quadratic in the path with the same sign pattern over
@@ -125,7 +122,7 @@ def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate |
     if c is not None and tested:
         if c.gate is None:
             c.gate = _straightness_gate(c, sb.rows, n_extra)
-        mark_confounded(ctx, c, comp, ctx.meas.pos_mm[:, axis_index(r)], sb.rows, MIN_OFFSET_SPREAD_MM)
+        mark_confounded(ctx, c, comp, ctx.meas.pos_mm[:, axis_index(r)], sb.rows)
     return c
 
 

@@ -33,6 +33,18 @@ SHAPE_SEGMENTS = (2, 4, 8, 16, 32)
 SCREEN_SEGMENTS = 8
 #: Points at which a shape's size (max |s|) is evaluated over its domain.
 SHAPE_GRID_POINTS = 401
+#: Temperature spread (°C) below which a component's runs carry no thermal information: 0.1 °C is
+#: the resolution of a workshop structure-temperature sensor.
+MIN_TEMPERATURE_SPREAD_C = 0.1
+#: Offset spread (mm) below which a component's runs carry no Abbe information: 1 mm times a
+#: 10 urad angular error is 0.01 um, far below any straightness noise.
+MIN_OFFSET_SPREAD_MM = 1.0
+#: The run state each kind of shape change follows, and the spread of it below which runs carry
+#: no information about the change (:func:`mark_confounded`): an Abbe error's offset (mm; the
+#: state is the position of its offset axis), a thermal change's temperature (°C), a load's
+#: condition (a label, 1 = cutting: confounded only where another state fits it exactly, to
+#: rounding).
+STATE_TOLERANCE = {"abbe": MIN_OFFSET_SPREAD_MM, "thermal": MIN_TEMPERATURE_SPREAD_C, "load": 1e-9}
 
 
 class RowColumns:
@@ -317,39 +329,61 @@ def axis_index(a: str) -> int:
     return AXES.index(a)
 
 
-def mark_confounded(ctx: Context, c: Candidate, comp: str, values: np.ndarray, rows: np.ndarray,
-                    tol: float) -> None:
+def _state_of(meas: Measurements, kind: str, where: list) -> np.ndarray | None:
+    """(n,) the run state a shape change of ``kind`` at ``where`` (its key's place parts) follows
+    (:data:`STATE_TOLERANCE`), or None for kinds that follow none."""
+    if kind == "abbe":
+        return meas.pos_mm[:, axis_index(where[1])]
+    if kind == "thermal":
+        return meas.temperature_c
+    if kind == "load":
+        return meas.cutting.astype(float)
+    return None
+
+
+def _spread_left(v: np.ndarray, A: np.ndarray) -> float:
+    """Spread (max - min) of ``v`` (m,) less its least-squares fit on the columns of ``A`` (m, k)
+    and a constant."""
+    v, A = v - v.mean(), A - A.mean(axis=0)
+    r = v - A @ np.linalg.lstsq(A, v, rcond=None)[0] if A.shape[1] else v
+    return float(r.max() - r.min())
+
+
+def mark_confounded(ctx: Context, c: Candidate, comp: str, values: np.ndarray, rows: np.ndarray) -> None:
     """Mark the candidate ``c``, a change of component ``comp``'s shape with a run state
-    ``values`` (n,) (an Abbe term's offset position, a thermal term's temperature), as
-    confounded where the model's other such terms of ``comp`` leave that state no spread beyond
-    ``tol`` over the component's straightness ``rows`` (n,) bool: the state less its
-    least-squares fit on theirs (an Abbe term's offset position, ``temperature_c``, the
-    ``cutting`` condition), over the rows where all are known. Runs whose states lie on one line
-    (any two runs' do) see the change of shape between them as one function, ε_a Δa + ε_b Δb:
-    the runs tell the two terms apart nowhere, and the second is free only where diagonals see
-    the component (the random sweep's seed 316: two runs of YX 2073 mm apart in X, 88 mm in Z
-    and 1.2 °C, one body diagonal; an Abbe term with offset Z of 4970 urad beside one with
-    offset X of 216 urad, or beside a thermal change of 274 um/°C, cancelling on the runs).
+    ``values`` (n,) (an Abbe term's offset position, a thermal term's temperature, a load's
+    condition: :data:`STATE_TOLERANCE`), as confounded with the model's other such terms of
+    ``comp`` where, over the component's straightness ``rows`` (n,) bool (those where every state
+    is known), the states lie on one plane to within their tolerances: the candidate's state
+    less its least-squares fit on theirs leaves no spread beyond its tolerance, or one term's
+    state, less its fit on the candidate's and the others', none beyond that term's (where the
+    others alone leave it more). Runs whose states lie on one line (any two runs' do) see the
+    change of shape between them as one function, ε_a Δa + ε_b Δb: the runs tell the two terms
+    apart nowhere, and the second is free only where diagonals see the component (the random
+    sweep's seed 316: two runs of YX 2073 mm apart in X, 88 mm in Z and 1.2 °C, one body
+    diagonal; an Abbe term with offset Z of 4970 urad beside one with offset X of 216 urad, or
+    beside a thermal change of 274 um/°C, cancelling on the runs). Both ways, so that which of
+    two terms is accepted first does not decide whether the other may join it: a load's
+    condition is a label, which a temperature fits exactly only at two states, while cutting
+    runs 3.5 °C warmer than no-load runs that scatter by 0.05 °C leave the temperature nothing
+    beyond the condition.
     Sets ``evidence["confounded_with"]`` (the terms' keys; cleared where not, as the candidate
     is built once per diagnosis and the model changes): such a candidate stays a place the runs
     test, weighed as another explanation of those terms (``core._aliases``), and is never
     added beside them."""
     m = ctx.meas
-    keys, cols = [], []
+    keys, cols, tols = [], [], []
     for key in sorted(ctx.accepted):
         kind, _, place = key.partition(":")
         where = place.split(":")
-        if where[0] != comp or key == c.key:
+        if where[0] != comp or key == c.key or kind not in STATE_TOLERANCE:
             continue
-        if kind == "abbe":
-            cols.append(m.pos_mm[:, axis_index(where[1])])
-        elif kind == "thermal" and m.temperature_c is not None:
-            cols.append(m.temperature_c)
-        elif kind == "load":
-            cols.append(m.cutting.astype(float))
-        else:
+        col = _state_of(m, kind, where)
+        if col is None:
             continue
         keys.append(key)
+        cols.append(col)
+        tols.append(STATE_TOLERANCE[kind])
     c.evidence.pop("confounded_with", None)  # the candidate is built once, the model changes
     if not keys or values is None:
         return
@@ -357,10 +391,11 @@ def mark_confounded(ctx: Context, c: Candidate, comp: str, values: np.ndarray, r
     ok = rows & np.all(np.isfinite(S), axis=1)
     if not np.any(ok):
         return
-    S = S[ok] - S[ok].mean(axis=0)
-    v, A = S[:, 0], S[:, 1:]
-    resid = v - A @ np.linalg.lstsq(A, v, rcond=None)[0]
-    if float(resid.max() - resid.min()) <= tol:
+    S = S[ok]
+    confounded = _spread_left(S[:, 0], S[:, 1:]) <= STATE_TOLERANCE[c.effect] or any(
+        _spread_left(S[:, j], np.delete(S, j, axis=1)) <= tol < _spread_left(S[:, j], np.delete(S, [0, j], axis=1))
+        for j, tol in enumerate(tols, start=1))
+    if confounded:
         c.evidence["confounded_with"] = keys
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from ..data import COMPONENTS
 from ..shapes import targets_of_one_run
 from ..terms import LoadTerm
-from .base import Candidate, Context, axis_index, shape_candidate
+from .base import Candidate, Context, axis_index, mark_confounded, shape_candidate
 
 
 class LoadEffect:
@@ -49,5 +49,6 @@ class LoadEffect:
                                 lambda spline, th, comp=comp: LoadTerm(comp, spline, th), "um",
                                 size_range_mm=(float(ps.min()), float(ps.max())))
             if c is not None:
+                mark_confounded(ctx, c, comp, m.cutting.astype(float), sb.rows)
                 out.append(c)
         return out

@@ -25,13 +25,10 @@ import numpy as np
 from ..basis import LineFreeSpline
 from ..data import AXES, COMPONENTS, diagonal_rows
 from ..terms import ThermalTerm
-from .base import (Candidate, Context, axis_index, mark_confounded, rows_vary, shape_candidate,
-                   share_apart_from_squareness, visible)
+from .base import (MIN_TEMPERATURE_SPREAD_C, Candidate, Context, axis_index, mark_confounded, rows_vary,
+                   shape_candidate, share_apart_from_squareness, visible)
 from .positioning import diagonal_span
 
-#: Temperature spread (°C) below which a component's runs carry no thermal information: 0.1 °C is
-#: the resolution of a workshop structure-temperature sensor.
-MIN_TEMPERATURE_SPREAD_C = 0.1
 #: Least share of the slope's information (given the current model) that must remain once the
 #: squareness of every plane not yet in the model is given too, as for an Abbe tilt
 #: (:data:`.abbe.TILT_OWN_INFORMATION_FRAC`): diagonals at one temperature see the slope change
@@ -93,7 +90,7 @@ def _component_candidate(ctx: Context, comp: str, sb, tested: bool) -> Candidate
                         lambda spline, th: ThermalTerm(comp, spline, th), "um_per_c", variant_key=untested,
                         evidence=None if tested else {"testable": False}, more_terms=sloped)
     if c is not None and tested:
-        mark_confounded(ctx, c, comp, ctx.meas.temperature_c, sb.rows, MIN_TEMPERATURE_SPREAD_C)
+        mark_confounded(ctx, c, comp, ctx.meas.temperature_c, sb.rows)
     return c
 
 
