@@ -409,6 +409,9 @@ ALIAS_DELTA_BIC_UNTESTED = 6.0
 #: chi-square, which is at least its acceptance threshold 2 ln M plus log n (>= ~4.6 on any
 #: campaign), so a swap within ALIAS_DELTA_BIC needs rho^2 >= 1 - 2 / 4.6, rho >= 0.75.
 ALIAS_SCREEN_CORRELATION = 0.7
+#: Most accepted effects left out of a second selection by :func:`_exchange`, each a whole
+#: diagnosis more: a wrong first step has rarely more than one better explanation waiting.
+MAX_EXCHANGES = 2
 #: Rounds of :func:`_refine` (smoothing, then shape resolutions) after each accepted effect; the
 #: second round settles the resolution chosen under the first round's smoothing.
 REFINE_ROUNDS = 2
@@ -1601,7 +1604,8 @@ def _ranked_gain(c: Candidate, d_bic: float, ext, state: FitState, meas: Measure
 
 def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds: int, max_effects: int,
               drift: dict | None = None, outliers: dict | None = None, noise: tuple | None = None,
-              row_info: np.ndarray | None = None, drift_refused: bool = False) -> "Diagnosis":
+              row_info: np.ndarray | None = None, drift_refused: bool = False,
+              excluded: frozenset = frozenset()) -> "Diagnosis":
     """:func:`diagnose` on arranged rows; then, once, the drift test (:func:`_drift_test`): if
     the runs drift in time, the whole diagnosis again with the drift in every run's nuisance;
     and, once, if some kinds of run carry noise correlated in time (:func:`_pass_pattern`), the
@@ -1611,7 +1615,10 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     (:func:`_drift_under_correlation`); refused, the diagnosis runs once more without it and with
     ``drift_refused`` (no drift test), measuring the share there. The components no straightness
     run of ``meas`` measured get free shapes along the diagonals that see them in the base model
-    (:func:`_standin_columns`)."""
+    (:func:`_standin_columns`). Last, where an accepted effect has a tested alias that explains
+    the data much better (:func:`_exchange`), the diagnosis again without that effect among the
+    candidates it may accept (``excluded``: keys still counted and weighed as aliases), kept if
+    its final model is better."""
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
     Xu, standin_segments = _standin_columns(meas, _unmeasured_rows(meas)[1])
@@ -1648,7 +1655,7 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
         gated = []
         ranked = []  # (rank, candidate, extension) of those fitted jointly, for ties
         for c in cands:
-            if c.evidence.get("confounded_with"):  # only ever another explanation of those terms
+            if c.evidence.get("confounded_with") or c.key in excluded:  # only ever another explanation
                 continue
             if c.gate is not None:
                 g_bic = state.bic - c.gate.extend(state, meas, Xsp).bic
@@ -1889,6 +1896,12 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                                      outliers=outliers, noise=noise, drift_refused=True)
             return _diagnose(columns, meas, names, base_method, folds, max_effects, drift=drift,
                              outliers=outliers, noise=noise, row_info=info_rows, drift_refused=drift_refused)
+    swapped = _exchange(accepted, aliases, last_cands, excluded)
+    if swapped is not None:
+        alt = _diagnose(columns, meas, names, base_method, folds, max_effects, drift=drift, outliers=outliers,
+                        noise=noise, row_info=row_info, drift_refused=drift_refused, excluded=excluded | {swapped})
+        if alt.meas is meas and _criterion(alt.final_state, alt.effects) < _criterion(state, accepted):
+            return alt
     if drift is not None:  # the rates as the final model leaves them, not the first pass's
         runs, rate, tt = meas.drift_fit(meas.y_um - _prediction(state, Xs, [(f, f.cols) for f in accepted]))
         drift = {**{k: v for k, v in drift.items() if k != "_likelihood_ratio"},
@@ -1905,6 +1918,42 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
                      validated_rows=ok, rejected=rejected, coverage=coverage, drift=drift, outliers=outliers,
                      noise=noise_report, standin_segments=standin_segments,
                      error_by_run=_error_by_run(meas, cv_base, cv_final, ok, accepted))
+
+
+def _exchange(accepted: list, aliases: dict, cands: list, excluded: frozenset) -> str | None:
+    """The key of the accepted effect to leave out of a second selection, or None: the one with
+    an alias (``aliases``: :func:`_aliases`' lists) that the runs cannot tell from it (among
+    ``cands``, marked confounded with it: ``effects.base.mark_confounded``) and that explains the
+    data better than it by more than its own acceptance threshold, the best such swap first.
+    Greedy forward selection takes the best single step; a place whose case needs a second term
+    not yet in the model (an Abbe error of XY with offset Z, whose constant part is the
+    squareness of YZ) loses that step to one that needs none (a load of XY, when the cutting runs
+    are at another Z: the same shape change on the runs), and, marked confounded with it, is
+    never tested again. Exchanging one term for another is the third move of stepwise selection
+    beside adding and dropping (sequential replacement: Miller 2002, Subset Selection in
+    Regression, ch. 3). Only such a place: any other was tested beside the effect at every later
+    step, and swapping in an alias merely correlated with it (on the random sweep's campaigns
+    with one or two diagonals, tests/foreign_fuzz.py, five of 1 080) traded one set of
+    not-identifiable terms for another, once for three where there had been one. At most
+    :data:`MAX_EXCHANGES` effects are left out."""
+    if len(excluded) >= MAX_EXCHANGES:
+        return None
+    best = None
+    for f in accepted:
+        key = f.candidate.key
+        locked = [c for c in cands if key in c.evidence.get("confounded_with", ())]
+        for a in aliases.get(key, ()):
+            if not any(c.effect == a["effect"] and all(a.get(k) == v for k, v in c.place.items()) for c in locked):
+                continue
+            if a["delta_bic"] < -f.threshold and (best is None or a["delta_bic"] < best[0]):
+                best = (a["delta_bic"], key)
+    return None if best is None else best[1]
+
+
+def _criterion(state: FitState, accepted: list) -> float:
+    """BIC of a final model: the state's (edf-penalised) plus log n per nonlinear parameter found
+    by search (a periodic error's period), as every selection step counts them."""
+    return float(state.bic + np.log(state.n_eff) * sum(f.candidate.extra_params for f in accepted))
 
 
 def _error_by_run(meas: Measurements, cv_base: np.ndarray, cv_final: np.ndarray, ok: np.ndarray,

@@ -604,6 +604,68 @@ def test_load_and_thermal_confounded_when_every_cutting_run_is_warm(tmp_path, cu
     assert alias["delta_bic"] <= 2.0 and alias["correlation"] > 0.999
 
 
+def _machined_surface_campaign(rng, truth: str) -> tuple[ForeignMachine, list[dict]]:
+    """Two no-load runs per component with the laser at Z = 400 mm, two cutting runs of each X
+    component read on the machined surface at Z = 100 mm (20 °C throughout), four body diagonals
+    at 20 °C. ``truth``: an 8 um load bow on XY, or an Abbe error of XY with offset Z whose
+    angular error is a 26.7 urad bow (8 um over the 300 mm between the two heights)."""
+    tr = {"X": (0.0, 3000.0), "Y": (0.0, 1200.0), "Z": (0.0, 800.0)}
+    bow = lambda p: 1.0 - ((p - 1500.0) / 1500.0) ** 2  # noqa: E731
+    effect = ({"load": {"XY": lambda p: 8.0 * bow(p)}} if truth == "load"
+              else {"abbe": {("XY", "Z"): lambda p: 8.0 / 0.3 * bow(p)}})
+    m = ForeignMachine("MS", tr, _sine_shapes(rng.uniform(3, 10, 6), [500, 400, 200, 150, 120, 100]), noise_um=0.4,
+                       **effect)
+    mid = {"X": 1500.0, "Y": 600.0, "Z": 400.0}
+    runs, k = [], 0
+    for c in ["XY", "XZ", "YX", "YZ", "ZX", "ZY"]:
+        T = uneven_targets(rng, *tr[c[0]], {"X": 31, "Y": 21, "Z": 17}[c[0]])
+        fixed = {a: mid[a] for a in "XYZ" if a != c[0]}
+        plan = [("no_load", fixed)] * 2 + ([("cutting", {**fixed, "Z": 100.0})] * 2 if c[0] == "X" else [])
+        for cond, fx in plan:
+            k += 1
+            runs.append(straightness_run(m, rng, f"S{k:02d}", c[0], c[1], T, fx, T0 + dt.timedelta(minutes=25 * k),
+                                         temperature_c=20.0 + rng.normal(0, 0.05), condition=cond))
+    hi = np.array([tr[a][1] for a in "XYZ"])
+    for j, (a, b) in enumerate([((0, 0, 0), (1, 1, 1)), ((1, 0, 0), (0, 1, 1)), ((0, 1, 0), (1, 0, 1)),
+                                ((0, 0, 1), (1, 1, 0))]):
+        runs.append(diagonal_path_run(m, rng, f"D{j}", hi * np.array(a), hi * np.array(b), 40,
+                                      T0 + dt.timedelta(days=3, minutes=30 * j), "XYZ", temperature_c=20.0))
+    return m, runs
+
+
+@pytest.mark.parametrize("truth", ["abbe", "load"])
+def test_a_machined_surface_read_at_another_height_tells_abbe_from_load_by_the_diagonals(tmp_path, truth):
+    """The cutting runs are read on the machined surface, 300 mm below the laser's no-load runs:
+    on the runs a load and an Abbe error with offset Z are the same change of XY's shape, and the
+    no-load body diagonals, through Z from 0 to 800 mm, tell them apart. The Abbe error's
+    constant part is a squareness of YZ, not yet in the model when XY's change is first taken:
+    the load, needing no second term, won that step (1017 BIC units against 608) and, the Abbe
+    place marked confounded with it, was reported as not identifiable beside an Abbe alias 350-410
+    BIC units better, with an extra squareness and structure left on the diagonals. Now the
+    diagnosis is run again without the load (core._exchange): the Abbe error alone on XY, its
+    bow's line-free part (17.8 urad) within 5 %, the squareness of YZ the shapes' slopes plus the
+    bow's mean (17.8 urad) within 1.5 urad, nothing unexplained. A true load stays a load."""
+    from diagnosis import diagnose
+    from schemas import read_v1
+    from service.modeling import table_columns
+
+    m, runs = _machined_surface_campaign(np.random.default_rng([7, 0]), truth)
+    write_csv(concat(runs), tmp_path / "ms.csv")
+    rep = diagnose(table_columns(read_v1(tmp_path / "ms.csv").table)).to_report("MS", 1)
+    (e,) = [e for e in rep["effects"] if e.get("component") == "XY"]
+    assert e["effect"] == truth and e["evidence"]["identifiable"] and e["evidence"]["aliases"] == [], e
+    assert not rep["unexplained"], rep["unexplained"]
+    (yz,) = [e for e in rep["effects"] if e["effect"] == "squareness" and e["plane"] == "YZ"]
+    # a bow b (1 - u^2), u in [-1, 1]: its mean and its line-free part's largest value are both 2 b / 3
+    size = (8.0 / 0.3 if truth == "abbe" else 8.0) * 2.0 / 3.0
+    level_urad = size if truth == "abbe" else 0.0
+    assert yz["parameters"]["urad"] == pytest.approx(m.effective_squareness_urad("YZ") + level_urad, abs=1.5)
+    if truth == "abbe":
+        assert e["offset_axis"] == "Z" and e["parameters"]["urad"] == pytest.approx(size, rel=0.05)
+    else:
+        assert e["parameters"]["um"] == pytest.approx(size, rel=0.1)
+
+
 class _OutsideVocabulary(ForeignMachine):
     """A machine with an effect outside contracts §2 on XY (δy(x)), as another tool simulates it.
 
