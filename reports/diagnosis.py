@@ -314,6 +314,22 @@ def _headline(effect: dict) -> str:
     return f"{effect['effect']} ({_place(effect)}): {_fmt_params(effect)}{_fmt_angular(effect.get('evidence') or {})}"
 
 
+#: Below this many standard deviations from zero (the parameters' joint z, evidence
+#: ``z_score``) a not-identifiable effect's size says nothing: two-sided 95 %.
+UNDETERMINED_Z = 2.0
+
+
+def _undetermined(effect: dict) -> str:
+    """What a not-identifiable effect's size is worth where its uncertainty covers zero: its
+    value is then one resolution of a combination the runs do not determine (a 6.7 mm
+    positioning error of Z +- 5.9 mm beside two Abbe errors the runs cannot test), however
+    significant the term's presence (BIC 6061 there)."""
+    z = (effect.get("evidence") or {}).get("z_score")
+    if not isinstance(z, (int, float)) or z >= UNDETERMINED_Z:
+        return ""
+    return f"; the runs do not determine its size (the value is {z:.1f} sd from zero)"
+
+
 #: Runs named where the effects make the overall held-out error larger (the JSON has them all).
 WORSE_RUNS_SHOWN = 3
 
@@ -555,8 +571,12 @@ def report_text(report: dict) -> str:
     effects = report.get("effects", [])
     if not effects:
         lines.append("No effect beyond the straightness-only model is significant against the noise.")
-    for i, e in enumerate(effects, 1):
-        lines.append(f"{i}. {_headline(e)}")
+    # the findings first; the effects the runs cannot tell from another explanation after them
+    held = [e for e in effects if not (e.get("evidence") or {}).get("identifiable", True)]
+    for i, e in enumerate([e for e in effects if e not in held] + held, 1):
+        if held and e is held[0]:
+            lines.append("Not identifiable (reported, not applied to the model):")
+        lines.append(f"{i}. {_headline(e)}{_undetermined(e) if e in held else ''}")
         lines.append(f"   error before {_fmt_err(e['error_before_um'])} -> after {_fmt_err(e['error_after_um'])}")
         if e["effect"] == "reversal" and _on_positioning(e):
             a = e["component"][0]

@@ -1526,6 +1526,37 @@ def test_shape_changes_whose_run_states_vary_together_are_one_finding_not_two_th
                for a in e["evidence"]["aliases"]), e["evidence"]["aliases"]
 
 
+def test_the_text_report_lists_findings_first_and_says_where_a_size_is_not_determined():
+    """Seed 3 of the random sweep: three diagonals, the ZY and YX runs each at one position of
+    the offset axis of their machine's Abbe errors. The diagonals take them as positioning
+    shapes of Z and Y, not identifiable, 6.7 mm +- 5.9 mm and 0.53 mm +- 0.49 mm: their presence
+    is significant (BIC 6061 and 3655), their size is one resolution of what the runs cannot
+    split. The text had them first, as the report's headline. Now the identifiable squareness of
+    ZX comes first, then the not-identifiable ones under their own heading, each saying that the
+    runs do not determine its size (z 1.1)."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from reports.diagnosis import report_text
+    from service.modeling import table_columns
+
+    _, runs, _, _, _ = foreign_fuzz.campaign(3)
+    rep = diagnose(table_columns(concat(runs))).to_report("FZ-3", 1)
+    text = report_text(rep)
+    held = [e for e in rep["effects"] if not e["evidence"]["identifiable"]]
+    assert {e["component"] for e in held} == {"ZZ", "YY"}
+    assert all(e["evidence"]["z_score"] < 2.0 for e in held)
+    (sq,) = [e for e in rep["effects"] if e["evidence"]["identifiable"]]
+    assert sq["effect"] == "squareness" and sq["plane"] == "ZX"
+    lines = text.splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("1. "))
+    assert lines[first].startswith("1. squareness (plane ZX)")
+    assert lines.index("Not identifiable (reported, not applied to the model):") > first
+    pos = [ln for ln in lines if ln.startswith(("2. positioning", "3. positioning"))]
+    assert len(pos) == 2 and all("the runs do not determine its size (the value is 1.1 sd from zero)" in ln
+                                 for ln in pos), pos
+    assert "do not determine its size" not in lines[first]
+
+
 def test_an_untested_place_that_explains_more_is_an_alias_where_the_effect_is_not_needed_beside_it():
     """Seed 59 of the random sweep: YZ's shape changes by 3.7 um/°C peak to peak, YZ's runs are
     all at one temperature and nine diagonals at several see it (untestable thermal YZ). XZ's
