@@ -609,12 +609,13 @@ def test_abbe_on_a_long_lever_gives_no_spurious_tilt_level_or_squareness():
     13.5 m. With the basis's grid line, ε's true shape needed a tilt of 0.11 urad/m and a level of
     -0.03 urad (4.6 sd) in the model's convention, and that tilt times the runs' mean X (6.75 m)
     came out as a squareness XY of 0.76 urad (13 sd). With the continuous line: the Abbe error
-    alone, its tilt and level within 2 sd of zero."""
+    alone, its tilt and level within 2 sd of zero; and since the place is also offered without
+    them (effects.abbe), BIC leaves both out."""
     ok, worst, rep, spec, _ = _check(6005, gen_abbe)
     assert ok and worst < 0.01, (worst, [(f["effect"], f.get("plane", f.get("component"))) for f in rep["effects"]])
     ev = rep["effects"][0]["evidence"]
-    assert abs(ev["tilt_urad_per_m"]) < 2 * ev["tilt_urad_per_m_sd"] and ev["tilt_urad_per_m_sd"] < 0.05
-    assert abs(ev["level_urad"]) < 2 * ev["level_urad_sd"] and ev["level_urad_sd"] < 0.02
+    assert ev["variant"].endswith("without the tilt and level"), ev["variant"]
+    assert "tilt_urad_per_m" not in ev and "level_urad" not in ev
 
 
 def test_load_shape_spans_every_cutting_row_that_sees_it():

@@ -1526,6 +1526,28 @@ def test_shape_changes_whose_run_states_vary_together_are_one_finding_not_two_th
                for a in e["evidence"]["aliases"]), e["evidence"]["aliases"]
 
 
+def test_an_abbe_place_is_weighed_without_the_tilt_and_level_it_does_not_need():
+    """Seed 1055 of the random sweep: an Abbe error of XZ with offset Z, 29.8 urad line-free and
+    no tilt or level; XZ's two runs are 2337 mm apart in Y and 131 mm in Z, so the runs see the
+    offset Y and Z places as one change of shape, and two body diagonals tell them apart. The Z
+    place carried its tilt and level (the diagonals see both), the Y place neither, and the
+    Y place won by those two columns' log n: 1.7 urad with offset Y, reported identifiable. Both
+    places are now also weighed without them: offset Z, identifiable, within 5 % of the truth."""
+    import foreign_fuzz
+    from diagnosis import diagnose
+    from service.modeling import table_columns
+
+    m, runs, _, _, _ = foreign_fuzz.campaign(1055)
+    rep = diagnose(table_columns(concat(runs))).to_report("FZ-1055", 1)
+    (e,) = [e for e in rep["effects"] if e["effect"] == "abbe"]
+    assert (e["component"], e["offset_axis"]) == ("XZ", "Z") and e["evidence"]["identifiable"], e
+    assert e["evidence"]["variant"].endswith("without the tilt and level")
+    (eps,) = m.abbe.values()
+    p = np.linspace(*m.travel_mm["X"], 2001)
+    size = np.abs(eps(p) - np.polyval(np.polyfit(p, eps(p), 1), p)).max()
+    assert e["parameters"]["urad"] == pytest.approx(size, rel=0.05)
+
+
 def test_the_text_report_lists_findings_first_and_says_where_a_size_is_not_determined():
     """Seed 3 of the random sweep: three diagonals, the ZY and YX runs each at one position of
     the offset axis of their machine's Abbe errors. The diagonals take them as positioning

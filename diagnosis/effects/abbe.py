@@ -10,7 +10,13 @@ candidate carries as its level (also the positioning scale of Q, :mod:`.position
 column, taken by whichever is in the model first). Tilt and level are in the candidate where the diagonals see
 them and a twin place (the same term of ΔQ, :func:`_extras`) has not taken them, and the tilt
 only where the diagonals also determine it apart from the squareness of the planes not yet in
-the model (:func:`_tilt_determined`). Offset axes tried:
+the model (:func:`_tilt_determined`). Beside such a candidate, the same place without them, at
+every resolution, chosen among by BIC as the resolutions are: the diagonals seeing a tilt or a
+level does not make them needed, and a place carrying them regardless paid log n for each where
+its twin with another offset carried none. The random sweep's seed 1055 (tests/foreign_fuzz.py:
+two XZ runs 2337 mm apart in Y and 131 mm in Z, two body diagonals) had its true Abbe error of
+XZ with offset Z, 29.8 urad and no tilt or level, lose to the offset Y place's 1.7 urad,
+reported identifiable, by those two columns. Offset axes tried:
 both axes other than P (the third axis R and the direction axis Q), wherever the component's
 runs vary in them. Reported size: max |ε| in urad.
 
@@ -102,6 +108,10 @@ def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate |
     n_extra = int(tilted) + int(levelled)
     evidence = {"level_is_also": f"positioning:{comp[1]}{comp[1]}"} if levelled else {}
     more = ()
+    if tested and n_extra:
+        bare = "without the " + " and ".join(n for n, on in (("tilt", tilted), ("level", levelled)) if on)
+        more = ((lambda spline, th: AbbeTerm(comp, r, r_ref, spline, th, False, False), 0, (False, False, "bare"),
+                 bare),)
     if not tested:
         evidence["testable"] = False
         # an untested place is only weighed in place of an accepted effect (core._aliases), in a
