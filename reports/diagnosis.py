@@ -572,11 +572,13 @@ def report_text(report: dict) -> str:
     if not effects:
         lines.append("No effect beyond the straightness-only model is significant against the noise.")
     # the findings first; the effects the runs cannot tell from another explanation after them
-    held = [e for e in effects if not (e.get("evidence") or {}).get("identifiable", True)]
-    for i, e in enumerate([e for e in effects if e not in held] + held, 1):
-        if held and e is held[0]:
+    held = [not (e.get("evidence") or {}).get("identifiable", True) for e in effects]
+    shown = [e for e, h in zip(effects, held) if not h] + [e for e, h in zip(effects, held) if h]
+    n_found = len(effects) - sum(held)
+    for i, e in enumerate(shown, 1):
+        if i == n_found + 1:
             lines.append("Not identifiable (reported, not applied to the model):")
-        lines.append(f"{i}. {_headline(e)}{_undetermined(e) if e in held else ''}")
+        lines.append(f"{i}. {_headline(e)}{_undetermined(e) if i > n_found else ''}")
         lines.append(f"   error before {_fmt_err(e['error_before_um'])} -> after {_fmt_err(e['error_after_um'])}")
         if e["effect"] == "reversal" and _on_positioning(e):
             a = e["component"][0]
