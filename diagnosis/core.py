@@ -1615,10 +1615,11 @@ def _diagnose(columns, meas: Measurements, names: list, base_method: str, folds:
     (:func:`_drift_under_correlation`); refused, the diagnosis runs once more without it and with
     ``drift_refused`` (no drift test), measuring the share there. The components no straightness
     run of ``meas`` measured get free shapes along the diagonals that see them in the base model
-    (:func:`_standin_columns`). Last, where an accepted effect has a tested alias that explains
-    the data much better (:func:`_exchange`), the diagnosis again without that effect among the
-    candidates it may accept (``excluded``: keys still counted and weighed as aliases), kept if
-    its final model is better."""
+    (:func:`_standin_columns`). Last, where an accepted effect has an alias the runs cannot tell
+    from it that explains the data better by more than the effect's threshold (:func:`_exchange`),
+    the diagnosis again without that effect among the candidates it may accept (``excluded``: keys
+    still counted and weighed as aliases), kept if its final model, on the same rows and weights,
+    has the lower BIC (:func:`_criterion`)."""
     yp = meas.project(meas.y_um)
     shapes, Xs = build_shapes(meas, yp)
     Xu, standin_segments = _standin_columns(meas, _unmeasured_rows(meas)[1])
