@@ -1036,11 +1036,10 @@ def test_a_load_and_a_thermal_or_abbe_term_are_confounded_whichever_came_first(k
     meas = SimpleNamespace(pos_mm=pos, temperature_c=state if kind == "thermal" else np.full(run.size, 20.0),
                            cutting=cutting)
     other = "thermal:XY" if kind == "thermal" else "abbe:XY:Z"
-    values = {"load": cutting.astype(float), kind: state}
 
     def confounded(cand, accepted, runs):
         c = SimpleNamespace(key=f"{cand}:XY" if cand != "abbe" else "abbe:XY:Z", effect=cand, evidence={})
-        mark_confounded(SimpleNamespace(meas=meas, accepted={accepted}), c, "XY", values[cand], np.isin(run, runs))
+        mark_confounded(SimpleNamespace(meas=meas, accepted={accepted}), c, np.isin(run, runs))
         return c.evidence.get("confounded_with")
 
     assert confounded("load", other, [0, 1, 2, 3]) == [other]

@@ -132,7 +132,7 @@ def _candidate(ctx: Context, comp: str, r: str, sb, tested: bool) -> Candidate |
     if c is not None and tested:
         if c.gate is None:
             c.gate = _straightness_gate(c, sb.rows, n_extra)
-        mark_confounded(ctx, c, comp, ctx.meas.pos_mm[:, axis_index(r)], sb.rows)
+        mark_confounded(ctx, c, sb.rows)
     return c
 
 

@@ -329,16 +329,20 @@ def axis_index(a: str) -> int:
     return AXES.index(a)
 
 
-def _state_of(meas: Measurements, kind: str, where: list) -> np.ndarray | None:
-    """(n,) the run state a shape change of ``kind`` at ``where`` (its key's place parts) follows
-    (:data:`STATE_TOLERANCE`), or None for kinds that follow none."""
+def _state_of(meas: Measurements, key: str) -> tuple[str, str, np.ndarray | None]:
+    """``(kind, component, state)`` of the place ``key`` ("kind:component[:offset axis]"): the
+    run state (n,) a shape change there follows (:data:`STATE_TOLERANCE`), None for kinds that
+    follow none or a temperature not recorded."""
+    kind, _, place = key.partition(":")
+    where = place.split(":")
+    state = None
     if kind == "abbe":
-        return meas.pos_mm[:, axis_index(where[1])]
-    if kind == "thermal":
-        return meas.temperature_c
-    if kind == "load":
-        return meas.cutting.astype(float)
-    return None
+        state = meas.pos_mm[:, axis_index(where[1])]
+    elif kind == "thermal":
+        state = meas.temperature_c
+    elif kind == "load":
+        state = meas.cutting.astype(float)
+    return kind, where[0], state
 
 
 def _spread_left(v: np.ndarray, A: np.ndarray) -> float:
@@ -349,11 +353,11 @@ def _spread_left(v: np.ndarray, A: np.ndarray) -> float:
     return float(r.max() - r.min())
 
 
-def mark_confounded(ctx: Context, c: Candidate, comp: str, values: np.ndarray, rows: np.ndarray) -> None:
-    """Mark the candidate ``c``, a change of component ``comp``'s shape with a run state
-    ``values`` (n,) (an Abbe term's offset position, a thermal term's temperature, a load's
-    condition: :data:`STATE_TOLERANCE`), as confounded with the model's other such terms of
-    ``comp`` where, over the component's straightness ``rows`` (n,) bool (those where every state
+def mark_confounded(ctx: Context, c: Candidate, rows: np.ndarray) -> None:
+    """Mark the candidate ``c``, a change of a component's shape with a run state (an Abbe
+    term's offset position, a thermal term's temperature, a load's condition:
+    :data:`STATE_TOLERANCE`, :func:`_state_of`), as confounded with the model's other such terms
+    of that component where, over the component's straightness ``rows`` (n,) bool (those where every state
     is known), the states lie on one plane to within their tolerances: the candidate's state
     less its least-squares fit on theirs leaves no spread beyond its tolerance, or one term's
     state, less its fit on the candidate's and the others', none beyond that term's (where the
@@ -372,14 +376,11 @@ def mark_confounded(ctx: Context, c: Candidate, comp: str, values: np.ndarray, r
     test, weighed as another explanation of those terms (``core._aliases``), and is never
     added beside them."""
     m = ctx.meas
+    _, comp, values = _state_of(m, c.key)
     keys, cols, tols = [], [], []
     for key in sorted(ctx.accepted):
-        kind, _, place = key.partition(":")
-        where = place.split(":")
-        if where[0] != comp or key == c.key or kind not in STATE_TOLERANCE:
-            continue
-        col = _state_of(m, kind, where)
-        if col is None:
+        kind, of, col = _state_of(m, key)
+        if of != comp or key == c.key or col is None:
             continue
         keys.append(key)
         cols.append(col)

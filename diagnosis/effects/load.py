@@ -49,6 +49,6 @@ class LoadEffect:
                                 lambda spline, th, comp=comp: LoadTerm(comp, spline, th), "um",
                                 size_range_mm=(float(ps.min()), float(ps.max())))
             if c is not None:
-                mark_confounded(ctx, c, comp, m.cutting.astype(float), sb.rows)
+                mark_confounded(ctx, c, sb.rows)
                 out.append(c)
         return out

@@ -90,7 +90,7 @@ def _component_candidate(ctx: Context, comp: str, sb, tested: bool) -> Candidate
                         lambda spline, th: ThermalTerm(comp, spline, th), "um_per_c", variant_key=untested,
                         evidence=None if tested else {"testable": False}, more_terms=sloped)
     if c is not None and tested:
-        mark_confounded(ctx, c, comp, ctx.meas.temperature_c, sb.rows)
+        mark_confounded(ctx, c, sb.rows)
     return c
 
 
